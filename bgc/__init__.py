@@ -1,0 +1,26 @@
+"""bgc: a compiler for bond graph models of machines.
+
+    import bgc
+    model = bgc.compile("examples/mass_spring_damper.bg")
+    result = model.simulate(t_end=5, inputs={"F": 1.0})
+"""
+from __future__ import annotations
+
+__version__ = "0.1.0"
+
+from .backend_c.runtime import Model, Result, SolverError  # noqa: E402
+from .frontend.diagnostics import BgcError  # noqa: E402
+
+
+def compile(path_or_source, model: str | None = None, out_dir=None) -> Model:
+    """Compile a .bg file (or source text) to a simulatable Model; cached by content."""
+    from .pipeline import run
+
+    comp = run(path_or_source, model=model, until="build", out_dir=out_dir)
+    m = Model(comp.results["build"])
+    m.cache_hit = comp.cache_hit
+    m.timings = comp.timings
+    return m
+
+
+__all__ = ["compile", "Model", "Result", "SolverError", "BgcError", "__version__"]

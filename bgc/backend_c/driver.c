@@ -1,0 +1,155 @@
+/* bgc runtime: the whole time loop in C.  CVODE BDF with Newton iteration, the dense
+ * linear solver and the model's analytic Jacobian; inputs interpolated linearly
+ * (held constant outside their samples); outputs written into caller buffers. */
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include <cvode/cvode.h>
+#include <nvector/nvector_serial.h>
+#include <sundials/sundials_context.h>
+#include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_dense.h>
+
+#include "bgc_model.h"
+
+typedef struct {
+    const double *p;
+    double *u;
+    const int *in_len;      /* samples per input */
+    const double *in_t;     /* all inputs' sample times, concatenated */
+    const double *in_v;
+    int *in_pos;            /* last interval found, per input */
+    double *work;
+    int bad_index;          /* first non-finite derivative, or -1 */
+    double bad_time;
+    char *msg;
+    int msg_len;
+} bgc_ud;
+
+static void eval_inputs(bgc_ud *ud, double t) {
+    int n = bgc_n_inputs(), off = 0;
+    for (int k = 0; k < n; k++) {
+        int len = ud->in_len[k];
+        const double *ts = ud->in_t + off, *vs = ud->in_v + off;
+        off += len;
+        if (len == 1 || t <= ts[0]) { ud->u[k] = vs[0]; continue; }
+        if (t >= ts[len - 1]) { ud->u[k] = vs[len - 1]; continue; }
+        int i = ud->in_pos[k];
+        if (i < 0 || i >= len - 1 || ts[i] > t) i = 0;
+        while (i < len - 2 && ts[i + 1] <= t) i++;
+        ud->in_pos[k] = i;
+        double h = ts[i + 1] - ts[i];
+        ud->u[k] = h > 0 ? vs[i] + (vs[i + 1] - vs[i]) * (t - ts[i]) / h : vs[i + 1];
+    }
+}
+
+static int rhs(sunrealtype t, N_Vector y, N_Vector ydot, void *user_data) {
+    bgc_ud *ud = (bgc_ud *)user_data;
+    eval_inputs(ud, t);
+    double *dx = NV_DATA_S(ydot);
+    if (bgc_eval(t, NV_DATA_S(y), ud->p, ud->u, dx, NULL, ud->work) != 0) return 1;
+    int n = bgc_n_states();
+    for (int i = 0; i < n; i++) {
+        if (!isfinite(dx[i])) { ud->bad_index = i; ud->bad_time = t; return 1; }
+    }
+    return 0;
+}
+
+static int jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user_data,
+               N_Vector t1, N_Vector t2, N_Vector t3) {
+    (void)fy; (void)t1; (void)t2; (void)t3;
+    bgc_ud *ud = (bgc_ud *)user_data;
+    eval_inputs(ud, t);
+    int n = bgc_n_states();
+    double *a = SM_DATA_D(J);
+    memset(a, 0, sizeof(double) * (size_t)n * (size_t)n);
+    if (bgc_jac(t, NV_DATA_S(y), ud->p, ud->u, a, ud->work) != 0) return 1;
+    for (long i = 0; i < (long)n * n; i++) if (!isfinite(a[i])) return 1;
+    return 0;
+}
+
+static void on_error(int code, const char *module, const char *function, char *message, void *user_data) {
+    bgc_ud *ud = (bgc_ud *)user_data;
+    (void)code;
+    if (ud && ud->msg && ud->msg_len > 0)
+        snprintf(ud->msg, (size_t)ud->msg_len, "%s (%s): %s", function, module, message);
+}
+
+static int outputs_at(bgc_ud *ud, double t, const double *x, double *dx, double *y) {
+    eval_inputs(ud, t);
+    return bgc_eval(t, x, ud->p, ud->u, dx, y, ud->work);
+}
+
+int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
+                 double *x_out, double *y_out,
+                 const int *in_len, const double *in_t, const double *in_v,
+                 double rtol, double atol, double max_step, long max_steps,
+                 int *flag, double *t_reached, char *msg, int msg_len) {
+    int n = bgc_n_states(), ny = bgc_n_outputs(), nu = bgc_n_inputs(), nw = bgc_n_work();
+    int rows = 0, nstate = n > 0 ? n : 1;
+    *flag = 0;
+    *t_reached = times[0];
+    if (msg_len > 0) msg[0] = 0;
+    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, NULL, -1, 0.0, msg, msg_len};
+    ud.u = calloc((size_t)(nu + 1), sizeof(double));
+    ud.in_pos = calloc((size_t)(nu + 1), sizeof(int));
+    ud.work = calloc((size_t)(nw + 1), sizeof(double));
+    double *dx = calloc((size_t)nstate, sizeof(double));
+
+    SUNContext ctx = NULL;
+    void *mem = NULL;
+    N_Vector y = NULL;
+    SUNMatrix A = NULL;
+    SUNLinearSolver LS = NULL;
+
+    /* row 0: the start values */
+    memcpy(x_out, x0, sizeof(double) * (size_t)n);
+    if (outputs_at(&ud, times[0], x0, dx, y_out) != 0) { *flag = -100; goto done; }
+    rows = 1;
+    if (n == 0) {               /* no states: outputs are algebraic in t and the inputs */
+        for (; rows < n_times; rows++) {
+            if (outputs_at(&ud, times[rows], x0, dx, y_out + (size_t)rows * ny) != 0) { *flag = -100; break; }
+            *t_reached = times[rows];
+        }
+        goto done;
+    }
+    if (SUNContext_Create(NULL, &ctx) != 0) { *flag = -101; goto done; }
+    y = N_VNew_Serial(n, ctx);
+    memcpy(NV_DATA_S(y), x0, sizeof(double) * (size_t)n);
+    mem = CVodeCreate(CV_BDF, ctx);
+    if (!mem) { *flag = -101; goto done; }
+    CVodeSetErrHandlerFn(mem, on_error, &ud);
+    if ((*flag = CVodeInit(mem, rhs, times[0], y)) < 0) goto done;
+    CVodeSetUserData(mem, &ud);
+    CVodeSStolerances(mem, rtol, atol);
+    A = SUNDenseMatrix(n, n, ctx);
+    LS = SUNLinSol_Dense(y, A, ctx);
+    if ((*flag = CVodeSetLinearSolver(mem, LS, A)) < 0) goto done;
+    if (bgc_has_jacobian()) CVodeSetJacFn(mem, jac);
+    CVodeSetMaxNumSteps(mem, max_steps);
+    if (max_step > 0) CVodeSetMaxStep(mem, max_step);
+    for (; rows < n_times; rows++) {
+        sunrealtype tret = times[rows - 1];
+        int rc = CVode(mem, times[rows], y, &tret, CV_NORMAL);
+        *t_reached = tret;
+        if (rc < 0) { *flag = rc; break; }
+        double *xr = x_out + (size_t)rows * n;
+        memcpy(xr, NV_DATA_S(y), sizeof(double) * (size_t)n);
+        if (outputs_at(&ud, times[rows], xr, dx, y_out + (size_t)rows * ny) != 0) { *flag = -100; break; }
+    }
+done:
+    if (ud.bad_index >= 0 && *flag < 0 && msg_len > 0) {
+        char extra[160];
+        snprintf(extra, sizeof extra, " [rhs gave NaN/inf in der(state %d) at t=%.9g]", ud.bad_index, ud.bad_time);
+        strncat(msg, extra, (size_t)msg_len - strlen(msg) - 1);
+    }
+    if (LS) SUNLinSolFree(LS);
+    if (A) SUNMatDestroy(A);
+    if (y) N_VDestroy(y);
+    if (mem) CVodeFree(&mem);
+    if (ctx) SUNContext_Free(&ctx);
+    free(ud.u); free(ud.in_pos); free(ud.work); free(dx);
+    return rows;
+}

@@ -1,0 +1,275 @@
+"""Codegen: Equations -> C source of one model (`CModel`).
+
+The generated file knows nothing of the parser: it sees states, parameters,
+inputs, tables and sorted assignments.  Parameters are a runtime array
+(`p[i]`), so changing one never recompiles.  Common subexpressions are
+eliminated with sympy's `cse` where that is valid (inside an assignment, and
+across the final derivatives, outputs and Jacobian entries).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+from sympy.printing.c import C99CodePrinter
+
+from ..equations import Assign, Equations, NewtonBlock
+from ..graph import FlatGraph
+from ..jacobian import Jacobian
+from ..symbols import T
+
+_CSE_LIMIT = 4000  # expressions; above this, skip the global cse (its cost grows fast)
+
+
+@dataclass
+class CModel:
+    source: str
+    states: list[str]
+    state_starts: list[str]
+    params: list[str]        # in array order
+    param_docs: list[str]
+    inputs: list[str]
+    input_defaults: list
+    outputs: list[str]
+    n_work: int
+    analytic_jacobian: bool
+    info: dict = field(default_factory=dict)
+
+    def format(self) -> str:
+        return self.source
+
+
+class _Printer(C99CodePrinter):
+    def __init__(self, names: dict):
+        super().__init__()
+        self.names = names
+
+    def _print_Symbol(self, s):
+        try:
+            return self.names[s]
+        except KeyError:
+            raise KeyError(f"internal: no C name for {s}") from None
+
+    def _print_Interp(self, e):
+        return f"bgc_interp({int(e.args[0])}, {self._print(e.args[1])})"
+
+    def _print_InterpSlope(self, e):
+        return f"bgc_interp_slope({int(e.args[0])}, {self._print(e.args[1])})"
+
+    def _print_Piecewise(self, e):
+        parts = [(self._print(v), self._print(c)) for v, c in e.args]
+        out = parts[-1][0] if e.args[-1].cond == sp.true else "NAN"
+        for v, c in reversed(parts[:-1] if e.args[-1].cond == sp.true else parts):
+            out = f"(({c}) ? ({v}) : ({out}))"
+        return out
+
+    def _print_Float(self, e):
+        return repr(float(e))
+
+    def _print_BooleanTrue(self, e):
+        return "1"
+
+    def _print_BooleanFalse(self, e):
+        return "0"
+
+
+def _param_order(g: FlatGraph) -> list[str]:
+    """Parameters so that each comes after those its default uses."""
+    names = list(g.params)
+    deps = {n: sorted(s.name for s in g.params[n].expr.free_symbols) for n in names}
+    done, order = set(), []
+
+    def visit(n, stack=()):
+        if n in done:
+            return
+        if n in stack:
+            raise ValueError(f"parameter {n} is defined in terms of itself")
+        for d in deps[n]:
+            visit(d, stack + (n,))
+        done.add(n)
+        order.append(n)
+
+    for n in names:
+        visit(n)
+    return order
+
+
+def _cse_lines(pr: _Printer, names: dict, targets: list[str], exprs: list, prefix: str) -> list[str]:
+    """`target = expr;` lines, with shared subexpressions as local temporaries."""
+    if not exprs:
+        return []
+    if len(exprs) <= _CSE_LIMIT:
+        reps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols(f"{prefix}_", real=True), optimizations=None)
+    else:
+        reps, reduced = [], exprs
+    lines = []
+    for s, e in reps:
+        names[s] = s.name
+        lines.append(f"    const double {s.name} = {pr.doprint(e)};")
+    lines += [f"    {t} = {pr.doprint(e)};" for t, e in zip(targets, reduced)]
+    return lines
+
+
+def _block_lines(pr: _Printer, names: dict, blocks: list, local: dict, work_offset: list) -> list[str]:
+    lines = []
+    for k, b in enumerate(blocks):
+        if isinstance(b, Assign):
+            name = f"v{len(local)}"
+            local[b.var] = name
+            names[b.var] = name
+            lines.append(f"    const double {name} = {pr.doprint(b.expr)};  /* {b.var.name} */")
+        else:
+            lines += _newton_lines(pr, names, b, local, work_offset)
+    return lines
+
+
+def _newton_lines(pr, names, b: NewtonBlock, local, work_offset) -> list[str]:
+    n, off = len(b.unknowns), work_offset[0]
+    work_offset[0] += n
+    tag = f"nw{off}"
+    out = [f"    /* Newton iteration for {', '.join(u.name for u in b.unknowns)} */",
+           f"    double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}];",
+           f"    for (int i = 0; i < {n}; i++) {tag}_z[i] = work[{off} + i];",
+           "    {",
+           "        int converged = 0;",
+           "        for (int it = 0; it < 50 && !converged; it++) {"]
+    for i, u in enumerate(b.unknowns):
+        names[u] = f"{tag}_z[{i}]"
+    for i, r in enumerate(b.residuals):
+        out.append(f"            {tag}_r[{i}] = {pr.doprint(r)};")
+    for i in range(n):
+        for j in range(n):
+            out.append(f"            {tag}_J[{i * n + j}] = {pr.doprint(b.jacobian[i][j])};")
+    out += [f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;",
+            "            converged = 1;",
+            f"            for (int i = 0; i < {n}; i++) {{",
+            f"                {tag}_z[i] -= {tag}_r[i];",
+            f"                if (!isfinite({tag}_z[i])) return 1;",
+            f"                if (fabs({tag}_r[i]) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
+            "            }",
+            "        }",
+            "        if (!converged) return 1;",
+            f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];",
+            "    }"]
+    for i, u in enumerate(b.unknowns):
+        name = f"v{len(local)}"
+        local[u] = name
+        out.append(f"    const double {name} = {tag}_z[{i}];  /* {u.name} */")
+        names[u] = name
+    return out
+
+
+_PRELUDE = r"""/* Generated by bgc %(version)s from model %(model)s. Do not edit. */
+#include <math.h>
+#include <string.h>
+#include "bgc_model.h"
+
+%(tables)s
+static double bgc_interp(int k, double x) {
+    const double *xs = bgc_tx[k], *ys = bgc_ty[k];
+    int n = bgc_tn[k];
+    if (x <= xs[0]) return ys[0];
+    if (x >= xs[n - 1]) return ys[n - 1];
+    int lo = 0, hi = n - 1;
+    while (hi - lo > 1) { int mid = (lo + hi) / 2; if (xs[mid] <= x) lo = mid; else hi = mid; }
+    return ys[lo] + (ys[hi] - ys[lo]) * (x - xs[lo]) / (xs[hi] - xs[lo]);
+}
+static double bgc_interp_slope(int k, double x) {
+    const double *xs = bgc_tx[k], *ys = bgc_ty[k];
+    int n = bgc_tn[k];
+    if (x <= xs[0] || x >= xs[n - 1]) return 0.0;
+    int lo = 0, hi = n - 1;
+    while (hi - lo > 1) { int mid = (lo + hi) / 2; if (xs[mid] <= x) lo = mid; else hi = mid; }
+    return (ys[hi] - ys[lo]) / (xs[hi] - xs[lo]);
+}
+/* Solve J dz = r in place (r becomes dz); Gaussian elimination with partial pivoting. */
+static int bgc_solve(int n, double *J, double *r) {
+    for (int c = 0; c < n; c++) {
+        int piv = c;
+        for (int i = c + 1; i < n; i++) if (fabs(J[i * n + c]) > fabs(J[piv * n + c])) piv = i;
+        if (!(fabs(J[piv * n + c]) > 0.0)) return 1;
+        if (piv != c) {
+            for (int j = 0; j < n; j++) { double s = J[c * n + j]; J[c * n + j] = J[piv * n + j]; J[piv * n + j] = s; }
+            double s = r[c]; r[c] = r[piv]; r[piv] = s;
+        }
+        for (int i = c + 1; i < n; i++) {
+            double f = J[i * n + c] / J[c * n + c];
+            for (int j = c; j < n; j++) J[i * n + j] -= f * J[c * n + j];
+            r[i] -= f * r[c];
+        }
+    }
+    for (int c = n - 1; c >= 0; c--) {
+        double s = r[c];
+        for (int j = c + 1; j < n; j++) s -= J[c * n + j] * r[j];
+        r[c] = s / J[c * n + c];
+    }
+    return 0;
+}
+"""
+
+
+def _tables(g: FlatGraph) -> str:
+    tabs = sorted(g.tables.values(), key=lambda t: t.index)
+    if not tabs:
+        return ("static const double *bgc_tx[1] = {0};\nstatic const double *bgc_ty[1] = {0};\n"
+                "static const int bgc_tn[1] = {0};")
+    lines = []
+    for t in tabs:
+        lines.append(f"static const double bgc_t{t.index}x[] = {{{', '.join(repr(float(v)) for v in t.xs)}}};  /* {t.name} */")
+        lines.append(f"static const double bgc_t{t.index}y[] = {{{', '.join(repr(float(v)) for v in t.ys)}}};")
+    lines.append("static const double *bgc_tx[] = {" + ", ".join(f"bgc_t{t.index}x" for t in tabs) + "};")
+    lines.append("static const double *bgc_ty[] = {" + ", ".join(f"bgc_t{t.index}y" for t in tabs) + "};")
+    lines.append("static const int bgc_tn[] = {" + ", ".join(str(len(t.xs)) for t in tabs) + "};")
+    return "\n".join(lines)
+
+
+def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
+    g = eq.graph
+    params = _param_order(g)
+    base: dict = {T: "t"}
+    for i, s in enumerate(eq.states):
+        base[sp.Symbol(s.name, real=True)] = f"x[{i}]"
+    for i, n in enumerate(params):
+        base[sp.Symbol(n, real=True)] = f"p[{i}]"
+    for i, n in enumerate(eq.inputs):
+        base[sp.Symbol(n, real=True)] = f"u[{i}]"
+    pr = _Printer(dict(base))
+    src = [_PRELUDE % {"version": version, "model": g.name, "tables": _tables(g)}]
+    counts = {"states": len(eq.states), "params": len(params), "inputs": len(eq.inputs), "outputs": len(eq.outputs)}
+    # param_eval and initial
+    body = [f"    if (!fixed[{i}]) p[{i}] = {pr.doprint(g.params[n].expr)};  /* {n} */" for i, n in enumerate(params)]
+    src.append("void bgc_param_eval(double *p, const int *fixed) {\n" + "\n".join(body) + "\n}")
+    init = [f"    x[{i}] = p[{params.index(s.start)}];  /* {s.name} */" for i, s in enumerate(eq.states)]
+    src.append("void bgc_initial(const double *p, double *x) {\n    (void)p; (void)x;\n" + "\n".join(init) + "\n}")
+    # eval: the sorted blocks, then derivatives and (optionally) outputs
+    names = dict(base)
+    pr.names = names
+    work = [0]
+    blocks = _block_lines(pr, names, eq.blocks, {}, work)
+    n_work = work[0]
+    ders = _cse_lines(pr, names, [f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd")
+    outs = _cse_lines(pr, names, [f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co")
+    unused = "    (void)t; (void)x; (void)p; (void)u; (void)dx; (void)y; (void)work;\n"
+    src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, double *work) {\n"
+               + unused + "\n".join(blocks + ders) + "\n    if (y) {\n" + "\n".join("    " + l for l in outs)
+               + "\n    }\n    return 0;\n}")
+    # jacobian
+    names = dict(base)
+    pr.names = names
+    work = [0]
+    local: dict = {}
+    jblocks = _block_lines(pr, names, eq.blocks, local, work)
+    jblocks += _block_lines(pr, names, jac.blocks, local, [n_work])
+    n = len(eq.states)
+    keys = sorted(jac.entries)
+    jlines = _cse_lines(pr, names, [f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj")
+    src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, double *work) {\n"
+               + "    (void)t; (void)x; (void)p; (void)u; (void)J; (void)work;\n"
+               + "\n".join(jblocks + jlines) + "\n    return 0;\n}")
+    for k, v in counts.items():
+        src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")
+    src.append(f"int bgc_n_work(void) {{ return {n_work}; }}")
+    src.append(f"int bgc_has_jacobian(void) {{ return {int(jac.analytic)}; }}")
+    return CModel("\n\n".join(src) + "\n", [s.name for s in eq.states], [s.start for s in eq.states], params,
+                  [g.params[p].doc for p in params], list(eq.inputs),
+                  [g.inputs[i].default for i in eq.inputs], [n for n, _ in eq.outputs], n_work, jac.analytic)

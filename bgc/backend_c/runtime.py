@@ -1,0 +1,183 @@
+"""Runtime: a compiled model as a Python object; the time loop itself runs in C.
+
+`Model.simulate(...) -> Result`.  Parameters, start values and inputs are
+passed as arrays at run time: nothing is recompiled.
+"""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .build import load_module
+
+_MSG_LEN = 1024
+
+
+class SolverError(RuntimeError):
+    """CVODE failed: `flag` (e.g. 'CV_CONV_FAILURE'), `t` reached, `result` so far."""
+
+    def __init__(self, flag: str, t: float, result: "Result", detail: str = ""):
+        self.flag, self.t, self.result, self.detail = flag, t, result, detail
+        msg = f"solver failed with {flag} at t = {t:.9g}"
+        super().__init__(msg + (f": {detail}" if detail else ""))
+
+
+@dataclass
+class Result:
+    time: np.ndarray
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        try:
+            return self.columns[name]
+        except KeyError:
+            raise KeyError(f"no result column {name!r}; columns: {', '.join(self.columns)}") from None
+
+    def __contains__(self, name: str) -> bool:
+        return name in self.columns
+
+    @property
+    def names(self) -> list[str]:
+        return list(self.columns)
+
+    def to_csv(self, path) -> None:
+        with open(path, "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time"] + self.names)
+            cols = [self.time] + [self.columns[n] for n in self.names]
+            for row in zip(*cols):
+                w.writerow([repr(float(v)) for v in row])
+
+    def to_dataframe(self):
+        import pandas as pd
+
+        return pd.DataFrame({"time": self.time, **self.columns})
+
+
+class Model:
+    """A compiled bond graph model.
+
+    `parameters`, `inputs` (name -> default or None), `states` (name -> start
+    value), `outputs` (names).  Simulate with `simulate()`.
+    """
+
+    def __init__(self, folder: str | Path):
+        self.folder = Path(folder)
+        mod, self.meta = load_module(self.folder)
+        self._ffi, self._lib = mod.ffi, mod.lib
+        self.name = self.meta["name"]
+        self._param_names = self.meta["params"]
+        defaults = np.zeros(len(self._param_names))
+        fixed = np.zeros(len(self._param_names), dtype=np.intc)
+        self._lib.bgc_param_eval(self._ptr(defaults), self._iptr(fixed))
+        self.parameters = dict(zip(self._param_names, defaults.tolist()))
+        self.inputs = dict(zip(self.meta["inputs"], self.meta["input_defaults"]))
+        self.outputs = list(self.meta["outputs"])
+        self._state_names = list(self.meta["states"])
+        self._state_starts = list(self.meta["state_starts"])
+        self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
+        self.experiment = dict(self.meta.get("experiment", {}))
+        self.report = self.meta.get("report", "")
+
+    def _ptr(self, a: np.ndarray):
+        return self._ffi.cast("double *", self._ffi.from_buffer(a))
+
+    def _iptr(self, a: np.ndarray):
+        return self._ffi.cast("int *", self._ffi.from_buffer(a))
+
+    def parameter_values(self, params: dict | None = None, x0: dict | None = None) -> np.ndarray:
+        """All parameter values with overrides applied; derived ones recomputed."""
+        p = np.zeros(len(self._param_names))
+        fixed = np.zeros(len(self._param_names), dtype=np.intc)
+        index = {n: i for i, n in enumerate(self._param_names)}
+        starts = dict(zip(self._state_names, self._state_starts))
+        overrides = dict(params or {})
+        for name, value in (x0 or {}).items():
+            if name not in starts:
+                raise KeyError(f"no state {name!r}; states: {', '.join(self._state_names)}")
+            overrides[starts[name]] = value
+        for name, value in overrides.items():
+            if name not in index:
+                raise KeyError(f"no parameter {name!r}; parameters: {', '.join(self._param_names)}")
+            p[index[name]] = float(value)
+            fixed[index[name]] = 1
+        self._lib.bgc_param_eval(self._ptr(p), self._iptr(fixed))
+        return p
+
+    def _input_arrays(self, inputs: dict):
+        lengths, ts, vs = [], [], []
+        for name in self.meta["inputs"]:
+            value = inputs.get(name, self.inputs[name])
+            if value is None:
+                raise ValueError(f"input {name!r} has no value: pass inputs={{{name!r}: ...}}")
+            if np.isscalar(value):
+                t_arr, v_arr = np.zeros(1), np.array([float(value)])
+            else:
+                t_arr, v_arr = (np.asarray(a, dtype=float).ravel() for a in value)
+                if t_arr.size == 0 or t_arr.size != v_arr.size:
+                    raise ValueError(f"input {name!r}: times and values must be non-empty and of equal length")
+                if np.any(np.diff(t_arr) < 0):
+                    raise ValueError(f"input {name!r}: sample times must not decrease")
+            lengths.append(t_arr.size)
+            ts.append(t_arr)
+            vs.append(v_arr)
+        unknown = set(inputs) - set(self.meta["inputs"])
+        if unknown:
+            raise KeyError(f"no input {sorted(unknown)[0]!r}; inputs: {', '.join(self.meta['inputs']) or 'none'}")
+        cat = lambda xs: np.ascontiguousarray(np.concatenate(xs) if xs else np.zeros(1))
+        return np.array(lengths or [0], dtype=np.intc), cat(ts), cat(vs)
+
+    def simulate(self, t_end: float | None = None, dt: float | None = None, params: dict | None = None,
+                 inputs: dict | None = None, x0: dict | None = None, rtol: float = 1e-6, atol: float = 1e-9,
+                 t_start: float | None = None, times=None, max_step: float = 0.0,
+                 max_steps: int = 1_000_000) -> Result:
+        """Integrate from t_start to t_end, sampling every dt (or at `times`)."""
+        if times is None:
+            t0 = float(self.experiment.get("t_start", 0.0) if t_start is None else t_start)
+            t1 = float(self.experiment.get("t_end", 1.0) if t_end is None else t_end)
+            h = float(self.experiment.get("dt", (t1 - t0) / 500) if dt is None else dt)
+            if not (h > 0 and t1 > t0):
+                raise ValueError("need t_end > t_start and dt > 0")
+            n = int(np.floor((t1 - t0) / h + 1e-9)) + 1
+            times = t0 + h * np.arange(n)
+            if times[-1] < t1 - 1e-12 * max(1.0, abs(t1)):
+                times = np.append(times, t1)
+        times = np.ascontiguousarray(times, dtype=float)
+        if times.size < 1 or np.any(np.diff(times) <= 0):
+            raise ValueError("output times must increase strictly")
+        p = self.parameter_values(params, x0)
+        ns, ny = len(self._state_names), len(self.outputs)
+        x0_arr = np.zeros(max(ns, 1))
+        self._lib.bgc_initial(self._ptr(p), self._ptr(x0_arr))
+        in_len, in_t, in_v = self._input_arrays(inputs or {})
+        xs = np.zeros((times.size, max(ns, 1)))
+        ys = np.zeros((times.size, max(ny, 1)))
+        flag = self._ffi.new("int *")
+        t_reached = self._ffi.new("double *")
+        msg = self._ffi.new(f"char[{_MSG_LEN}]")
+        rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
+                                      self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
+                                      self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
+                                      msg, _MSG_LEN)
+        result = Result(times[:rows].copy())
+        for j, name in enumerate(self._state_names):
+            result.columns[name] = xs[:rows, j].copy()
+        for j, name in enumerate(self.outputs):
+            result.columns[name] = ys[:rows, j].copy()
+        if flag[0] < 0:
+            raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result,
+                              self._ffi.string(msg).decode(errors="replace"))
+        return result
+
+    def _flag_name(self, flag: int) -> str:
+        if flag == -100:
+            return "BGC_EVAL_FAILURE (the model equations could not be evaluated)"
+        if flag == -101:
+            return "BGC_SETUP_FAILURE"
+        raw = self._lib.CVodeGetReturnFlagName(flag)
+        name = self._ffi.string(raw).decode()
+        self._lib.free(raw)
+        return name

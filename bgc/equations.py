@@ -1,0 +1,458 @@
+"""Equations: CausalGraph -> Equations, the explicit first-order system in sorted form.
+
+Causality tells each element which of its variables it computes, so every
+bond effort and flow gets exactly one defining equation (structural, no whole
+system solve).  The equations are then sorted by dependency (Tarjan's strongly
+connected components); a component of more than one variable is an algebraic
+loop, torn and solved symbolically when linear in its tear variables, else by a
+Newton iteration in the generated C.  Storage in derivative causality adds the
+equation `der(z) = dz/dx * der(x)`, which the same loop solver eliminates.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from .causality import CausalGraph
+from .frontend.diagnostics import BgcError, Diagnostics, Note
+from .graph import STATE_OF, FlatGraph
+from .symbols import T, derivative, sym
+
+
+@dataclass
+class State:
+    name: str          # dotted name: "mass.p", "spring.q", "v.x"
+    start: str         # the parameter holding its start value
+    element: str
+
+
+@dataclass
+class Assign:
+    var: sp.Symbol
+    expr: sp.Expr
+
+
+@dataclass
+class NewtonBlock:
+    """Solve residuals(unknowns) = 0 by Newton's method, starting from the last solution."""
+
+    unknowns: list[sp.Symbol]
+    residuals: list[sp.Expr]
+    jacobian: list[list[sp.Expr]]  # d residual_i / d unknown_j
+
+
+@dataclass
+class Loop:
+    elements: list[str]
+    r_elements: list[str]
+    method: str          # "linear" or "newton"
+    tears: list[str]
+    derivative_causality: list[str] = field(default_factory=list)
+
+
+@dataclass
+class Equations:
+    graph: FlatGraph
+    states: list[State]
+    params: list[str]
+    inputs: list[str]
+    blocks: list  # Assign | NewtonBlock, in evaluation order
+    derivatives: list[sp.Expr]      # d state_i / dt, in terms of the blocks' variables
+    outputs: list[tuple[str, sp.Expr]]
+    loops: list[Loop] = field(default_factory=list)
+    eliminated: list[str] = field(default_factory=list)   # storage removed by derivative causality
+    diagnostics: Diagnostics = field(default_factory=Diagnostics)
+
+    def state_symbols(self) -> list[sp.Symbol]:
+        return [sym(s.name) for s in self.states]
+
+    def format(self) -> str:
+        """The sorted equations (the `equations` dump)."""
+        out = [f"equations of {self.graph.name}: {len(self.states)} states"]
+        for b in self.blocks:
+            if isinstance(b, Assign):
+                out.append(f"  {b.var} = {b.expr}")
+            else:
+                out.append(f"  newton solve {', '.join(map(str, b.unknowns))} from:")
+                out += [f"    0 = {r}" for r in b.residuals]
+        for name, e in self.outputs:
+            out.append(f"  output {name} = {e}")
+        return "\n".join(out)
+
+    def explicit(self, max_ops: int = 400) -> list[tuple[str, sp.Expr]]:
+        """Each der(state) and output in states, parameters, inputs and t only (for printing)."""
+        env: dict[sp.Symbol, sp.Expr] = {}
+        for b in self.blocks:
+            if isinstance(b, NewtonBlock):
+                return []
+            e = b.expr.xreplace(env)
+            if sp.count_ops(e) > max_ops:
+                return []
+            env[b.var] = e
+        rows = [(f"der({s.name})", d.xreplace(env)) for s, d in zip(self.states, self.derivatives)]
+        return rows + [(n, e.xreplace(env)) for n, e in self.outputs]
+
+
+# ---- building the defining equations -------------------------------------------------
+class _Builder:
+    def __init__(self, cg: CausalGraph):
+        self.cg, self.g = cg, cg.graph
+        self.defs: dict[sp.Symbol, sp.Expr] = {}
+        self.owner: dict[sp.Symbol, list[str]] = {}
+        self.states: list[State] = []
+        self.der: dict[str, sp.Expr] = {}
+        self.derivative_storage: list[tuple[str, sp.Symbol, sp.Symbol]] = []  # (element, state-like var, D var)
+
+    def define(self, var: sp.Symbol, expr, *owners: str) -> None:
+        if var in self.defs:
+            raise BgcError(f"internal: {var} defined twice")
+        self.defs[var] = sp.sympify(expr)
+        self.owner[var] = list(owners)
+
+    @staticmethod
+    def E(b):
+        return sym(f"{b.name}.e")
+
+    @staticmethod
+    def F(b):
+        return sym(f"{b.name}.f")
+
+    def build(self) -> None:
+        for el in self.g.elements.values():
+            getattr(self, "_" + {"0": "zero", "1": "one"}.get(el.kind, el.kind))(el)
+        for port, (bid, _) in self.g.ports.items():
+            b = self.g.bonds[bid]
+            self.define(sym(f"{port}.e"), self.E(b), b.src, b.dst)
+            self.define(sym(f"{port}.f"), self.F(b), b.src, b.dst)
+
+    def _one_port(self, el, standard_out: bool):
+        (b,) = self.g.bonds_of(el.name)
+        s = 1 if (b.src == el.name) == standard_out else -1
+        self.define(sym(f"{el.name}.e"), self.E(b), el.name)
+        self.define(sym(f"{el.name}.f"), s * self.F(b), el.name)
+        return b, s, self.cg.effort_by[b.id] == el.name
+
+    def _Se(self, el):
+        b, s, _ = self._one_port(el, True)
+        self.define(self.E(b), el.attrs["e"], el.name)
+
+    def _Sf(self, el):
+        b, s, _ = self._one_port(el, True)
+        self.define(self.F(b), s * el.attrs["f"], el.name)
+
+    def _R(self, el):
+        b, s, sets_e = self._one_port(el, False)
+        e, f = sym(f"{el.name}.e"), sym(f"{el.name}.f")
+        law = el.law()
+        if sets_e:
+            self.define(self.E(b), el.attrs["r"] * f if law == "linear" else el.attrs["e"], el.name)
+        else:
+            self.define(self.F(b), s * (e / el.attrs["r"] if law == "linear" else el.attrs["f"]), el.name)
+
+    def _storage(self, el, integral_sets_e: bool):
+        b, s, sets_e = self._one_port(el, False)
+        state_var, _ = STATE_OF[el.kind]
+        z = sym(f"{el.name}.{state_var}")
+        lin_coef = el.attrs.get("c" if el.kind == "C" else "m")
+        law = el.attrs.get("e" if el.kind == "C" else "f")
+        # C: e = q/c or e(q); I: f = p/m or f(p).  `port` is the variable the law gives.
+        out_var = sym(f"{el.name}.e") if el.kind == "C" else sym(f"{el.name}.f")
+        law_expr = z / lin_coef if law is None else law
+        if sets_e == integral_sets_e:
+            self.states.append(State(z.name, f"{el.name}.{STATE_OF[el.kind][1]}", el.name))
+            if el.kind == "C":
+                self.define(self.E(b), law_expr, el.name)
+                self.der[z.name] = sym(f"{el.name}.f")
+            else:
+                self.define(self.F(b), s * law_expr, el.name)
+                self.der[z.name] = sym(f"{el.name}.e")
+            return
+        # derivative causality: z follows from the imposed variable; its rate is an unknown D
+        inverse = self._invert(el, z, law_expr, out_var)
+        self.define(z, inverse, el.name)
+        D = sym(f"der({z.name})")
+        if el.kind == "C":
+            self.define(self.F(b), s * D, el.name)
+        else:
+            self.define(self.E(b), D, el.name)
+        self.derivative_storage.append((el.name, z, D))
+
+    def _invert(self, el, z, law_expr, out_var):
+        try:
+            sols = sp.solve(sp.Eq(out_var, law_expr), z)
+        except NotImplementedError:
+            sols = []
+        if len(sols) != 1:
+            raise BgcError(f"{el.kind} `{el.name}` is in derivative causality and its law cannot be inverted",
+                           el.loc, hint="give it a linear law, or add a compliance (C) or inertia (I) "
+                                        "so that it keeps integral causality")
+        return sols[0]
+
+    def _C(self, el):
+        self._storage(el, integral_sets_e=True)
+
+    def _I(self, el):
+        self._storage(el, integral_sets_e=False)
+
+    def _junction(self, el, common_is_effort: bool):
+        bonds = self.g.bonds_of(el.name)
+        eb = self.cg.effort_by
+        strong = [b for b in bonds if (eb[b.id] != el.name) == common_is_effort][0]
+        sigma = {b.id: (1 if b.dst == el.name else -1) for b in bonds}
+        common, summed = (self.E, self.F) if common_is_effort else (self.F, self.E)
+        for b in bonds:
+            if b is not strong:
+                self.define(common(b), common(strong), el.name)
+        total = sum(sigma[b.id] * summed(b) for b in bonds if b is not strong)
+        self.define(summed(strong), -sigma[strong.id] * total, el.name)
+        var = "e" if common_is_effort else "f"
+        self.define(sym(f"{el.name}.{var}"), common(strong), el.name)
+        if el.name in self.g.displacements:
+            self.states.append(State(f"{el.name}.x", f"{el.name}.x0", el.name))
+            self.der[f"{el.name}.x"] = common(strong)
+
+    def _zero(self, el):
+        self._junction(el, True)
+
+    def _one(self, el):
+        self._junction(el, False)
+
+    def _two_port(self, el, passes_effort: bool):
+        b1 = [b for b in self.g.bonds_of(el.name) if b.dst == el.name][0]
+        b2 = [b for b in self.g.bonds_of(el.name) if b is not b1][0]
+        r = el.attrs["r"]
+        E, F = self.E, self.F
+        first_set_by_me = self.cg.effort_by[b1.id] == el.name
+        if passes_effort and first_set_by_me:       # flow in on b1
+            self.define(F(b2), r * F(b1), el.name)
+            self.define(E(b1), r * E(b2), el.name)
+        elif passes_effort:                          # effort in on b1
+            self.define(E(b2), E(b1) / r, el.name)
+            self.define(F(b1), F(b2) / r, el.name)
+        elif first_set_by_me:                        # GY with both flows in
+            self.define(E(b1), r * F(b2), el.name)
+            self.define(E(b2), r * F(b1), el.name)
+        else:                                        # GY with both efforts in
+            self.define(F(b2), E(b1) / r, el.name)
+            self.define(F(b1), E(b2) / r, el.name)
+
+    def _TF(self, el):
+        self._two_port(el, True)
+
+    _MTF = _TF
+
+    def _GY(self, el):
+        self._two_port(el, False)
+
+    _MGY = _GY
+
+
+# ---- sorting ---------------------------------------------------------------------------
+def _sccs(nodes: list, deps: dict) -> list[list]:
+    """Tarjan's strongly connected components, dependencies first (iterative)."""
+    index, low, on, stack, out = {}, {}, set(), [], []
+    counter = 0
+    for root in nodes:
+        if root in index:
+            continue
+        work = [(root, iter(deps[root]))]
+        index[root] = low[root] = counter
+        counter += 1
+        stack.append(root)
+        on.add(root)
+        while work:
+            v, it = work[-1]
+            advanced = False
+            for w in it:
+                if w not in index:
+                    index[w] = low[w] = counter
+                    counter += 1
+                    stack.append(w)
+                    on.add(w)
+                    work.append((w, iter(deps[w])))
+                    advanced = True
+                    break
+                if w in on:
+                    low[v] = min(low[v], index[w])
+            if advanced:
+                continue
+            work.pop()
+            if work:
+                low[work[-1][0]] = min(low[work[-1][0]], low[v])
+            if low[v] == index[v]:
+                comp = []
+                while True:
+                    w = stack.pop()
+                    on.discard(w)
+                    comp.append(w)
+                    if w == v:
+                        break
+                out.append(comp[::-1])
+    return out
+
+
+def _tear(comp: list, deps: dict) -> tuple[list, list]:
+    """Greedy tearing: pick variables to iterate on until the rest is acyclic.
+    Returns (tears, the other variables in evaluation order)."""
+    members = set(comp)
+    tears: list = []
+    remaining = list(comp)
+    while True:
+        sub = {v: [w for w in deps[v] if w in members and w not in tears] for v in remaining}
+        comps = _sccs(remaining, sub)
+        cyclic = [c for c in comps if len(c) > 1 or c[0] in sub[c[0]]]
+        if not cyclic:
+            return tears, [c[0] for c in comps]
+        c = cyclic[0]
+        cs = set(c)
+        indeg = {v: 0 for v in c}
+        for v in c:
+            for w in sub[v]:
+                if w in cs:
+                    indeg[w] += 1
+        best = max(c, key=lambda v: (indeg[v] * sum(w in cs for w in sub[v]), -comp.index(v)))
+        tears.append(best)
+        remaining.remove(best)
+
+
+def _loop_elements(comp, owner, g: FlatGraph):
+    names = []
+    for v in comp:
+        for n in owner.get(v, []):
+            if n in g.elements and n not in names:
+                names.append(n)
+    return names
+
+
+def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> list:
+    tears, order = _tear(comp, deps)
+    inline: dict[sp.Symbol, sp.Expr] = {}
+    for v in order:
+        inline[v] = defs[v].xreplace(inline)
+    residuals = [t - defs[t].xreplace(inline) for t in tears]
+    elements = _loop_elements(comp, owner, g)
+    r_elements = [n for n in elements if g.elements[n].kind == "R"]
+    deriv = [n for n in derivative_names if n in elements]
+    blocks: list = []
+    try:
+        A, rhs = sp.linear_eq_to_matrix(residuals, tears)
+        linear = not (A.free_symbols & set(tears)) and not (rhs.free_symbols & set(tears))
+    except (sp.matrices.exceptions.NonlinearError, ValueError):
+        linear = False
+    if linear:
+        if len(tears) == 1:
+            if A[0, 0] == 0:
+                sol = None
+            else:
+                sol = [sp.together(rhs[0] / A[0, 0]) if sp.count_ops(rhs[0]) < 200 else rhs[0] / A[0, 0]]
+        else:
+            det = A.det(method="berkowitz")
+            sol = None if sp.simplify(det) == 0 else list(A.LUsolve(rhs))
+        if sol is None:
+            _unsolvable(elements, r_elements, g, "the loop equations are singular")
+        for t, s in zip(tears, sol):
+            blocks.append(Assign(t, s))
+        method = "linear"
+    else:
+        jac = [[derivative(r, t) for t in tears] for r in residuals]
+        blocks.append(NewtonBlock(list(tears), residuals, jac))
+        method = "newton"
+    for v in order:
+        blocks.append(Assign(v, defs[v]))
+    loops.append(Loop(elements, r_elements, method, [t.name for t in tears], deriv))
+    return blocks
+
+
+def _unsolvable(elements, r_elements, g, why):
+    names = ", ".join(f"`{n}`" for n in (r_elements or elements))
+    first = g.elements[(r_elements or elements)[0]]
+    raise BgcError(f"algebraic loop among {names} cannot be solved: {why}", first.loc,
+                   notes=[Note(g.elements[n].loc, f"`{n}` is part of the loop") for n in (r_elements or elements)[1:]],
+                   hint="add a C element (a small compliance) inside the loop, or merge the R elements "
+                        "into one, as the excavator paper did")
+
+
+def _sort(defs: dict, owner, g: FlatGraph, roots, derivative_names) -> tuple[list, list]:
+    known = set(defs)
+    deps = {v: [s for s in sorted(e.free_symbols, key=lambda s: s.name) if s in known] for v, e in defs.items()}
+    needed, todo = set(), [s for r in roots for s in r.free_symbols if s in known]
+    while todo:
+        v = todo.pop()
+        if v not in needed:
+            needed.add(v)
+            todo.extend(deps[v])
+    nodes = [v for v in defs if v in needed]
+    blocks, loops = [], []
+    for comp in _sccs(nodes, deps):
+        if len(comp) == 1 and comp[0] not in deps[comp[0]]:
+            blocks.append(Assign(comp[0], defs[comp[0]]))
+        else:
+            blocks += _solve_component(comp, defs, deps, owner, g, loops, derivative_names)
+    return blocks, loops
+
+
+def _inline(var, defs, stop: set, memo: dict):
+    """var in terms of states, parameters, inputs and t only (used for derivative causality)."""
+    if var in memo:
+        return memo[var]
+    if var not in defs or var in stop:
+        return var
+    memo[var] = None  # cycle guard
+    e = defs[var]
+    sub = {}
+    for s in e.free_symbols:
+        v = _inline(s, defs, stop, memo)
+        if v is None:
+            raise ValueError(str(s))
+        sub[s] = v
+    memo[var] = e.xreplace(sub)
+    return memo[var]
+
+
+def derive_equations(cg: CausalGraph) -> Equations:
+    g = cg.graph
+    b = _Builder(cg)
+    b.build()
+    states = b.states
+    der_syms = {s.name: sym(f"der({s.name})") for s in states}
+    defs = dict(b.defs)
+    for s in states:
+        defs[der_syms[s.name]] = b.der[s.name]
+        b.owner[der_syms[s.name]] = [s.element]
+    state_syms = {sym(s.name) for s in states}
+    inputs = set(sym(n) for n in g.inputs)
+    eliminated = []
+    for name, z, D in b.derivative_storage:
+        el = g.elements[name]
+        try:
+            zx = _inline(z, b.defs, set(), {})
+        except ValueError:
+            raise BgcError(f"{el.kind} `{name}` is in derivative causality inside an algebraic loop; "
+                           "it cannot be eliminated", el.loc,
+                           hint="add a compliance or resistance between the dependent storage elements") from None
+        used_inputs = zx.free_symbols & inputs
+        if used_inputs:
+            raise BgcError(f"{el.kind} `{name}` is in derivative causality driven by input "
+                           f"`{sorted(used_inputs, key=str)[0]}`; its time derivative is unknown", el.loc,
+                           hint="add a compliance or resistance between the source and the storage element")
+        rate = derivative(zx, T) + sum(derivative(zx, x) * der_syms[x.name] for x in sorted(zx.free_symbols & state_syms, key=str))
+        defs[D] = rate
+        b.owner[D] = [name]
+        eliminated.append(name)
+    roots = [der_syms[s.name] for s in states] + [o.expr for o in g.outputs.values()]
+    blocks, loops = _sort(defs, b.owner, g, [sp.Tuple(*roots)] if roots else [], eliminated)
+    eq = Equations(g, states, list(g.params), list(g.inputs), blocks,
+                   [der_syms[s.name] for s in states],
+                   [(o.name, o.expr) for o in g.outputs.values()], loops, eliminated, Diagnostics())
+    for name in eliminated:
+        eq.diagnostics.note(f"`{name}` in derivative causality: its state was eliminated symbolically",
+                            g.elements[name].loc)
+    for lp in loops:
+        if lp.derivative_causality and not lp.r_elements:
+            continue
+        what = ", ".join(lp.r_elements or lp.elements)
+        how = "symbolically (linear)" if lp.method == "linear" else "by Newton iteration in the generated C"
+        eq.diagnostics.note(f"algebraic loop among {what} solved {how} for {', '.join(lp.tears)}",
+                            g.elements[(lp.r_elements or lp.elements)[0]].loc)
+    return eq

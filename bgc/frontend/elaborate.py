@@ -1,0 +1,87 @@
+"""Elaborate: resolve the top model and every instance below it into a tree.
+
+`elaborate(source_file, model) -> Instance`: each node knows its model
+definition, its dotted prefix and the modifiers its parent gave it.  Nothing is
+flattened yet; the tree is what `bgc check --dump elaborate` prints.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from .. import graph
+from . import ast
+from .diagnostics import BgcError, Loc
+from .loader import Loader, ModelRef, select_model
+
+
+@dataclass
+class Instance:
+    name: str                      # "" for the top model
+    prefix: str                    # "" or "boom_cyl." or "a.b."
+    ref: ModelRef
+    loc: Loc
+    modifiers: dict[str, ast.Arg] = field(default_factory=dict)
+    parent: "Instance | None" = None
+    children: dict[str, "Instance"] = field(default_factory=dict)
+    names: dict[str, tuple[str, object]] = field(default_factory=dict)  # local name -> (kind, decl)
+
+    @property
+    def model(self) -> ast.ModelDef:
+        return self.ref.model
+
+    def format(self, indent: int = 0) -> str:
+        pad = "  " * indent
+        mods = ", ".join(f"{k}={ast.format_expr(a.expr)}" for k, a in self.modifiers.items())
+        head = f"{pad}{self.name or '<top>'}: {self.model.name}({mods})  [{self.ref.file.path}]"
+        return "\n".join([head] + [c.format(indent + 1) for c in self.children.values()])
+
+
+def elaborate(sf: ast.SourceFile, model: str | None = None, loader: Loader | None = None) -> Instance:
+    loader = loader or Loader()
+    loader.add_source(sf)
+    top = ModelRef(select_model(sf, model), sf)
+    return _build(top, "", "", top.model.loc, {}, None, loader, [top.model.name])
+
+
+def _local_names(m: ast.ModelDef) -> dict[str, tuple[str, object]]:
+    names: dict[str, tuple[str, object]] = {}
+    decls = [("param", d) for d in m.params] + [("input", d) for d in m.inputs] + \
+            [("table", d) for d in m.tables] + [("port", d) for d in m.ports] + \
+            [("element", d) for d in m.elements] + [("output", d) for d in m.outputs]
+    for kind, d in decls:
+        if d.name in names:
+            first = names[d.name][1]
+            raise BgcError(f"`{d.name}` is declared twice in model `{m.name}`", d.loc,
+                           hint=f"the first declaration is at {first.loc}; rename one")
+        if d.name in ("t", "pi", "g") and kind != "output":
+            pass  # a local declaration shadows the built-in name
+        names[d.name] = (kind, d)
+    return names
+
+
+def _build(ref: ModelRef, name: str, prefix: str, loc: Loc, modifiers: dict, parent,
+           loader: Loader, stack: list[str]) -> Instance:
+    inst = Instance(name, prefix, ref, loc, modifiers, parent)
+    inst.names = _local_names(ref.model)
+    for arg in modifiers.values():
+        kind = inst.names.get(arg.name, (None,))[0]
+        if kind not in ("param", "input"):
+            declared = [n for n, (k, _) in inst.names.items() if k in ("param", "input")]
+            raise BgcError(f"model `{ref.model.name}` has no parameter or input `{arg.name}`", arg.loc,
+                           hint="it has: " + (", ".join(declared) or "none"))
+    for el in ref.model.elements:
+        if el.type_name in graph.PRIMITIVES:
+            continue
+        child_ref = loader.resolve_type(ref, el.type_name, el.loc)
+        if child_ref.model.name in stack:
+            raise BgcError(f"model `{child_ref.model.name}` instantiates itself (via {' -> '.join(stack)})",
+                           el.loc)
+        mods: dict[str, ast.Arg] = {}
+        for a in el.args:
+            if a.name in mods:
+                raise BgcError(f"modifier `{a.name}` given twice", a.loc)
+            mods[a.name] = a
+        inst.names[el.name] = ("instance", el)
+        inst.children[el.name] = _build(child_ref, el.name, f"{prefix}{el.name}.", el.loc, mods, inst,
+                                        loader, stack + [child_ref.model.name])
+    return inst

@@ -1,0 +1,334 @@
+"""Flatten: the instance tree -> one `FlatGraph` with dotted names.
+
+Expressions become sympy in the scope they were written in; instance
+modifiers are resolved in the parent's scope; each port joins the one bond
+inside it to the one bond outside it.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .. import graph
+from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
+from ..symbols import G_STANDARD, T, Interp, sym
+from . import ast
+from .diagnostics import BgcError, Loc
+from .elaborate import Instance
+
+_FUNCS = {
+    "sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "asin": sp.asin, "acos": sp.acos, "atan": sp.atan,
+    "sinh": sp.sinh, "cosh": sp.cosh, "tanh": sp.tanh, "exp": sp.exp, "log": sp.log, "sqrt": sp.sqrt,
+    "abs": sp.Abs, "sign": sp.sign, "atan2": sp.atan2, "min": sp.Min, "max": sp.Max,
+}
+_ARITY = {"atan2": (2, 2), "min": (2, 99), "max": (2, 99), "interp": (2, 2)}
+_COMPARE = {"<": sp.Lt, "<=": sp.Le, ">": sp.Gt, ">=": sp.Ge, "==": sp.Eq, "!=": sp.Ne}
+_REQUIRED = {"Se": ("e",), "Sf": ("f",), "I": ("m", "f"), "C": ("c", "e"), "R": ("r", "e", "f"),
+             "TF": ("r",), "GY": ("r",), "MTF": ("r",), "MGY": ("r",)}
+_LAW_LOCALS = {("I", "f"): "p", ("C", "e"): "q", ("R", "f"): "e", ("R", "e"): "f"}
+
+
+@dataclass
+class _RawBond:
+    src: str
+    dst: str
+    loc: Loc
+    owner: str  # prefix of the instance that declared it
+
+
+class _Flattener:
+    def __init__(self, top: Instance):
+        self.top = top
+        self.g = FlatGraph(top.model.name, source_file=top.ref.file.path)
+        self.bonds: list[_RawBond] = []
+        self.port_owner: dict[str, str] = {}   # "port:full" -> prefix of its instance
+        self.port_loc: dict[str, Loc] = {}
+        self._expanding: set[str] = set()
+
+    # ---- expressions
+    def expr(self, e, inst: Instance, local: dict | None = None) -> sp.Expr:
+        try:
+            return self._expr(e, inst, local)
+        except (TypeError, ValueError) as exc:
+            if isinstance(exc, BgcError):
+                raise
+            raise BgcError(f"invalid expression `{ast.format_expr(e)}`: {exc}", e.loc,
+                           hint="comparisons give true/false: use them in `if C then A else B`") from None
+
+    def _expr(self, e, inst, local):
+        if isinstance(e, ast.Num):
+            return sp.Float(e.value) if not float(e.value).is_integer() else sp.Integer(int(e.value))
+        if isinstance(e, ast.Ref):
+            return self.resolve(e.parts, e.loc, inst, local)
+        if isinstance(e, ast.UnaryOp):
+            v = self._expr(e.operand, inst, local)
+            return sp.Not(v) if e.op == "not" else -v
+        if isinstance(e, ast.BinOp):
+            a, b = self._expr(e.left, inst, local), self._expr(e.right, inst, local)
+            if e.op in _COMPARE:
+                return _COMPARE[e.op](a, b)
+            if e.op in ("and", "or"):
+                return (sp.And if e.op == "and" else sp.Or)(a, b)
+            for v in (a, b):
+                if isinstance(v, (sp.logic.boolalg.Boolean, sp.core.relational.Relational)) and not isinstance(v, sp.Expr):
+                    raise BgcError(f"a condition is used as a number in `{ast.format_expr(e)}`", e.loc,
+                                   hint="write `if C then 1 else 0`")
+            return {"+": lambda: a + b, "-": lambda: a - b, "*": lambda: a * b,
+                    "/": lambda: a / b, "^": lambda: a ** b}[e.op]()
+        if isinstance(e, ast.IfExpr):
+            cond = self._expr(e.cond, inst, local)
+            return sp.Piecewise((self._expr(e.then, inst, local), cond), (self._expr(e.orelse, inst, local), True))
+        if isinstance(e, ast.Call):
+            return self.call(e, inst, local)
+        raise BgcError(f"unsupported expression {e!r}")
+
+    def call(self, e: ast.Call, inst: Instance, local):
+        lo, hi = _ARITY.get(e.func, (1, 1))
+        if e.func not in _FUNCS and e.func != "interp":
+            raise BgcError(f"unknown function `{e.func}`", e.loc,
+                           hint="functions: " + ", ".join(sorted(list(_FUNCS) + ["interp"])))
+        if not lo <= len(e.args) <= hi:
+            raise BgcError(f"`{e.func}` takes {lo if lo == hi else f'{lo} or more'} argument(s), "
+                           f"got {len(e.args)}", e.loc)
+        if e.func == "interp":
+            table = self.table_ref(e.args[0], inst)
+            return Interp(sp.Integer(table.index), self._expr(e.args[1], inst, local))
+        return _FUNCS[e.func](*[self._expr(a, inst, local) for a in e.args])
+
+    def table_ref(self, e, inst: Instance) -> FlatTable:
+        if isinstance(e, ast.Ref):
+            scope, parts = inst, list(e.parts)
+            while len(parts) > 1 and scope.names.get(parts[0], (None,))[0] == "instance":
+                scope = scope.children[parts.pop(0)]
+            if len(parts) == 1 and scope.names.get(parts[0], (None,))[0] == "table":
+                return self.g.tables[scope.prefix + parts[0]]
+        raise BgcError("the first argument of interp() must be a table", e.loc,
+                       hint="declare `table NAME = [x0, y0; x1, y1];` and write interp(NAME, x)")
+
+    def resolve(self, parts, loc: Loc, inst: Instance, local) -> sp.Expr:
+        head = parts[0]
+        if len(parts) == 1 and local and head in local:
+            return local[head]
+        decl = inst.names.get(head)
+        if decl is None:
+            if len(parts) == 1 and head in ("t", "pi", "g"):
+                return {"t": T, "pi": sp.pi, "g": sp.Float(G_STANDARD)}[head]
+            raise BgcError(f"unknown name `{'.'.join(parts)}` in model `{inst.model.name}`", loc,
+                           hint="declare it as a parameter, input or element")
+        kind, node = decl
+        full = inst.prefix + head
+        if kind == "instance":
+            if len(parts) == 1:
+                raise BgcError(f"`{head}` is an instance; name one of its outputs, e.g. `{head}.x`", loc)
+            return self.resolve(parts[1:], loc, inst.children[head], None)
+        if kind in ("param", "input", "output", "table") and len(parts) > 1:
+            raise BgcError(f"`{head}` is a {kind} and has no member `{parts[1]}`", loc)
+        if kind == "param":
+            return sym(full)
+        if kind == "input":
+            if head in inst.modifiers:
+                return self.expr(inst.modifiers[head].expr, inst.parent)
+            return sym(full)
+        if kind == "table":
+            raise BgcError(f"table `{head}` used as a value", loc, hint=f"write interp({head}, x)")
+        if kind == "output":
+            if full in self._expanding:
+                raise BgcError(f"output `{head}` is defined in terms of itself", loc)
+            self._expanding.add(full)
+            value = self.expr(node.expr, inst)
+            self._expanding.discard(full)
+            return value
+        allowed = graph.VARIABLES.get(node.type_name, ()) if kind == "element" else ("e", "f")
+        if len(parts) != 2 or parts[1] not in allowed:
+            what = f"{node.type_name} element" if kind == "element" else "port"
+            hint = f"a {what} has " + (", ".join(f"{head}.{v}" for v in allowed) if allowed else "no readable variables")
+            raise BgcError(f"`{'.'.join(parts)}` is not a variable of {what} `{head}`", loc, hint=hint)
+        if kind == "element" and parts[1] == "x" and full not in self.g.displacements:
+            self.g.displacements.append(full)
+        return sym(f"{full}.{parts[1]}")
+
+    # ---- declarations
+    def instance(self, inst: Instance) -> None:
+        m = inst.model
+        for t in m.tables:
+            self.table(t, inst)
+        for p in m.params:
+            self.param(p, inst)
+        for i in m.inputs:
+            if i.name not in inst.modifiers:
+                default = None if i.default is None else self.constant(i.default, inst, "an input default")
+                self.g.inputs[inst.prefix + i.name] = FlatInput(inst.prefix + i.name, default, i.doc, i.loc)
+        for p in m.ports:
+            self.port_owner["port:" + inst.prefix + p.name] = inst.prefix
+            self.port_loc["port:" + inst.prefix + p.name] = p.loc
+        for el in m.elements:
+            if el.type_name in graph.PRIMITIVES:
+                self.element(el, inst)
+        for b in m.bonds:
+            src, dst = self.node(b.src, inst), self.node(b.dst, inst)
+            if src == dst:
+                raise BgcError(f"bond from `{b.src.name}` to itself", b.loc)
+            self.bonds.append(_RawBond(src, dst, b.loc, inst.prefix))
+        for child in inst.children.values():
+            self.instance(child)
+        for o in m.outputs:
+            full = inst.prefix + o.name
+            self.g.outputs[full] = FlatOutput(full, self.expr(o.expr, inst), o.doc, o.loc)
+
+    def constant(self, e, inst, what: str) -> float:
+        v = self.expr(e, inst)
+        if not v.is_number:
+            raise BgcError(f"{what} must be a constant number", e.loc)
+        return float(v)
+
+    def table(self, t: ast.Table, inst: Instance) -> None:
+        if any(len(r) != 2 for r in t.rows) or len(t.rows) < 2:
+            raise BgcError(f"table `{t.name}` must have two columns (x, y) and at least two rows", t.loc,
+                           hint="write rows as `x, y` separated by ';'")
+        xs, ys = [r[0] for r in t.rows], [r[1] for r in t.rows]
+        if any(b <= a for a, b in zip(xs, xs[1:])):
+            raise BgcError(f"the x column of table `{t.name}` must increase strictly", t.loc)
+        full = inst.prefix + t.name
+        self.g.tables[full] = FlatTable(full, len(self.g.tables), xs, ys, t.loc)
+
+    def param(self, p: ast.Param, inst: Instance) -> None:
+        full = inst.prefix + p.name
+        if p.name in inst.modifiers:
+            value = self.expr(inst.modifiers[p.name].expr, inst.parent)
+        elif p.default is not None:
+            value = self.expr(p.default, inst)
+        else:
+            where = f" of instance `{inst.name}`" if inst.name else ""
+            raise BgcError(f"parameter `{p.name}`{where} has no value", inst.loc if inst.name else p.loc,
+                           hint=f"give it a default (`parameter {p.name} = ...;`) or a modifier "
+                                f"(`{inst.model.name} {inst.name or 'x'}({p.name} = ...)`)")
+        self.check_parametric(value, p.loc, f"parameter `{full}`")
+        self.g.params[full] = FlatParam(full, value, p.doc, p.loc)
+
+    def check_parametric(self, value, loc, what: str) -> None:
+        bad = [s for s in value.free_symbols if s.name not in self.g.params]
+        if bad:
+            raise BgcError(f"{what} depends on `{bad[0].name}`, which is not a parameter", loc,
+                           hint="parameters and start values may use only parameters and constants")
+
+    def element(self, el: ast.Element, inst: Instance) -> None:
+        kind, full = el.type_name, inst.prefix + el.name
+        allowed = graph.ATTRIBUTES[kind]
+        attrs: dict[str, sp.Expr] = {}
+        for a in el.args:
+            if a.name not in allowed:
+                raise BgcError(f"{kind} element `{el.name}` has no attribute `{a.name}`", a.loc,
+                               hint="it takes: " + (", ".join(allowed) or "no attributes"))
+            if a.name in attrs:
+                raise BgcError(f"attribute `{a.name}` given twice", a.loc)
+            law_var = _LAW_LOCALS.get((kind, a.name))
+            local = {law_var: sym(f"{full}.{law_var}")} if law_var else None
+            attrs[a.name] = self.expr(a.expr, inst, local)
+        required = _REQUIRED.get(kind, ())
+        given = [r for r in required if r in attrs]
+        if required and len(given) != 1:
+            laws = " or ".join(f"{kind} {el.name}({r} = ...)" for r in required)
+            msg = "needs" if not given else "takes only one of"
+            raise BgcError(f"{kind} element `{el.name}` {msg} {', '.join(required)}", el.loc, hint=f"write {laws}")
+        if kind == "TF" or kind == "GY":
+            self.check_parametric(attrs["r"], el.loc, f"the modulus of {kind} `{el.name}`")
+        for storage, (state, start) in graph.STATE_OF.items():
+            if kind == storage:
+                value = attrs.pop(start, sp.Integer(0))
+                self.check_parametric(value, el.loc, f"the start value of `{full}`")
+                self.g.params[f"{full}.{start}"] = FlatParam(f"{full}.{start}", value, f"start value of {full}.{state}", el.loc)
+        self.g.elements[full] = FlatElement(full, kind, attrs, el.loc, el.doc)
+
+    def node(self, ref: ast.Ref, inst: Instance) -> str:
+        decl = inst.names.get(ref.parts[0])
+        kind = decl[0] if decl else None
+        if len(ref.parts) == 1 and kind == "element" and decl[1].type_name in graph.PRIMITIVES:
+            return inst.prefix + ref.parts[0]
+        if len(ref.parts) == 1 and kind == "port":
+            return "port:" + inst.prefix + ref.parts[0]
+        if kind == "instance":
+            child = inst.children[ref.parts[0]]
+            if len(ref.parts) == 2 and child.names.get(ref.parts[1], (None,))[0] == "port":
+                return "port:" + child.prefix + ref.parts[1]
+            ports = [n for n, (k, _) in child.names.items() if k == "port"]
+            raise BgcError(f"`{ref.name}` is not a port of `{ref.parts[0]}`", ref.loc,
+                           hint=f"{child.model.name} has ports: " + (", ".join(ports) or "none"))
+        raise BgcError(f"cannot bond `{ref.name}`: not an element or port of `{inst.model.name}`", ref.loc,
+                       hint="bond elements, ports, or the ports of instances (`inst.port`)")
+
+    # ---- ports and bonds
+    def join_ports(self) -> None:
+        for port, owner in self.port_owner.items():
+            ends = [b for b in self.bonds if port in (b.src, b.dst)]
+            inner = [b for b in ends if b.owner == owner]
+            outer = [b for b in ends if b.owner != owner]
+            name = port[5:]
+            if len(inner) != 1:
+                raise BgcError(f"port `{name}` has {len(inner)} bonds inside its model; it joins exactly one",
+                               self.port_loc[port], hint="bond the port to a junction inside the model")
+            if len(outer) != 1:
+                loc = outer[1].loc if len(outer) > 1 else self.port_loc[port]
+                hint = ("connect it: `bond X -> " + name + ";` in the model that instantiates it"
+                        if not outer else "bond the port to a junction outside and bond that junction")
+                raise BgcError(f"port `{name}` has {len(outer)} bonds outside; it joins exactly one", loc, hint=hint)
+            i, o = inner[0], outer[0]
+            if (i.src == port) != (o.dst == port):
+                raise BgcError(f"the bonds at port `{name}` point in opposite directions", o.loc,
+                               hint=f"power flows through a port: the inside bond at {i.loc} must continue "
+                                    "the outside bond's direction",
+                               )
+            if o.dst == port:
+                o.dst = i.dst
+            else:
+                o.src = i.src
+            o.loc = i.loc if not i.src.startswith("port:") and not i.dst.startswith("port:") else o.loc
+            self.bonds.remove(i)
+            self.port_bond = getattr(self, "port_bond", {})
+            for p, b in list(self.port_bond.items()):
+                if b is i:
+                    self.port_bond[p] = o
+            self.port_bond[name] = o
+
+    def finish(self) -> FlatGraph:
+        self.join_ports()
+        g = self.g
+        for n, rb in enumerate(self.bonds):
+            g.bonds.append(FlatBond(n, rb.src, rb.dst, rb.loc))
+        ids = {id(rb): n for n, rb in enumerate(self.bonds)}
+        for name, rb in sorted(getattr(self, "port_bond", {}).items()):
+            g.ports[name] = (ids[id(rb)], 1)
+        for name, el in g.elements.items():
+            n = len(g.bonds_of(name))
+            expected = 1 if el.kind in graph.ONE_PORTS else 2 if el.kind in graph.TWO_PORTS else None
+            if expected and n != expected:
+                raise BgcError(f"{el.kind} element `{name}` has {n} bond(s); it takes exactly {expected}", el.loc,
+                               hint="bond it once to a junction" if expected == 1 else
+                               "bond one side in (`bond a -> tf;`) and one out (`bond tf -> b;`)")
+            if el.kind in graph.TWO_PORTS:
+                ins = [b for b in g.bonds_of(name) if b.dst == name]
+                if len(ins) != 1:
+                    raise BgcError(f"{el.kind} `{name}` needs one bond in and one bond out, has {len(ins)} in",
+                                   el.loc, hint="power flows through a TF/GY: `bond a -> tf; bond tf -> b;`")
+            if el.kind in graph.JUNCTIONS and n == 0:
+                raise BgcError(f"junction `{name}` has no bonds", el.loc)
+        for j in g.displacements:
+            x0 = g.elements[j].attrs.pop("x0", sp.Integer(0))
+            g.params[f"{j}.x0"] = FlatParam(f"{j}.x0", x0, f"start value of {j}.x", g.elements[j].loc)
+        for el in g.elements.values():
+            el.attrs.pop("x0", None)
+        return g
+
+
+def flatten(top: Instance) -> FlatGraph:
+    f = _Flattener(top)
+    f.instance(top)
+    g = f.finish()
+    exp = top.model.experiment
+    if exp:
+        for a in exp.args:
+            if a.name not in ("t_end", "dt", "rtol", "atol", "t_start"):
+                raise BgcError(f"experiment has no setting `{a.name}`", a.loc,
+                               hint="settings: t_start, t_end, dt, rtol, atol")
+            g.experiment[a.name] = f.constant(a.expr, top, f"experiment setting `{a.name}`")
+    return g

@@ -1,0 +1,108 @@
+"""Find model definitions: the file's own models, imports, and the search path.
+
+Search path for `import pkg.Model;` / `import pkg.*;`: the importing file's folder,
+the repository's `libraries/`, then each folder of $BGC_PATH (':'-separated).
+A package `pkg` is a folder `pkg/` of .bg files or a file `pkg.bg`.
+"""
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from . import ast
+from .diagnostics import BgcError
+from .parser import parse_file
+
+LIBRARIES_DIR = Path(__file__).resolve().parents[2] / "libraries"
+
+
+@dataclass
+class ModelRef:
+    """A model definition with the file it comes from (its name scope)."""
+
+    model: ast.ModelDef
+    file: ast.SourceFile
+
+
+class Loader:
+    """Parses each file once and resolves type names in the scope of a model."""
+
+    def __init__(self) -> None:
+        self._files: dict[str, ast.SourceFile] = {}
+
+    def load(self, path: str | Path) -> ast.SourceFile:
+        key = str(Path(path).resolve())
+        if key not in self._files:
+            self._files[key] = parse_file(path)
+        return self._files[key]
+
+    def add_source(self, sf: ast.SourceFile) -> None:
+        self._files[str(Path(sf.path).resolve())] = sf
+
+    def search_path(self, sf: ast.SourceFile) -> list[Path]:
+        dirs = [Path(sf.path).resolve().parent, LIBRARIES_DIR]
+        dirs += [Path(p) for p in os.environ.get("BGC_PATH", "").split(":") if p]
+        return dirs
+
+    def package_models(self, sf: ast.SourceFile, package: tuple[str, ...], imp: ast.Import) -> dict[str, ModelRef]:
+        for base in self.search_path(sf):
+            folder = base.joinpath(*package)
+            file = folder.with_suffix(".bg")
+            files = sorted(folder.glob("*.bg")) if folder.is_dir() else [file] if file.is_file() else []
+            if files:
+                models: dict[str, ModelRef] = {}
+                for f in files:
+                    lib = self.load(f)
+                    for m in lib.models:
+                        models[m.name] = ModelRef(m, lib)
+                return models
+        searched = ", ".join(str(d) for d in self.search_path(sf))
+        raise BgcError(f"cannot find package `{'.'.join(package)}`", imp.loc,
+                       hint=f"searched {searched}; set BGC_PATH to add folders")
+
+    def visible_models(self, ref: ModelRef) -> dict[str, ModelRef]:
+        """Models a model may instantiate: its file's models, then its imports."""
+        scope = {m.name: ModelRef(m, ref.file) for m in ref.file.models}
+        for imp in ref.model.imports:
+            if imp.wildcard:
+                scope.update(self.package_models(ref.file, imp.path, imp))
+            else:
+                pkg, name = imp.path[:-1], imp.path[-1]
+                if not pkg:
+                    raise BgcError(f"`import {name};` names no package", imp.loc,
+                                   hint=f"write `import {name}.*;` or `import {name}.Model;`")
+                models = self.package_models(ref.file, pkg, imp)
+                if name not in models:
+                    raise BgcError(f"package `{'.'.join(pkg)}` has no model `{name}`", imp.loc,
+                                   hint="it has: " + ", ".join(sorted(models)))
+                scope[name] = models[name]
+        return scope
+
+    def resolve_type(self, ref: ModelRef, type_name: str, loc) -> ModelRef:
+        parts = type_name.split(".")
+        if len(parts) > 1:
+            imp = ast.Import(tuple(parts), False, loc)
+            models = self.package_models(ref.file, tuple(parts[:-1]), imp)
+            if parts[-1] in models:
+                return models[parts[-1]]
+        else:
+            scope = self.visible_models(ref)
+            if type_name in scope:
+                return scope[type_name]
+        raise BgcError(f"unknown element or model type `{type_name}`", loc,
+                       hint="primitives are Se Sf I C R TF GY MTF MGY 0 1; "
+                            "models come from this file or an `import`")
+
+
+def select_model(sf: ast.SourceFile, model: str | None) -> ast.ModelDef:
+    """The top model: the one named, else the last in the file."""
+    if not sf.models:
+        raise BgcError("the file defines no model", ast.Loc(sf.path) if hasattr(ast, "Loc") else None)
+    if model is None:
+        return sf.models[-1]
+    for m in sf.models:
+        if m.name == model:
+            return m
+    raise BgcError(f"no model named `{model}` in this file", None,
+                   hint="models here: " + ", ".join(m.name for m in sf.models))

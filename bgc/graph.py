@@ -1,0 +1,141 @@
+"""The flat bond graph: the plain data structure every backend pass starts from.
+
+One `FlatGraph` holds the model after elaboration and flattening: dotted element
+names, bonds between them, parameters (with default expressions), inputs,
+tables and outputs.  A bond carries `size` components (1 for scalar bonds; the
+vector bonds of 3D mechanics use size 3).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import sympy as sp
+
+from .frontend.diagnostics import Loc
+
+ONE_PORTS = ("Se", "Sf", "I", "C", "R")
+TWO_PORTS = ("TF", "GY", "MTF", "MGY")
+JUNCTIONS = ("0", "1")
+PRIMITIVES = ONE_PORTS + TWO_PORTS + JUNCTIONS
+
+#: attributes each primitive accepts
+ATTRIBUTES = {
+    "Se": ("e",), "Sf": ("f",), "I": ("m", "f", "p0"), "C": ("c", "e", "q0"),
+    "R": ("r", "e", "f"), "TF": ("r",), "GY": ("r",), "MTF": ("r",), "MGY": ("r",),
+    "0": (), "1": ("x0",),
+}
+#: variables `el.VAR` that expressions may read, per primitive
+VARIABLES = {
+    "Se": ("e", "f"), "Sf": ("e", "f"), "I": ("e", "f", "p"), "C": ("e", "f", "q"),
+    "R": ("e", "f"), "0": ("e",), "1": ("f", "x"), "TF": (), "GY": (), "MTF": (), "MGY": (),
+}
+#: the state of a storage element, and the parameter holding its start value
+STATE_OF = {"I": ("p", "p0"), "C": ("q", "q0")}
+
+
+@dataclass
+class FlatElement:
+    name: str
+    kind: str
+    attrs: dict[str, sp.Expr]
+    loc: Loc
+    doc: str = ""
+    size: int = 1
+
+    def law(self) -> str:
+        """Which law an I/C/R uses: 'linear', or the variable given explicitly."""
+        for a in ("e", "f") if self.kind in ("C", "I", "R") else ():
+            if a in self.attrs:
+                return a
+        return "linear"
+
+
+@dataclass
+class FlatBond:
+    id: int
+    src: str
+    dst: str
+    loc: Loc
+    size: int = 1
+
+    @property
+    def name(self) -> str:
+        return f"b{self.id}"
+
+    def other(self, node: str) -> str:
+        return self.dst if node == self.src else self.src
+
+
+@dataclass
+class FlatParam:
+    name: str
+    expr: sp.Expr
+    doc: str
+    loc: Loc
+
+
+@dataclass
+class FlatInput:
+    name: str
+    default: float | None
+    doc: str
+    loc: Loc
+
+
+@dataclass
+class FlatTable:
+    name: str
+    index: int
+    xs: list[float]
+    ys: list[float]
+    loc: Loc
+
+
+@dataclass
+class FlatOutput:
+    name: str
+    expr: sp.Expr
+    doc: str
+    loc: Loc
+
+
+@dataclass
+class FlatGraph:
+    name: str
+    elements: dict[str, FlatElement] = field(default_factory=dict)
+    bonds: list[FlatBond] = field(default_factory=list)
+    params: dict[str, FlatParam] = field(default_factory=dict)
+    inputs: dict[str, FlatInput] = field(default_factory=dict)
+    tables: dict[str, FlatTable] = field(default_factory=dict)
+    outputs: dict[str, FlatOutput] = field(default_factory=dict)
+    ports: dict[str, tuple[int, int]] = field(default_factory=dict)  # port -> (bond id, sign)
+    displacements: list[str] = field(default_factory=list)  # 1-junctions whose x is a state
+    experiment: dict[str, float] = field(default_factory=dict)
+    source_file: str = ""
+
+    def bonds_of(self, node: str) -> list[FlatBond]:
+        return [b for b in self.bonds if node in (b.src, b.dst)]
+
+    def format(self) -> str:
+        """Canonical text: the `flatten` dump, and the input of the cache hash."""
+        out = [f"flat model {self.name}"]
+        for p in self.params.values():
+            out.append(f"  parameter {p.name} = {p.expr}")
+        for i in self.inputs.values():
+            out.append(f"  input {i.name} = {i.default}")
+        for t in self.tables.values():
+            out.append(f"  table {t.name} #{t.index} x={t.xs!r} y={t.ys!r}")
+        for e in self.elements.values():
+            attrs = ", ".join(f"{k}={v}" for k, v in e.attrs.items())
+            out.append(f"  {e.kind} {e.name}({attrs})" + (f" [size {e.size}]" if e.size != 1 else ""))
+        for b in self.bonds:
+            out.append(f"  bond {b.name}: {b.src} -> {b.dst}" + (f" [size {b.size}]" if b.size != 1 else ""))
+        for name, (bid, sign) in self.ports.items():
+            out.append(f"  port {name} = b{bid}")
+        for j in self.displacements:
+            out.append(f"  displacement {j}.x")
+        for o in self.outputs.values():
+            out.append(f"  output {o.name} = {o.expr}")
+        if self.experiment:
+            out.append("  experiment(" + ", ".join(f"{k}={v!r}" for k, v in self.experiment.items()) + ")")
+        return "\n".join(out)

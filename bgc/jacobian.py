@@ -1,0 +1,82 @@
+"""Jacobian: Equations -> the analytic d(der x)/dx, by forward differentiation
+through the sorted blocks (chain rule, one small sympy diff per edge).
+
+Each block variable v gets a sparse gradient {state index: expression}; a
+gradient entry that is more than a symbol or number is named
+`d(v)/d(x_j)` and computed as its own assignment, so the cost grows with
+the number of edges of the equation graph, not with its inlined size.
+Newton blocks are differentiated by the implicit function theorem.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import sympy as sp
+
+from .equations import Assign, Equations, NewtonBlock
+from .symbols import derivative
+
+
+@dataclass
+class Jacobian:
+    blocks: list[Assign]                       # gradient assignments, in order
+    entries: dict[tuple[int, int], sp.Expr]    # (row, col) -> expression
+    analytic: bool = True                      # False: let CVODE use difference quotients
+
+
+_MAX_NEWTON_SIZE = 4
+
+
+def jacobian(eq: Equations) -> Jacobian:
+    index = {sp.Symbol(s.name, real=True): j for j, s in enumerate(eq.states)}
+    grad: dict[sp.Symbol, dict[int, sp.Expr]] = {}
+    out: list[Assign] = []
+
+    def name_entry(v, j, value):
+        if value.is_Symbol or value.is_Number:
+            return value
+        d = sp.Symbol(f"d({v.name})/d({eq.states[j].name})", real=True)
+        out.append(Assign(d, value))
+        return d
+
+    def chain(expr, skip=()):
+        total: dict[int, sp.Expr] = {}
+        for s in sorted(expr.free_symbols, key=lambda s: s.name):
+            if s in skip:
+                continue
+            if s in index:
+                parts = {index[s]: sp.S.One}
+            elif s in grad:
+                parts = grad[s]
+            else:
+                continue
+            if not parts:
+                continue
+            ds = derivative(expr, s)
+            if ds == 0:
+                continue
+            for j, g in parts.items():
+                total[j] = total.get(j, sp.S.Zero) + ds * g
+        return total
+
+    for b in eq.blocks:
+        if isinstance(b, Assign):
+            grad[b.var] = {j: name_entry(b.var, j, e) for j, e in chain(b.expr).items() if e != 0}
+            continue
+        if len(b.unknowns) > _MAX_NEWTON_SIZE:
+            return Jacobian([], {}, analytic=False)
+        # R(T, z) = 0  =>  dT/dx = -(dR/dT)^-1 dR/dx
+        dR = [chain(r, skip=set(b.unknowns)) for r in b.residuals]
+        cols = sorted({j for d in dR for j in d})
+        JR = sp.Matrix(b.jacobian)
+        for j in cols:
+            rhs = sp.Matrix([-d.get(j, sp.S.Zero) for d in dR])
+            sol = [rhs[0] / JR[0, 0]] if len(b.unknowns) == 1 else list(JR.LUsolve(rhs))
+            for t, s in zip(b.unknowns, sol):
+                grad.setdefault(t, {})[j] = name_entry(t, j, s)
+    entries: dict[tuple[int, int], sp.Expr] = {}
+    for i, d in enumerate(eq.derivatives):
+        for j, e in chain(d).items():
+            if e != 0:
+                entries[(i, j)] = e
+    return Jacobian(out, entries)

@@ -1,0 +1,140 @@
+"""The compiler as a declared list of passes, each from one plain data structure to the next:
+
+    parse      source text      -> SourceFile (AST)
+    elaborate  SourceFile       -> Instance tree (imports and instances resolved)
+    flatten    Instance         -> FlatGraph
+    causality  FlatGraph        -> CausalGraph
+    equations  CausalGraph      -> Equations (sorted, loops solved)
+    jacobian   Equations        -> Jacobian
+    codegen    Equations+Jac    -> CModel (C source)
+    build      CModel           -> library folder (cached)
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from . import __version__
+from .backend_c.build import build_library, cache_key, cached
+from .backend_c.emit import emit_c
+from .causality import assign_causality
+from .equations import derive_equations
+from .frontend.diagnostics import BgcError
+from .frontend.elaborate import elaborate
+from .frontend.flatten import flatten
+from .frontend.loader import Loader
+from .frontend.parser import parse_file, parse_source
+from .jacobian import jacobian
+
+PASSES = ["parse", "elaborate", "flatten", "causality", "equations", "jacobian", "codegen", "build"]
+
+
+@dataclass
+class Compilation:
+    """What the passes produced so far, with their timings (seconds)."""
+
+    path: str
+    results: dict = field(default_factory=dict)
+    timings: dict = field(default_factory=dict)
+    cache_hit: bool = False
+
+    def __getitem__(self, name):
+        return self.results[name]
+
+    def dump(self, name: str) -> str:
+        value = self.results[name]
+        if name == "parse":
+            from .frontend.ast import format_source_file
+            return format_source_file(value)
+        if name == "build":
+            return str(value)
+        return value.format()
+
+    def report(self) -> str:
+        """The `bgc check` summary: states, causality, loops, eliminated storage."""
+        eq, cg = self.results["equations"], self.results["causality"]
+        g = cg.graph
+        kinds = {}
+        for el in g.elements.values():
+            kinds[el.kind] = kinds.get(el.kind, 0) + 1
+        lines = [f"model {g.name}: {len(eq.states)} states, {len(g.bonds)} bonds, "
+                 + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())),
+                 "states: " + (", ".join(s.name for s in eq.states) or "none")]
+        integral = [n for n, e in g.elements.items() if e.kind in ("I", "C") and n not in cg.derivative]
+        lines.append(f"causality: {len(integral)} storage in integral causality, "
+                     f"{len(cg.derivative)} in derivative causality"
+                     + (f" ({', '.join(cg.derivative)})" if cg.derivative else ""))
+        if not eq.loops:
+            lines.append("algebraic loops: none")
+        for lp in eq.loops:
+            what = ", ".join(lp.r_elements or lp.elements)
+            if lp.derivative_causality and not lp.r_elements:
+                lines.append(f"dependent storage eliminated: {', '.join(lp.derivative_causality)} "
+                             f"(solved {lp.method} for {', '.join(lp.tears)})")
+            else:
+                how = "symbolically (linear)" if lp.method == "linear" else "by Newton iteration in C"
+                lines.append(f"algebraic loop solved {how}: {what} (tear: {', '.join(lp.tears)})")
+        for k, m, loc in cg.diagnostics.items + eq.diagnostics.items:
+            if k == "warning":
+                lines.append(f"{loc}: warning: {m}")
+        if not self.results.get("jacobian", None) or self.results["jacobian"].analytic:
+            lines.append("jacobian: analytic")
+        else:
+            lines.append("jacobian: difference quotients (Newton block too large for the analytic form)")
+        return "\n".join(lines)
+
+
+def _is_source_text(path_or_source: str) -> bool:
+    return "\n" in path_or_source or path_or_source.lstrip().startswith("model ")
+
+
+def run(path_or_source, model: str | None = None, until: str = "build", out_dir=None,
+        use_cache: bool = True) -> Compilation:
+    """Run the passes up to and including `until`."""
+    if until not in PASSES:
+        raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(PASSES))
+    text = str(path_or_source)
+    comp = Compilation("<string>" if _is_source_text(text) else text)
+    stop = PASSES.index(until)
+    loader = Loader()
+
+    def step(name, fn, *args):
+        t0 = time.perf_counter()
+        comp.results[name] = fn(*args)
+        comp.timings[name] = time.perf_counter() - t0
+        return comp.results[name]
+
+    sf = step("parse", lambda: parse_source(text) if _is_source_text(text) else parse_file(text))
+    if stop < 1:
+        return comp
+    inst = step("elaborate", elaborate, sf, model, loader)
+    if stop < 2:
+        return comp
+    flat = step("flatten", flatten, inst)
+    if stop < 3:
+        return comp
+    key = cache_key(flat.format())
+    if until == "build" and use_cache and out_dir is None and cached(key):
+        comp.cache_hit = True
+        comp.results["build"] = cached(key)
+        comp.timings["build"] = 0.0
+        return comp
+    cg = step("causality", assign_causality, flat)
+    if stop < 4:
+        return comp
+    eq = step("equations", derive_equations, cg)
+    if stop < 5:
+        return comp
+    jac = step("jacobian", jacobian, eq)
+    if stop < 6:
+        return comp
+    cm = step("codegen", emit_c, eq, jac, __version__)
+    if stop < 7:
+        return comp
+    meta = {"name": flat.name, "states": cm.states, "state_starts": cm.state_starts, "params": cm.params,
+            "param_docs": cm.param_docs, "inputs": cm.inputs, "input_defaults": cm.input_defaults,
+            "outputs": cm.outputs, "experiment": flat.experiment, "report": comp.report(),
+            "analytic_jacobian": cm.analytic_jacobian, "version": __version__}
+    step("build", build_library, cm, key, meta, Path(out_dir) if out_dir else None)
+    return comp

@@ -1,0 +1,57 @@
+"""Symbols and functions shared by all passes.
+
+Every model quantity is a real sympy Symbol named by its dotted name
+(`boom_cyl.A1`, `mass.p`, `b3.e`).  Tables enter expressions through
+`Interp(k, x)`, whose derivative is `InterpSlope(k, x)`, so that the analytic
+Jacobian stays exact for piecewise-linear tables.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import sympy as sp
+
+T = sp.Symbol("t", real=True)
+G_STANDARD = 9.80665  # m/s^2, standard gravity
+
+
+@lru_cache(maxsize=None)
+def sym(name: str) -> sp.Symbol:
+    return sp.Symbol(name, real=True)
+
+
+class InterpSlope(sp.Function):
+    """d/dx interp(table k, x): the slope of the segment that holds x (0 outside)."""
+
+    nargs = 2
+
+    def fdiff(self, argindex=1):
+        return sp.S.Zero
+
+
+class Interp(sp.Function):
+    """interp(table k, x): linear interpolation in table k, clamped at both ends."""
+
+    nargs = 2
+
+    def fdiff(self, argindex=2):
+        if argindex == 2:
+            return InterpSlope(*self.args)
+        return sp.S.Zero
+
+
+def clean_derivative(expr: sp.Expr) -> sp.Expr:
+    """Make a derivative printable as C: drop Dirac deltas (from sign, abs), turn
+    Heaviside (from min, max) into a conditional."""
+    if expr.has(sp.DiracDelta):
+        expr = expr.replace(lambda e: isinstance(e, sp.DiracDelta), lambda e: sp.S.Zero)
+    if expr.has(sp.Heaviside):
+        expr = expr.replace(lambda e: isinstance(e, sp.Heaviside),
+                            lambda e: sp.Piecewise((1, e.args[0] > 0), (0, True)))
+    if expr.has(sp.Derivative) or expr.has(sp.Subs):
+        raise ValueError(f"cannot differentiate {expr}")
+    return expr
+
+
+def derivative(expr: sp.Expr, s: sp.Symbol) -> sp.Expr:
+    return clean_derivative(sp.diff(expr, s))
