@@ -57,7 +57,8 @@ class Compilation:
         g = cg.graph
         kinds = {}
         for el in g.elements.values():
-            kinds[el.kind] = kinds.get(el.kind, 0) + 1
+            kind = f"{el.kind}-junction" if el.kind in ("0", "1") else el.kind
+            kinds[kind] = kinds.get(kind, 0) + 1
         lines = [f"model {g.name}: {len(eq.states)} states, {len(g.bonds)} bonds, "
                  + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())),
                  "states: " + (", ".join(s.name for s in eq.states) or "none")]

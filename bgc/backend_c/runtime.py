@@ -43,13 +43,20 @@ class Result:
     def names(self) -> list[str]:
         return list(self.columns)
 
-    def to_csv(self, path) -> None:
-        with open(path, "w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["time"] + self.names)
-            cols = [self.time] + [self.columns[n] for n in self.names]
-            for row in zip(*cols):
-                w.writerow([repr(float(v)) for v in row])
+    def to_csv(self, path_or_file) -> None:
+        """Columns `time`, then every state and output by dotted name."""
+        if hasattr(path_or_file, "write"):
+            self._write_csv(path_or_file)
+        else:
+            with open(path_or_file, "w", newline="") as fh:
+                self._write_csv(fh)
+
+    def _write_csv(self, fh) -> None:
+        w = csv.writer(fh, lineterminator="\n")
+        w.writerow(["time"] + self.names)
+        cols = [self.time] + [self.columns[n] for n in self.names]
+        for row in zip(*cols):
+            w.writerow([repr(float(v)) for v in row])
 
     def to_dataframe(self):
         import pandas as pd

@@ -1,0 +1,200 @@
+"""The `bgc` command line: check, equations, compile, simulate."""
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .frontend.diagnostics import BgcError
+
+
+def _run(args, until):
+    from .pipeline import run
+
+    return run(args.file, model=args.model, until=until)
+
+
+def cmd_check(args) -> int:
+    from .pipeline import PASSES
+
+    until = "equations"
+    if args.dump and PASSES.index(args.dump) > PASSES.index(until):
+        until = args.dump
+    comp = _run(args, until)
+    if args.dump:
+        print(comp.dump(args.dump))
+    else:
+        print(comp.report())
+    if args.timings:
+        total = sum(comp.timings.values())
+        for name, t in comp.timings.items():
+            print(f"  {name:<10} {t * 1000:9.1f} ms")
+        print(f"  {'total':<10} {total * 1000:9.1f} ms")
+    return 0
+
+
+def cmd_equations(args) -> int:
+    import sympy as sp
+
+    comp = _run(args, "equations")
+    eq = comp.results["equations"]
+    rows = eq.explicit()
+    if not rows:  # too large (or a Newton block) to print inlined: show the sorted form
+        print(eq.format())
+        return 0
+    for name, expr in rows:
+        if args.latex:
+            lhs = (r"\frac{d}{dt}\,\mathrm{" + name[4:-1] + "}") if name.startswith("der(") else r"\mathrm{" + name + "}"
+            print(f"{lhs} &= {sp.latex(expr)} \\\\")
+        else:
+            print(f"{name} = {expr}")
+    return 0
+
+
+def cmd_compile(args) -> int:
+    from .pipeline import run
+
+    comp = run(args.file, model=args.model, until="build", out_dir=args.output)
+    where = comp.results["build"]
+    print(f"{'cache hit' if comp.cache_hit else 'compiled'}: {where}")
+    return 0
+
+
+def _parse_assignment(text: str, what: str):
+    if "=" not in text:
+        raise BgcError(f"--{what} expects NAME=VALUE, got {text!r}")
+    name, value = text.split("=", 1)
+    return name.strip(), value.strip()
+
+
+def _read_input_csv(path: str, name: str):
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise BgcError(f"cannot read input file for `{name}`: {exc.strerror}", None) from None
+    if not rows or [c.strip() for c in rows[0][:2]] != ["time", "value"]:
+        raise BgcError(f"{path}:1:1: input file for `{name}` must start with the header `time,value`")
+    try:
+        data = np.array([[float(r[0]), float(r[1])] for r in rows[1:] if r], dtype=float)
+    except (ValueError, IndexError):
+        raise BgcError(f"{path}: input file for `{name}` has a row that is not two numbers") from None
+    if data.size == 0:
+        raise BgcError(f"{path}: input file for `{name}` has no samples")
+    return data[:, 0], data[:, 1]
+
+
+def cmd_simulate(args) -> int:
+    import bgc
+
+    model = bgc.compile(args.file, model=args.model)
+    params = {}
+    for text in args.param:
+        name, value = _parse_assignment(text, "param")
+        try:
+            params[name] = float(value)
+        except ValueError:
+            raise BgcError(f"--param {name}: {value!r} is not a number") from None
+        if name not in model.parameters:
+            raise BgcError(f"--param: the model has no parameter `{name}`",
+                           hint="parameters: " + ", ".join(model.parameters))
+    inputs = {}
+    for text in args.input:
+        name, value = _parse_assignment(text, "input")
+        if name not in model.inputs:
+            raise BgcError(f"--input: the model has no input `{name}`",
+                           hint="inputs: " + (", ".join(model.inputs) or "none"))
+        try:
+            inputs[name] = float(value)
+        except ValueError:
+            inputs[name] = _read_input_csv(value, name)
+    missing = [n for n, d in model.inputs.items() if d is None and n not in inputs]
+    if missing:
+        raise BgcError(f"input `{missing[0]}` has no value", hint=f"pass --input {missing[0]}=VALUE or =FILE.csv")
+    try:
+        result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,
+                                rtol=args.rtol, atol=args.atol)
+        status = 0
+    except bgc.SolverError as exc:
+        print(f"bgc: error: {exc}", file=sys.stderr)
+        result, status = exc.result, 1
+    if args.out:
+        result.to_csv(args.out)
+    else:
+        result.to_csv(sys.stdout)
+    if args.plot:
+        plot_result(result, args.plot, model.outputs or result.names)
+    return status
+
+
+def plot_result(result, path, names) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(8, 1.8 + 1.6 * len(names)), squeeze=False)
+    for ax, name in zip(axes[:, 0], names):
+        ax.plot(result.time, result[name])
+        ax.set_ylabel(name)
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from .pipeline import PASSES
+
+    p = argparse.ArgumentParser(prog="bgc", description="Compile and simulate bond graph models (.bg).")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp_):
+        sp_.add_argument("file", help="the .bg file")
+        sp_.add_argument("--model", help="the model to use (default: the last in the file)")
+
+    c = sub.add_parser("check", help="parse, check causality and equations; print a summary")
+    common(c)
+    c.add_argument("--dump", choices=PASSES, help="print the form after this pass")
+    c.add_argument("--timings", action="store_true", help="print the time each pass took")
+    c.set_defaults(func=cmd_check)
+    e = sub.add_parser("equations", help="print the explicit first-order system")
+    common(e)
+    e.add_argument("--latex", action="store_true")
+    e.set_defaults(func=cmd_equations)
+    k = sub.add_parser("compile", help="generate C and build the library (cached)")
+    common(k)
+    k.add_argument("-o", "--output", help="write the build here instead of the cache")
+    k.set_defaults(func=cmd_compile)
+    s = sub.add_parser("simulate", help="simulate and write a CSV of every state and output")
+    common(s)
+    s.add_argument("--t-end", type=float)
+    s.add_argument("--dt", type=float)
+    s.add_argument("--rtol", type=float, default=1e-6)
+    s.add_argument("--atol", type=float, default=1e-9)
+    s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    s.add_argument("--input", action="append", default=[], metavar="NAME=VALUE|FILE.csv")
+    s.add_argument("--out", help="output CSV (default: standard output)")
+    s.add_argument("--plot", help="write a PNG plot of the outputs")
+    s.set_defaults(func=cmd_simulate)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except BgcError as exc:
+        print(exc.format(), file=sys.stderr)
+        return 1
+    except (KeyError, ValueError) as exc:
+        print(f"bgc: error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
