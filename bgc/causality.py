@@ -59,13 +59,34 @@ class _Assigner:
             self.conflict_on_bond(bond, setter, why)
 
     def conflict_on_bond(self, bond: FlatBond, setter: str, why: str) -> None:
-        other = bond.other(setter)
+        for j in (bond.src, bond.dst):
+            kind = self.g.elements[j].kind
+            if kind in ("0", "1"):
+                self.junction_conflict(j, kind, bond, bond.other(j))
         first = self.reason[bond.id]
         raise BgcError(
             f"causal conflict on the bond between `{bond.src}` and `{bond.dst}`: {first}, but {why}",
             bond.loc, notes=[Note(self.g.elements[n].loc, f"`{n}` is declared here")
                              for n in (bond.src, bond.dst) if n in self.g.elements],
             hint="two sources impose the same variable; remove one or put an R or C between them")
+
+    def junction_conflict(self, node: str, kind: str, bond: FlatBond, newcomer: str) -> None:
+        """A second element tries to impose a junction's common variable."""
+        def imposes(b):
+            setter = self.effort_by[b.id]
+            return setter is not None and ((setter != node) if kind == "0" else (setter == node))
+
+        strong = [b for b in self.bonds_at[node] if b is not bond and imposes(b)]
+        if not strong:
+            return
+        first = strong[0].other(node)
+        what = "effort" if kind == "0" else "flow"
+        raise BgcError(
+            f"causal conflict at {kind}-junction `{node}`: `{first}` and `{newcomer}` both impose its {what}",
+            self.g.elements[node].loc,
+            notes=[Note(self.g.elements[n].loc, f"`{n}` imposes the {what} here") for n in (first, newcomer)
+                   if n in self.g.elements],
+            hint=f"a {kind}-junction has one common {what}: only one element may set it")
 
     def propagate_from(self, bond: FlatBond) -> None:
         for node in (bond.src, bond.dst):

@@ -13,6 +13,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import sympy as sp
+from sympy.polys.polyerrors import PolynomialError
+from sympy.solvers.solveset import NonlinearError
 
 from .causality import CausalGraph
 from .frontend.diagnostics import BgcError, Diagnostics, Note
@@ -338,7 +340,7 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> lis
     try:
         A, rhs = sp.linear_eq_to_matrix(residuals, tears)
         linear = not (A.free_symbols & set(tears)) and not (rhs.free_symbols & set(tears))
-    except (sp.matrices.exceptions.NonlinearError, ValueError):
+    except (NonlinearError, PolynomialError, ValueError):
         linear = False
     if linear:
         if len(tears) == 1:

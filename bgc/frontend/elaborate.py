@@ -63,6 +63,7 @@ def _build(ref: ModelRef, name: str, prefix: str, loc: Loc, modifiers: dict, par
            loader: Loader, stack: list[str]) -> Instance:
     inst = Instance(name, prefix, ref, loc, modifiers, parent)
     inst.names = _local_names(ref.model)
+    loader.visible_models(ref)  # resolve every import now, so a bad one is reported
     for arg in modifiers.values():
         kind = inst.names.get(arg.name, (None,))[0]
         if kind not in ("param", "input"):

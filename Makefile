@@ -1,0 +1,35 @@
+# bgc: `make demo` sets up everything from nothing and runs the main job; `make test` runs the tests.
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+BGC    := $(VENV)/bin/bgc
+SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
+OUT    ?= out
+
+.PHONY: setup demo test bench clean
+
+setup: $(VENV)/.installed
+
+$(VENV)/.installed: pyproject.toml
+	@if command -v apt-get >/dev/null 2>&1 && ! dpkg -s libsundials-dev >/dev/null 2>&1; then \
+	  echo "installing libsundials-dev (SUNDIALS CVODE) with apt-get"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libsundials-dev gcc; \
+	fi
+	python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $@
+
+demo: setup
+	mkdir -p $(OUT)
+	$(BGC) check examples/quarter_car.bg
+	$(BGC) simulate examples/quarter_car.bg --out $(OUT)/quarter_car.csv --plot $(OUT)/quarter_car.png
+	@echo "wrote $(OUT)/quarter_car.csv and $(OUT)/quarter_car.png"
+
+test: setup
+	$(PY) -m pytest -q
+
+bench: setup
+	$(PY) bench/bench_chain.py
+
+clean:
+	rm -rf $(VENV) $(OUT) build *.egg-info
