@@ -1,0 +1,176 @@
+"""Simulations against analytic solutions and against scipy's Radau on
+independently written equations."""
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import bgc
+
+from ..conftest import EXAMPLES, FIXTURES
+
+G = 9.80665
+
+
+def test_mass_spring_damper_matches_analytic():
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    m, k, b, F = 2.0, 200.0, 3.0, 1.0
+    r = model.simulate(t_end=5, dt=0.001, inputs={"F": F}, rtol=1e-9, atol=1e-13)
+    wn = math.sqrt(k / m)
+    zeta = b / (2 * math.sqrt(k * m))
+    wd = wn * math.sqrt(1 - zeta ** 2)
+    t = r.time
+    x = F / k * (1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta * wn / wd * np.sin(wd * t)))
+    amplitude = F / k
+    assert np.max(np.abs(r["x"] - x)) < 1e-6 * amplitude
+    assert np.max(np.abs(r["pos"] - x)) < 1e-6 * amplitude    # v.x integrates the same flow
+    v = np.gradient(x, t)
+    assert np.max(np.abs(r["vel"][5:-5] - v[5:-5])) < 1e-4 * np.max(np.abs(v))
+
+
+def test_parameter_change_without_recompiling():
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    folder = model.folder
+    stiff = model.simulate(t_end=20, params={"k": 400.0, "b": 40.0}, rtol=1e-9, atol=1e-13)
+    assert stiff["x"][-1] == pytest.approx(1.0 / 400.0, rel=1e-6)
+    soft = model.simulate(t_end=20, params={"k": 100.0, "b": 40.0}, rtol=1e-9, atol=1e-13)
+    assert soft["x"][-1] == pytest.approx(1.0 / 100.0, rel=1e-6)
+    assert model.folder == folder and model.parameters["k"] == 200.0
+
+
+def test_start_values_and_x0_override():
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    r = model.simulate(t_end=1e-9, dt=1e-9, x0={"spring.q": 0.01, "mass.p": 0.5})
+    assert r["spring.q"][0] == 0.01 and r["mass.p"][0] == 0.5 and r["vel"][0] == 0.25
+    assert model.states == {"mass.p": 0.0, "spring.q": 0.0, "v.x": 0.0}
+
+
+def quarter_car_rhs(t, y, ms=250.0, mu=35.0, ks=16000.0, bs=1000.0, kt=160000.0, h=0.05, L=0.5, speed=10.0):
+    qt, pu, qs, x, ps = y
+    v_road = h * math.pi * speed / L * math.sin(2 * math.pi * speed * t / L) if t < L / speed else 0.0
+    vw, vb = pu / mu, ps / ms
+    fs = ks * qs + bs * (vw - vb)
+    return [v_road - vw, kt * qt - fs - mu * G, vw - vb, vb, fs - ms * G]
+
+
+def test_quarter_car_matches_radau():
+    model = bgc.compile(EXAMPLES / "quarter_car.bg")
+    assert list(model.states) == ["tyre.q", "unsprung.p", "spring.q", "body.x", "sprung.p"]
+    r = model.simulate(t_end=1.0, dt=0.01, rtol=1e-9, atol=1e-12)
+    y0 = [285.0 * G / 160000.0, 0.0, 250.0 * G / 16000.0, 0.0, 0.0]
+    ref = solve_ivp(quarter_car_rhs, (0, 1.0), y0, method="Radau", t_eval=r.time, rtol=1e-10, atol=1e-12,
+                    max_step=0.002)
+    for i, name in enumerate(model.states):
+        scale = np.max(np.abs(ref.y[i])) + 1e-12
+        assert np.max(np.abs(r[name] - ref.y[i])) < 1e-5 * scale, name
+    assert np.max(np.abs(r["body_pos"])) > 0.005    # the bump really moves the body
+
+
+def test_orifice_tank_matches_radau_with_sampled_input():
+    model = bgc.compile(EXAMPLES / "orifice_tank.bg")
+    area, rho, cq, A0 = 0.05, 1000.0, 0.6, 2e-4
+    tq = np.array([0.0, 50.0, 50.0, 120.0, 200.0])
+    q = np.array([3e-4, 3e-4, 1e-4, 5e-4, 5e-4])
+
+    def rhs(t, y):
+        p = rho * G * y[0] / area
+        return [np.interp(t, tq, q) - cq * A0 * math.sqrt(2 * abs(p) / rho) * math.copysign(1.0, p)]
+
+    r = model.simulate(t_end=200, dt=1.0, inputs={"Qin": (tq, q)}, rtol=1e-9, atol=1e-12)
+    ref = solve_ivp(rhs, (0, 200), [area * 0.2], method="Radau", t_eval=r.time, rtol=1e-10, atol=1e-13,
+                    max_step=0.5)
+    assert np.max(np.abs(r["tank.q"] - ref.y[0])) < 1e-6 * np.max(ref.y[0])
+    assert r["level"][0] == pytest.approx(0.2)
+    assert r["outflow"][-1] == pytest.approx(cq * A0 * math.sqrt(2 * G * r["level"][-1]), rel=1e-9)
+
+
+def test_algebraic_loop_of_three_resistors_matches_analytic():
+    model = bgc.compile(FIXTURES / "r_loop.bg")
+    V, R1, R2, R3, C = 10.0, 100.0, 300.0, 50.0, 1e-3
+    r = model.simulate(t_end=1, dt=0.01, rtol=1e-10, atol=1e-14)
+    v_th, r_th = V * R2 / (R1 + R2), R1 * R2 / (R1 + R2)
+    expected = v_th * (1 - np.exp(-r.time / ((r_th + R3) * C)))
+    assert np.max(np.abs(r["vc"] - expected)) < 1e-7 * V
+
+
+def test_nonlinear_algebraic_loop_by_newton():
+    text = (FIXTURES / "r_loop.bg").read_text().replace("R r2(r = R2)", "R r2(e = R2*f + 1e5*f^3)")
+    model = bgc.compile(text)
+    r = model.simulate(t_end=4, dt=0.05, rtol=1e-10, atol=1e-14)
+    # at steady state no current flows into the capacitor: vc = e_p with (V - e_p)/R1 = i2, e_p = R2 i2 + 1e5 i2^3
+    i2 = np.roots([1e5, 0, 300.0 + 100.0, -10.0])
+    i2 = float(np.real(i2[np.abs(np.imag(i2)) < 1e-9][0]))
+    assert r["vc"][-1] == pytest.approx(300.0 * i2 + 1e5 * i2 ** 3, rel=1e-6)
+
+
+def test_two_masses_on_one_junction_are_one_state():
+    model = bgc.compile(FIXTURES / "two_masses.bg")
+    assert list(model.states) == ["mass1.p"]
+    r = model.simulate(t_end=3, dt=0.01, rtol=1e-10, atol=1e-14)
+    m, b, F = 5.0, 4.0, 10.0
+    v = F / b * (1 - np.exp(-b * r.time / m))
+    assert np.max(np.abs(r["vel"] - v)) < 1e-7 * F / b
+    assert np.max(np.abs(r["p2"] - 3.0 * v)) < 1e-6
+
+
+def test_hierarchical_two_tanks_matches_radau():
+    model = bgc.compile(EXAMPLES / "two_tanks_hierarchical.bg")
+    assert list(model.states) == ["upper.volume.q", "lower.volume.q"]
+    area, rho, cq = 0.02, 1000.0, 0.6
+
+    def flow(A0, dp):
+        return cq * A0 * math.sqrt(2 * abs(dp) / rho) * math.copysign(1.0, dp)
+
+    def rhs(t, y):
+        p1, p2 = rho * G * y[0] / area, rho * G * y[1] / area
+        q1, q2 = flow(1.2e-4, p1 - p2), flow(1e-4, p2)
+        return [2e-4 - q1, q1 - q2]
+
+    r = model.simulate(t_end=600, dt=5, rtol=1e-9, atol=1e-13)
+    ref = solve_ivp(rhs, (0, 600), [0.0, 0.002], method="Radau", t_eval=r.time, rtol=1e-10, atol=1e-14)
+    assert np.max(np.abs(r["upper.volume.q"] - ref.y[0])) < 1e-6 * np.max(ref.y[0])
+    assert np.max(np.abs(r["lower.volume.q"] - ref.y[1])) < 1e-6 * np.max(ref.y[1])
+    assert np.allclose(r["h1"], r["upper.level"]) and "lower.level" in r
+
+
+def test_solver_failure_keeps_results_and_names_the_flag():
+    text = """model Drain
+  Sf tap(f = -1.0);
+  0 n;
+  C tank(c = 1.0, q0 = 1.0);
+  R leak(f = 0.01*sqrt(e));
+  bond tap -> n;
+  bond n -> tank;
+  bond n -> leak;
+  output level = tank.e;
+end Drain;
+"""
+    model = bgc.compile(text)
+    with pytest.raises(bgc.SolverError) as err:
+        model.simulate(t_end=2.0, dt=0.1)
+    e = err.value
+    assert e.flag.startswith("CV_") and 0.9 < e.t < 1.1
+    assert str(e).startswith(f"solver failed with {e.flag} at t = ")
+    assert 9 <= len(e.result.time) <= 11 and e.result["tank.q"][5] < 0.5
+    assert "NaN/inf" in e.detail or "failed" in e.detail
+
+
+def test_bad_simulate_arguments_are_clear():
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(KeyError, match="no parameter 'kk'"):
+        model.simulate(params={"kk": 1.0})
+    with pytest.raises(KeyError, match="no input 'G'"):
+        model.simulate(inputs={"G": 1.0})
+    with pytest.raises(ValueError, match="equal length"):
+        model.simulate(inputs={"F": ([0, 1], [1.0])})
+
+
+def test_result_csv_and_dataframe(tmp_path):
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    r = model.simulate(t_end=0.1, dt=0.05)
+    r.to_csv(tmp_path / "r.csv")
+    lines = (tmp_path / "r.csv").read_text().splitlines()
+    assert lines[0] == "time,mass.p,spring.q,v.x,x,pos,vel" and len(lines) == 4
+    df = r.to_dataframe()
+    assert list(df.columns)[:2] == ["time", "mass.p"] and df["time"].iloc[-1] == pytest.approx(0.1)
