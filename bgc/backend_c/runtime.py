@@ -6,6 +6,7 @@ passed as arrays at run time: nothing is recompiled.
 from __future__ import annotations
 
 import csv
+import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -175,8 +176,9 @@ class Model:
         for j, name in enumerate(self.outputs):
             result.columns[name] = ys[:rows, j].copy()
         if flag[0] < 0:
-            raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result,
-                              self._ffi.string(msg).decode(errors="replace"))
+            detail = re.sub(r"state (\d+)", lambda m: self._state_names[int(m.group(1))],
+                            self._ffi.string(msg).decode(errors="replace"))
+            raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result, detail)
         return result
 
     def _flag_name(self, flag: int) -> str:
