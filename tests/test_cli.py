@@ -1,0 +1,112 @@
+"""The bgc command line, run as a user runs it (a subprocess)."""
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from .conftest import EXAMPLES, ROOT, write
+
+
+def bgc(*args, cwd=None):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.run([sys.executable, "-m", "bgc", *map(str, args)], capture_output=True, text=True,
+                          cwd=cwd, env=env, timeout=300)
+
+
+def test_check_prints_summary():
+    r = bgc("check", EXAMPLES / "mass_spring_damper.bg")
+    assert r.returncode == 0, r.stderr
+    assert "model MassSpringDamper: 3 states" in r.stdout
+    assert "states: mass.p, spring.q, v.x" in r.stdout and "algebraic loops: none" in r.stdout
+
+
+def test_check_reports_solved_loop():
+    r = bgc("check", ROOT / "tests" / "fixtures" / "r_loop.bg")
+    assert r.returncode == 0 and "algebraic loop solved symbolically (linear): " in r.stdout
+
+
+@pytest.mark.parametrize("dump", ["parse", "elaborate", "flatten", "causality", "equations", "codegen"])
+def test_check_dump_each_pass(dump):
+    r = bgc("check", EXAMPLES / "mass_spring_damper.bg", "--dump", dump)
+    assert r.returncode == 0, r.stderr
+    marker = {"parse": "model MassSpringDamper", "elaborate": "<top>: MassSpringDamper",
+              "flatten": "bond b0: force -> v", "causality": "b0: force ---|> v",
+              "equations": "b2.e = k*spring.q", "codegen": "int bgc_eval("}[dump]
+    assert marker in r.stdout
+
+
+def test_check_timings():
+    r = bgc("check", EXAMPLES / "quarter_car.bg", "--timings")
+    assert r.returncode == 0
+    for name in ("parse", "flatten", "causality", "equations", "total"):
+        assert f"  {name}" in r.stdout and " ms" in r.stdout
+
+
+def test_equations_plain_and_latex():
+    r = bgc("equations", EXAMPLES / "mass_spring_damper.bg")
+    assert "der(mass.p) = F - b*mass.p/m - k*spring.q" in r.stdout.splitlines()
+    r = bgc("equations", EXAMPLES / "mass_spring_damper.bg", "--latex")
+    assert r"\frac{d}{dt}\,\mathrm{spring.q} &= \frac{mass.p}{m} \\" in r.stdout
+
+
+def test_simulate_writes_csv_and_plot(tmp_path):
+    out, png = tmp_path / "o.csv", tmp_path / "o.png"
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--t-end", "20", "--dt", "0.5",
+            "--param", "k=400", "--param", "b=40", "--input", "F=2", "--out", out, "--plot", png)
+    assert r.returncode == 0, r.stderr
+    lines = out.read_text().splitlines()
+    assert lines[0] == "time,mass.p,spring.q,v.x,x,pos,vel" and len(lines) == 42
+    assert float(lines[-1].split(",")[4]) == pytest.approx(2 / 400, rel=1e-5)
+    assert png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_simulate_input_from_csv(tmp_path):
+    data = tmp_path / "q.csv"
+    data.write_text("time,value\n0,0.0003\n100,0.0003\n100.001,0\n200,0\n")
+    out = tmp_path / "o.csv"
+    r = bgc("simulate", EXAMPLES / "orifice_tank.bg", "--input", f"Qin={data}", "--out", out)
+    assert r.returncode == 0, r.stderr
+    rows = np.loadtxt(out, delimiter=",", skiprows=1)
+    level = rows[:, 2]
+    assert level[200] > level[400]  # the pump stops at t = 100 and the tank drains
+
+
+def test_syntax_error_is_one_clean_diagnostic(tmp_path):
+    path = write(tmp_path, "model A\n  parameter m = 2.0\n  I mass(m = m);\nend A;\n", "broken.bg")
+    r = bgc("check", path)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    first = r.stderr.splitlines()[0]
+    assert first == f"{path}:3:3: error: unexpected 'I'"
+    assert "    3 |   I mass(m = m);" in r.stderr and "      |   ^" in r.stderr
+
+
+def test_causal_conflict_from_cli(tmp_path):
+    path = write(tmp_path, "model A\n  Se a(e = 1);\n  Se b(e = 2);\n  0 n;\n  C c(c = 1);\n"
+                           "  bond a -> n;\n  bond b -> n;\n  bond n -> c;\nend A;\n")
+    r = bgc("simulate", path)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"{path}:4:3: error: causal conflict at 0-junction `n`: `a` and `b`")
+
+
+def test_bad_arguments_are_clear(tmp_path):
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--param", "kk=1")
+    assert r.returncode == 1 and "no parameter `kk`" in r.stderr and "Traceback" not in r.stderr
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--input", "F=missing.csv")
+    assert r.returncode == 1 and "cannot read input file" in r.stderr
+    r = bgc("check", tmp_path / "nothere.bg")
+    assert r.returncode == 1 and "cannot read model file" in r.stderr
+
+
+def test_select_model_by_name(tmp_path):
+    r = bgc("check", EXAMPLES / "two_tanks_hierarchical.bg", "--model", "Tank")
+    assert r.returncode == 1 and "port `inlet` has 0 bonds outside" in r.stderr
+    r = bgc("check", EXAMPLES / "two_tanks_hierarchical.bg", "--model", "Nope")
+    assert r.returncode == 1 and "no model named `Nope`" in r.stderr
+
+
+def test_compile_to_folder(tmp_path):
+    r = bgc("compile", EXAMPLES / "mass_spring_damper.bg", "-o", tmp_path / "build")
+    assert r.returncode == 0, r.stderr
+    assert (tmp_path / "build" / "model.c").exists() and (tmp_path / "build" / "meta.json").exists()
