@@ -8,6 +8,8 @@ int bgc_n_inputs(void);
 int bgc_n_outputs(void);
 int bgc_n_work(void);
 int bgc_has_jacobian(void);
+/* Half-bandwidths of the Jacobian's sparsity (n-1 when unknown). */
+void bgc_bandwidth(int *lower, int *upper);
 /* Compute every parameter not marked fixed from its default expression. */
 void bgc_param_eval(double *p, const int *fixed);
 /* Start values of the states (each a parameter). */
@@ -22,5 +24,5 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
                  double rtol, double atol, double max_step, long max_steps,
-                 int *flag, double *t_reached, char *msg, int msg_len);
+                 int *flag, double *t_reached, long *stats, char *msg, int msg_len);
 #endif

@@ -23,7 +23,8 @@ from ..frontend.diagnostics import BgcError
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
-LIBRARIES = ["sundials_cvode", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense", "m"]
+LIBRARIES = ["sundials_cvode", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
+             "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
 
 CDEF = """
 int bgc_n_states(void);
@@ -32,6 +33,7 @@ int bgc_n_inputs(void);
 int bgc_n_outputs(void);
 int bgc_n_work(void);
 int bgc_has_jacobian(void);
+void bgc_bandwidth(int *lower, int *upper);
 void bgc_param_eval(double *p, const int *fixed);
 void bgc_initial(const double *p, double *x);
 int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, double *work);
@@ -40,7 +42,7 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
                  double rtol, double atol, double max_step, long max_steps,
-                 int *flag, double *t_reached, char *msg, int msg_len);
+                 int *flag, double *t_reached, long *stats, char *msg, int msg_len);
 char *CVodeGetReturnFlagName(long flag);
 void free(void *);
 """

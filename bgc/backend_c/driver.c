@@ -9,7 +9,9 @@
 #include <cvode/cvode.h>
 #include <nvector/nvector_serial.h>
 #include <sundials/sundials_context.h>
+#include <sunlinsol/sunlinsol_band.h>
 #include <sunlinsol/sunlinsol_dense.h>
+#include <sunmatrix/sunmatrix_band.h>
 #include <sunmatrix/sunmatrix_dense.h>
 
 #include "bgc_model.h"
@@ -26,6 +28,8 @@ typedef struct {
     double bad_time;
     char *msg;
     int msg_len;
+    double *jac_dense;      /* n x n scratch when the linear solver is banded */
+    int ml, mu;
 } bgc_ud;
 
 static void eval_inputs(bgc_ud *ud, double t) {
@@ -63,10 +67,17 @@ static int jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user_d
     bgc_ud *ud = (bgc_ud *)user_data;
     eval_inputs(ud, t);
     int n = bgc_n_states();
-    double *a = SM_DATA_D(J);
+    double *a = ud->jac_dense ? ud->jac_dense : SM_DATA_D(J);
     memset(a, 0, sizeof(double) * (size_t)n * (size_t)n);
     if (bgc_jac(t, NV_DATA_S(y), ud->p, ud->u, a, ud->work) != 0) return 1;
     for (long i = 0; i < (long)n * n; i++) if (!isfinite(a[i])) return 1;
+    if (ud->jac_dense) {           /* copy the band into CVODE's band matrix */
+        SUNMatZero(J);
+        for (int j = 0; j < n; j++) {
+            int lo = j - ud->mu < 0 ? 0 : j - ud->mu, hi = j + ud->ml > n - 1 ? n - 1 : j + ud->ml;
+            for (int i = lo; i <= hi; i++) SM_ELEMENT_B(J, i, j) = a[(size_t)j * n + i];
+        }
+    }
     return 0;
 }
 
@@ -86,13 +97,13 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
                  double rtol, double atol, double max_step, long max_steps,
-                 int *flag, double *t_reached, char *msg, int msg_len) {
+                 int *flag, double *t_reached, long *stats, char *msg, int msg_len) {
     int n = bgc_n_states(), ny = bgc_n_outputs(), nu = bgc_n_inputs(), nw = bgc_n_work();
     int rows = 0, nstate = n > 0 ? n : 1;
     *flag = 0;
     *t_reached = times[0];
     if (msg_len > 0) msg[0] = 0;
-    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, NULL, -1, 0.0, msg, msg_len};
+    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0};
     ud.u = calloc((size_t)(nu + 1), sizeof(double));
     ud.in_pos = calloc((size_t)(nu + 1), sizeof(int));
     ud.work = calloc((size_t)(nw + 1), sizeof(double));
@@ -124,8 +135,16 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     if ((*flag = CVodeInit(mem, rhs, times[0], y)) < 0) goto done;
     CVodeSetUserData(mem, &ud);
     CVodeSStolerances(mem, rtol, atol);
-    A = SUNDenseMatrix(n, n, ctx);
-    LS = SUNLinSol_Dense(y, A, ctx);
+    bgc_bandwidth(&ud.ml, &ud.mu);
+    if (n >= 16 && 3 * (ud.ml + ud.mu + 1) < n && bgc_has_jacobian()) {
+        /* a banded Jacobian (chains, ladders): the band LU costs O(n b^2), not O(n^3) */
+        ud.jac_dense = calloc((size_t)n * (size_t)n, sizeof(double));
+        A = SUNBandMatrix(n, ud.mu, ud.ml, ctx);
+        LS = SUNLinSol_Band(y, A, ctx);
+    } else {
+        A = SUNDenseMatrix(n, n, ctx);
+        LS = SUNLinSol_Dense(y, A, ctx);
+    }
     if ((*flag = CVodeSetLinearSolver(mem, LS, A)) < 0) goto done;
     if (bgc_has_jacobian()) CVodeSetJacFn(mem, jac);
     CVodeSetMaxNumSteps(mem, max_steps);
@@ -140,6 +159,13 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
         if (outputs_at(&ud, times[rows], xr, dx, y_out + (size_t)rows * ny) != 0) { *flag = -100; break; }
     }
 done:
+    if (mem) {
+        CVodeGetNumSteps(mem, &stats[0]);
+        CVodeGetNumRhsEvals(mem, &stats[1]);
+        CVodeGetNumJacEvals(mem, &stats[2]);
+        CVodeGetNumLinSolvSetups(mem, &stats[3]);
+        CVodeGetNumErrTestFails(mem, &stats[4]);
+    }
     if (ud.bad_index >= 0 && *flag < 0 && msg_len > 0) {
         char extra[160];
         snprintf(extra, sizeof extra, " [rhs gave NaN/inf in der(state %d) at t=%.9g]", ud.bad_index, ud.bad_time);
@@ -150,6 +176,6 @@ done:
     if (y) N_VDestroy(y);
     if (mem) CVodeFree(&mem);
     if (ctx) SUNContext_Free(&ctx);
-    free(ud.u); free(ud.in_pos); free(ud.work); free(dx);
+    free(ud.u); free(ud.in_pos); free(ud.work); free(ud.jac_dense); free(dx);
     return rows;
 }

@@ -270,6 +270,11 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
         src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")
     src.append(f"int bgc_n_work(void) {{ return {n_work}; }}")
     src.append(f"int bgc_has_jacobian(void) {{ return {int(jac.analytic)}; }}")
+    lower = max([i - j for i, j in keys if i > j], default=0)
+    upper = max([j - i for i, j in keys if j > i], default=0)
+    if not jac.analytic:
+        lower = upper = max(n - 1, 0)
+    src.append(f"void bgc_bandwidth(int *lower, int *upper) {{ *lower = {lower}; *upper = {upper}; }}")
     return CModel("\n\n".join(src) + "\n", [s.name for s in eq.states], [s.start for s in eq.states], params,
                   [g.params[p].doc for p in params], list(eq.inputs),
                   [g.inputs[i].default for i in eq.inputs], [n for n, _ in eq.outputs], n_work, jac.analytic)

@@ -30,6 +30,7 @@ class SolverError(RuntimeError):
 class Result:
     time: np.ndarray
     columns: dict[str, np.ndarray] = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)   # CVODE counters: steps, rhs_evals, jac_evals, ...
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -166,11 +167,13 @@ class Model:
         flag = self._ffi.new("int *")
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
+        stats = self._ffi.new("long[5]")
         rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                       self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
                                       self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
-                                      msg, _MSG_LEN)
+                                      stats, msg, _MSG_LEN)
         result = Result(times[:rows].copy())
+        result.stats = dict(zip(("steps", "rhs_evals", "jac_evals", "lin_setups", "err_test_fails"), list(stats)))
         for j, name in enumerate(self._state_names):
             result.columns[name] = xs[:rows, j].copy()
         for j, name in enumerate(self.outputs):
