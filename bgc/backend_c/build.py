@@ -13,6 +13,7 @@ import hashlib
 import importlib.util
 import json
 import os
+import re
 import shutil
 import sys
 import tempfile
@@ -26,26 +27,11 @@ PACKAGE = HERE.parent
 LIBRARIES = ["sundials_cvode", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
              "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
 
-CDEF = """
-int bgc_n_states(void);
-int bgc_n_params(void);
-int bgc_n_inputs(void);
-int bgc_n_outputs(void);
-int bgc_n_work(void);
-int bgc_has_jacobian(void);
-void bgc_bandwidth(int *lower, int *upper);
-void bgc_param_eval(double *p, const int *fixed);
-void bgc_initial(const double *p, double *x);
-int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, double *work);
-int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, double *work);
-int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
-                 double *x_out, double *y_out,
-                 const int *in_len, const double *in_t, const double *in_v,
-                 double rtol, double atol, double max_step, long max_steps,
-                 int *flag, double *t_reached, long *stats, char *msg, int msg_len);
-char *CVodeGetReturnFlagName(long flag);
-void free(void *);
-"""
+def _cdef() -> str:
+    """The cffi declarations: the model/driver header without comments and preprocessor lines."""
+    text = re.sub(r"/\*.*?\*/", "", (HERE / "bgc_model.h").read_text(), flags=re.S)
+    decls = [line for line in text.splitlines() if not line.lstrip().startswith("#")]
+    return "\n".join(decls) + "\nchar *CVodeGetReturnFlagName(long flag);\nvoid free(void *);\n"
 
 
 def cache_root() -> Path:
@@ -109,7 +95,7 @@ def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
     shutil.copy(HERE / "bgc_model.h", folder / "bgc_model.h")
     module = f"_bgc_{key}"
     ffi = cffi.FFI()
-    ffi.cdef(CDEF)
+    ffi.cdef(_cdef())
     big = len(cmodel.source) > 2_000_000
     ffi.set_source(module, '#include "bgc_model.h"\n#include <cvode/cvode.h>\n#include <stdlib.h>',
                    sources=[str(folder / "model.c"), str(folder / "driver.c")],
