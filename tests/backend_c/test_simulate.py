@@ -174,3 +174,23 @@ def test_result_csv_and_dataframe(tmp_path):
     assert lines[0] == "time,mass.p,spring.q,v.x,x,pos,vel" and len(lines) == 4
     df = r.to_dataframe()
     assert list(df.columns)[:2] == ["time", "mass.p"] and df["time"].iloc[-1] == pytest.approx(0.1)
+
+
+def test_gyrator_and_modulated_transformer_match_radau():
+    model = bgc.compile(FIXTURES / "dc_motor.bg")
+    V, Ra, La, km, n, Jl, bl = 12.0, 1.2, 5e-3, 0.05, 10.0, 2e-3, 1e-3
+
+    def rhs(t, y):
+        lam, h = y                      # flux linkage La*i, load momentum Jl*w
+        r = n * (1 + 0.2 * math.sin(t))
+        i, w_load = lam / La, h / Jl
+        w_motor = w_load / r            # MTF: f_out = r f_in
+        torque_load = km * i / r        # e_in = r e_out
+        return [V - Ra * i - km * w_motor, torque_load - bl * w_load]
+
+    r = model.simulate(rtol=1e-10, atol=1e-14)
+    ref = solve_ivp(rhs, (0, 2), [0.0, 0.0], method="Radau", t_eval=r.time, rtol=1e-11, atol=1e-14)
+    assert list(model.states) == ["inductance.p", "inertia.p"]
+    for i, name in enumerate(model.states):
+        assert np.max(np.abs(r[name] - ref.y[i])) < 1e-6 * np.max(np.abs(ref.y[i])), name
+    assert r["speed"][-1] > 1.0
