@@ -194,3 +194,76 @@ def test_gyrator_and_modulated_transformer_match_radau():
     for i, name in enumerate(model.states):
         assert np.max(np.abs(r[name] - ref.y[i])) < 1e-6 * np.max(np.abs(ref.y[i])), name
     assert r["speed"][-1] > 1.0
+
+
+def test_reversed_bonds_give_the_same_motion():
+    text = (EXAMPLES / "mass_spring_damper.bg").read_text()
+    flipped = text.replace("bond v -> mass;", "bond mass -> v;").replace(
+        "bond v -> spring;", "bond spring -> v;").replace("bond v -> damper;", "bond damper -> v;")
+    a = bgc.compile(text).simulate(rtol=1e-10, atol=1e-14)
+    b = bgc.compile(flipped).simulate(rtol=1e-10, atol=1e-14)
+    assert np.max(np.abs(a["pos"] - b["pos"])) < 1e-9 * np.max(np.abs(a["pos"]))
+    # the element variables keep the element's own orientation: into the element is positive
+    assert np.allclose(b["spring.q"], -a["spring.q"], atol=1e-12) and np.allclose(b["vel"], -a["vel"], atol=1e-10)
+
+
+def test_derived_parameters_follow_their_base_unless_overridden():
+    text = """model Derived
+  parameter k = 100.0 "N/m";
+  parameter k2 = 2*k "N/m";
+  Se f(e = 1.0);
+  0 n;
+  C s(c = 1/k2);
+  R r(r = 5.0);
+  bond f -> n;
+  bond n -> s;
+  bond n -> r;
+  output x = s.q;
+end Derived;
+"""
+    model = bgc.compile(text)
+    assert model.parameters["k2"] == 200.0
+    r = model.simulate(t_end=5, params={"k": 50.0}, rtol=1e-10, atol=1e-14)
+    assert r["x"][-1] == pytest.approx(1.0 / 100.0, rel=1e-6)   # k2 = 2*50
+    r = model.simulate(t_end=5, params={"k": 50.0, "k2": 400.0}, rtol=1e-10, atol=1e-14)
+    assert r["x"][-1] == pytest.approx(1.0 / 400.0, rel=1e-6)
+
+
+def test_law_using_a_junction_displacement():
+    # a chamber whose volume grows with the rod position x: p = beta*q/(V0 + A*x)
+    text = """model Chamber
+  parameter beta = 1e9 "Pa";
+  parameter V0 = 1e-4 "m^3";
+  parameter A = 1e-3 "m^2";
+  parameter m = 10.0 "kg";
+  parameter Q = 1e-5 "m^3/s";
+  Sf pump(f = Q);
+  0 oil;
+  C ch(e = beta*q/(V0 + A*rod.x));
+  TF piston(r = 1/A);
+  1 rod;
+  I mass(m = m);
+  R friction(r = 2000.0);
+  bond pump -> oil;
+  bond oil -> ch;
+  bond oil -> piston -> rod;
+  bond rod -> mass;
+  bond rod -> friction;
+  output p = ch.e;
+  output x = rod.x;
+end Chamber;
+"""
+    model = bgc.compile(text)
+    r = model.simulate(t_end=0.5, dt=0.01, rtol=1e-10, atol=1e-15)
+    beta, V0, A, m, Q, b = 1e9, 1e-4, 1e-3, 10.0, 1e-5, 2000.0
+
+    def rhs(t, y):
+        q, x, p_m = y
+        p = beta * q / (V0 + A * x)
+        v = p_m / m
+        return [Q - A * v, v, p * A - b * v]
+
+    ref = solve_ivp(rhs, (0, 0.5), [0, 0, 0], method="Radau", t_eval=r.time, rtol=1e-11, atol=1e-16)
+    assert np.max(np.abs(r["x"] - ref.y[1])) < 1e-6 * np.max(ref.y[1])
+    # steady motion: v = Q/A, friction balances pressure force
+    assert r["p"][-1] == pytest.approx(b * Q / A / A, rel=1e-3)
