@@ -114,7 +114,17 @@ class FlatGraph:
     source_file: str = ""
 
     def bonds_of(self, node: str) -> list[FlatBond]:
-        return [b for b in self.bonds if node in (b.src, b.dst)]
+        """The bonds at a node, in declaration order (indexed on first use)."""
+        index = self.__dict__.get("_bond_index")
+        if index is None or index[0] != len(self.bonds):
+            by_node: dict[str, list[FlatBond]] = {}
+            for b in self.bonds:
+                by_node.setdefault(b.src, []).append(b)
+                if b.dst != b.src:
+                    by_node.setdefault(b.dst, []).append(b)
+            index = (len(self.bonds), by_node)
+            self.__dict__["_bond_index"] = index
+        return index[1].get(node, [])
 
     def format(self) -> str:
         """Canonical text: the `flatten` dump, and the input of the cache hash."""

@@ -54,4 +54,16 @@ def clean_derivative(expr: sp.Expr) -> sp.Expr:
 
 
 def derivative(expr: sp.Expr, s: sp.Symbol) -> sp.Expr:
+    """d expr / d s, with fast paths for the sums and products that bond graphs are made of."""
+    if expr == s:
+        return sp.S.One
+    if s not in expr.free_symbols:
+        return sp.S.Zero
+    if expr.is_Add:
+        return sp.Add(*[derivative(a, s) for a in expr.args if s in a.free_symbols])
+    if expr.is_Mul:
+        holding = [a for a in expr.args if s in a.free_symbols]
+        if len(holding) == 1:
+            rest = sp.Mul(*[a for a in expr.args if a is not holding[0]])
+            return rest * derivative(holding[0], s)
     return clean_derivative(sp.diff(expr, s))

@@ -100,7 +100,7 @@ def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
     ffi.set_source(module, '#include "bgc_model.h"\n#include <cvode/cvode.h>\n#include <stdlib.h>',
                    sources=[str(folder / "model.c"), str(folder / "driver.c")],
                    include_dirs=[str(folder)], libraries=LIBRARIES,
-                   extra_compile_args=["-O1" if big else "-O2", "-w"])
+                   extra_compile_args=["-O1" if big else "-O2", "-g0", "-w"])
     try:
         lib_path = ffi.compile(tmpdir=str(folder), verbose=False)
     except Exception as exc:  # compiler errors: a missing SUNDIALS is the usual cause

@@ -19,6 +19,7 @@ from ..jacobian import Jacobian
 from ..symbols import T
 
 _CSE_LIMIT = 4000  # expressions; above this, skip the global cse (its cost grows fast)
+_BIG_MODEL = 1500  # blocks; above this, temporaries go to an array and functions are split
 
 
 @dataclass
@@ -94,69 +95,135 @@ def _param_order(g: FlatGraph) -> list[str]:
     return order
 
 
-def _cse_lines(pr: _Printer, names: dict, targets: list[str], exprs: list, prefix: str) -> list[str]:
-    """`target = expr;` lines, with shared subexpressions as local temporaries."""
-    if not exprs:
-        return []
-    if len(exprs) <= _CSE_LIMIT:
-        reps, reduced = sp.cse(exprs, symbols=sp.numbered_symbols(f"{prefix}_", real=True), optimizations=None)
-    else:
-        reps, reduced = [], exprs
-    lines = []
-    for s, e in reps:
-        names[s] = s.name
-        lines.append(f"    const double {s.name} = {pr.doprint(e)};")
-    lines += [f"    {t} = {pr.doprint(e)};" for t, e in zip(targets, reduced)]
-    return lines
+class _Body:
+    """The statements of one generated C function.
+
+    Small models keep temporaries in `const double` locals.  Large ones keep them in the
+    scratch part of `work` and are split into chunk functions, because compilers slow
+    down badly on one straight-line function with tens of thousands of locals.
+    """
+
+    CHUNK = 300  # statements per chunk function
+
+    def __init__(self, pr: _Printer, names: dict, big: bool, scratch: int):
+        self.pr, self.names, self.big, self.scratch = pr, names, big, scratch
+        self.count = 0
+        self.segments: list[tuple[str | None, list[list[str]]]] = [(None, [])]
+
+    def begin(self, condition: str | None) -> None:
+        self.segments.append((condition, []))
+
+    def emit(self, lines: list[str]) -> None:
+        self.segments[-1][1].append(lines)
+
+    def temp(self) -> str:
+        k = self.count
+        self.count += 1
+        return f"work[{self.scratch + k}]" if self.big else f"v{k}"
+
+    def define(self, var: sp.Symbol, expr: sp.Expr) -> None:
+        if expr.is_Symbol and expr in self.names:          # an alias: no statement
+            self.names[var] = self.names[expr]
+            return
+        if expr.is_Number:
+            self.names[var] = f"({self.pr.doprint(expr)})"
+            return
+        name = self.temp()
+        decl = "" if self.big else "const double "
+        self.emit([f"    {decl}{name} = {self.pr.doprint(expr)};  /* {var.name} */"])
+        self.names[var] = name
+
+    def blocks(self, blocks: list, newton_offset: list) -> None:
+        for b in blocks:
+            if isinstance(b, Assign):
+                self.define(b.var, b.expr)
+            else:
+                self.newton(b, newton_offset)
+
+    def targets(self, targets: list[str], exprs: list, prefix: str) -> None:
+        """`target = expr;` for each pair, shared subexpressions first (sympy cse)."""
+        if not exprs:
+            return
+        if len(exprs) <= _CSE_LIMIT:
+            reps, exprs = sp.cse(exprs, symbols=sp.numbered_symbols(f"{prefix}_", real=True), optimizations=None)
+            for sym_, e in reps:
+                self.define(sym_, e)
+        for t, e in zip(targets, exprs):
+            self.emit([f"    {t} = {self.pr.doprint(e)};"])
+
+    def newton(self, b: NewtonBlock, newton_offset: list) -> None:
+        pr, n, off = self.pr, len(b.unknowns), newton_offset[0]
+        newton_offset[0] += n
+        tag = f"nw{off}"
+        out = [f"    /* Newton iteration for {', '.join(u.name for u in b.unknowns)} */",
+               "    {",
+               f"    double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}];",
+               f"    for (int i = 0; i < {n}; i++) {tag}_z[i] = work[{off} + i];",
+               "        int converged = 0;",
+               "        for (int it = 0; it < 50 && !converged; it++) {"]
+        for i, u in enumerate(b.unknowns):
+            self.names[u] = f"{tag}_z[{i}]"
+        out += [f"            {tag}_r[{i}] = {pr.doprint(r)};" for i, r in enumerate(b.residuals)]
+        out += [f"            {tag}_J[{i * n + j}] = {pr.doprint(b.jacobian[i][j])};"
+                for i in range(n) for j in range(n)]
+        out += [f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;",
+                "            converged = 1;",
+                f"            for (int i = 0; i < {n}; i++) {{",
+                f"                {tag}_z[i] -= {tag}_r[i];",
+                f"                if (!isfinite({tag}_z[i])) return 1;",
+                f"                if (fabs({tag}_r[i]) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
+                "            }",
+                "        }",
+                "        if (!converged) return 1;",
+                f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];"]
+        names = []
+        for i, u in enumerate(b.unknowns):
+            names.append(self.temp())
+            out.append(f"        {names[-1]} = {tag}_z[{i}];  /* {u.name} */")
+        out.append("    }")
+        if not self.big:   # locals must outlive the block: declare them before it
+            out.insert(0, "    double " + ", ".join(names) + ";")
+        self.emit(out)
+        for u, name in zip(b.unknowns, names):
+            self.names[u] = name
+
+    def function(self, name: str) -> str:
+        """The C text: one function, or chunk functions and a driver that calls them."""
+        args = "t, x, p, u, work, dx, y, J"
+        sig = ("double t, const double *x, const double *p, const double *u, double *work, "
+               "double *dx, double *y, double *J")
+        prologue = "    (void)t; (void)x; (void)p; (void)u; (void)work; (void)dx; (void)y; (void)J;\n"
+        parts, calls = [], []
+        for condition, statements in self.segments:
+            if not statements:
+                continue
+            if self.big:
+                lines = []
+                for k in range(0, len(statements), self.CHUNK):
+                    part = f"{name}_part{len(parts)}"
+                    body = [l for st in statements[k:k + self.CHUNK] for l in st]
+                    parts.append(f"static int {part}({sig}) {{\n{prologue}" + "\n".join(body) + "\n    return 0;\n}")
+                    lines.append(f"    if ({part}({args})) return 1;")
+            else:
+                lines = [l for st in statements for l in st]
+            if condition:
+                lines = [f"    if ({condition}) {{"] + ["    " + l for l in lines] + ["    }"]
+            calls += lines
+        main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
+        return "\n\n".join(parts + [main])
 
 
-def _block_lines(pr: _Printer, names: dict, blocks: list, local: dict, work_offset: list) -> list[str]:
-    lines = []
-    for k, b in enumerate(blocks):
-        if isinstance(b, Assign):
-            name = f"v{len(local)}"
-            local[b.var] = name
-            names[b.var] = name
-            lines.append(f"    const double {name} = {pr.doprint(b.expr)};  /* {b.var.name} */")
-        else:
-            lines += _newton_lines(pr, names, b, local, work_offset)
-    return lines
-
-
-def _newton_lines(pr, names, b: NewtonBlock, local, work_offset) -> list[str]:
-    n, off = len(b.unknowns), work_offset[0]
-    work_offset[0] += n
-    tag = f"nw{off}"
-    out = [f"    /* Newton iteration for {', '.join(u.name for u in b.unknowns)} */",
-           f"    double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}];",
-           f"    for (int i = 0; i < {n}; i++) {tag}_z[i] = work[{off} + i];",
-           "    {",
-           "        int converged = 0;",
-           "        for (int it = 0; it < 50 && !converged; it++) {"]
-    for i, u in enumerate(b.unknowns):
-        names[u] = f"{tag}_z[{i}]"
-    for i, r in enumerate(b.residuals):
-        out.append(f"            {tag}_r[{i}] = {pr.doprint(r)};")
-    for i in range(n):
-        for j in range(n):
-            out.append(f"            {tag}_J[{i * n + j}] = {pr.doprint(b.jacobian[i][j])};")
-    out += [f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;",
-            "            converged = 1;",
-            f"            for (int i = 0; i < {n}; i++) {{",
-            f"                {tag}_z[i] -= {tag}_r[i];",
-            f"                if (!isfinite({tag}_z[i])) return 1;",
-            f"                if (fabs({tag}_r[i]) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
-            "            }",
-            "        }",
-            "        if (!converged) return 1;",
-            f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];",
-            "    }"]
-    for i, u in enumerate(b.unknowns):
-        name = f"v{len(local)}"
-        local[u] = name
-        out.append(f"    const double {name} = {tag}_z[{i}];  /* {u.name} */")
-        names[u] = name
-    return out
+def _needed_blocks(blocks: list, roots: set) -> list:
+    """The blocks that the given symbols depend on, in order (dead-code elimination)."""
+    needed, keep = set(roots), []
+    for b in reversed(blocks):
+        outs = [b.var] if isinstance(b, Assign) else b.unknowns
+        if any(v in needed for v in outs):
+            keep.append(b)
+            exprs = [b.expr] if isinstance(b, Assign) else b.residuals
+            for e in exprs:
+                needed |= e.free_symbols
+    return keep[::-1]
 
 
 _PRELUDE = r"""/* Generated by bgc %(version)s from model %(model)s. Do not edit. */
@@ -242,30 +309,30 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     init = [f"    x[{i}] = p[{params.index(s.start)}];  /* {s.name} */" for i, s in enumerate(eq.states)]
     src.append("void bgc_initial(const double *p, double *x) {\n    (void)p; (void)x;\n" + "\n".join(init) + "\n}")
     # eval: the sorted blocks, then derivatives and (optionally) outputs
-    names = dict(base)
-    pr.names = names
-    work = [0]
-    blocks = _block_lines(pr, names, eq.blocks, {}, work)
-    n_work = work[0]
-    ders = _cse_lines(pr, names, [f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd")
-    outs = _cse_lines(pr, names, [f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co")
-    unused = "    (void)t; (void)x; (void)p; (void)u; (void)dx; (void)y; (void)work;\n"
-    src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, double *work) {\n"
-               + unused + "\n".join(blocks + ders) + "\n    if (y) {\n" + "\n".join("    " + l for l in outs)
-               + "\n    }\n    return 0;\n}")
-    # jacobian
-    names = dict(base)
-    pr.names = names
-    work = [0]
-    local: dict = {}
-    jblocks = _block_lines(pr, names, eq.blocks, local, work)
-    jblocks += _block_lines(pr, names, jac.blocks, local, [n_work])
+    big = len(eq.blocks) + len(jac.blocks) > _BIG_MODEL
+    newton = sum(len(b.unknowns) for b in eq.blocks if isinstance(b, NewtonBlock))
+    ev = _Body(pr, dict(base), big, newton)
+    pr.names = ev.names
+    ev.blocks(eq.blocks, [0])
+    ev.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd")
+    ev.begin("y")
+    ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co")
+    src.append(ev.function("bgc_eval"))
+    src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, "
+               "double *work) {\n    return bgc_eval_body(t, x, p, u, work, dx, y, 0);\n}")
+    # jacobian: only the blocks its entries need
     n = len(eq.states)
     keys = sorted(jac.entries)
-    jlines = _cse_lines(pr, names, [f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj")
-    src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, double *work) {\n"
-               + "    (void)t; (void)x; (void)p; (void)u; (void)J; (void)work;\n"
-               + "\n".join(jblocks + jlines) + "\n    return 0;\n}")
+    roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[b.expr.free_symbols for b in jac.blocks])
+    jb = _Body(pr, dict(base), big, newton)
+    pr.names = jb.names
+    jb.blocks(_needed_blocks(eq.blocks, roots), [0])
+    jb.blocks(jac.blocks, [0])
+    jb.targets([f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj")
+    src.append(jb.function("bgc_jac"))
+    src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
+               "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
+    n_work = newton + (max(ev.count, jb.count) if big else 0)
     for k, v in counts.items():
         src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")
     src.append(f"int bgc_n_work(void) {{ return {n_work}; }}")

@@ -259,8 +259,14 @@ class _Flattener:
 
     # ---- ports and bonds
     def join_ports(self) -> None:
+        at: dict[str, list[_RawBond]] = {}
+        for b in self.bonds:
+            at.setdefault(b.src, []).append(b)
+            at.setdefault(b.dst, []).append(b)
+        merged_into: dict[int, _RawBond] = {}
+        self.port_bond: dict[str, _RawBond] = {}
         for port, owner in self.port_owner.items():
-            ends = [b for b in self.bonds if port in (b.src, b.dst)]
+            ends = at.get(port, [])
             inner = [b for b in ends if b.owner == owner]
             outer = [b for b in ends if b.owner != owner]
             name = port[5:]
@@ -276,19 +282,22 @@ class _Flattener:
             if (i.src == port) != (o.dst == port):
                 raise BgcError(f"the bonds at port `{name}` point in opposite directions", o.loc,
                                hint=f"power flows through a port: the inside bond at {i.loc} must continue "
-                                    "the outside bond's direction",
-                               )
+                                    "the outside bond's direction")
+            far = i.dst if o.dst == port else i.src      # the inner bond's other end
             if o.dst == port:
-                o.dst = i.dst
+                o.dst = far
             else:
-                o.src = i.src
-            o.loc = i.loc if not i.src.startswith("port:") and not i.dst.startswith("port:") else o.loc
-            self.bonds.remove(i)
-            self.port_bond = getattr(self, "port_bond", {})
-            for p, b in list(self.port_bond.items()):
-                if b is i:
-                    self.port_bond[p] = o
+                o.src = far
+            if not far.startswith("port:"):
+                o.loc = i.loc
+            at[far] = [o if b is i else b for b in at[far]]
+            merged_into[id(i)] = o
             self.port_bond[name] = o
+        self.bonds = [b for b in self.bonds if id(b) not in merged_into]
+        for name, b in self.port_bond.items():
+            while id(b) in merged_into:
+                b = merged_into[id(b)]
+            self.port_bond[name] = b
 
     def finish(self) -> FlatGraph:
         self.join_ports()
@@ -296,7 +305,7 @@ class _Flattener:
         for n, rb in enumerate(self.bonds):
             g.bonds.append(FlatBond(n, rb.src, rb.dst, rb.loc))
         ids = {id(rb): n for n, rb in enumerate(self.bonds)}
-        for name, rb in sorted(getattr(self, "port_bond", {}).items()):
+        for name, rb in sorted(self.port_bond.items()):
             g.ports[name] = (ids[id(rb)], 1)
         for name, el in g.elements.items():
             n = len(g.bonds_of(name))
