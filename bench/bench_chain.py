@@ -88,10 +88,12 @@ def bench_model(label, path, t_end=None, numpy_rhs=None, do_lambdify=True, input
     row["steps"] = res.stats["steps"]
     if do_lambdify:
         f = lambdified(path)
-        row["lambdify_s"], sol = timeit(lambda: solve_ivp(f, (0, t_end), y0, method="BDF", rtol=RTOL, atol=ATOL))
+        row["lambdify_s"], sol = timeit(lambda: solve_ivp(f, (0, t_end), y0, method="BDF", rtol=RTOL, atol=ATOL),
+                                        repeat=3)
         assert sol.success, sol.message
     if numpy_rhs is not None:
-        row["numpy_s"], sol = timeit(lambda: solve_ivp(numpy_rhs, (0, t_end), y0, method="BDF", rtol=RTOL, atol=ATOL))
+        row["numpy_s"], sol = timeit(lambda: solve_ivp(numpy_rhs, (0, t_end), y0, method="BDF", rtol=RTOL, atol=ATOL),
+                                     repeat=3 if len(y0) <= 200 else 1)
         assert sol.success, sol.message
     return row
 
