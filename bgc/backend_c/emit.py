@@ -276,7 +276,7 @@ static int bgc_solve(int n, double *J, double *r) {
 
 
 def _tables(g: FlatGraph) -> str:
-    tabs = sorted(g.tables.values(), key=lambda t: t.index)
+    tabs = sorted({t.index: t for t in g.tables.values()}.values(), key=lambda t: t.index)
     if not tabs:
         return ("static const double *bgc_tx[1] = {0};\nstatic const double *bgc_ty[1] = {0};\n"
                 "static const int bgc_tn[1] = {0};")

@@ -66,9 +66,9 @@ def _build(ref: ModelRef, name: str, prefix: str, loc: Loc, modifiers: dict, par
     loader.visible_models(ref)  # resolve every import now, so a bad one is reported
     for arg in modifiers.values():
         kind = inst.names.get(arg.name, (None,))[0]
-        if kind not in ("param", "input"):
-            declared = [n for n, (k, _) in inst.names.items() if k in ("param", "input")]
-            raise BgcError(f"model `{ref.model.name}` has no parameter or input `{arg.name}`", arg.loc,
+        if kind not in ("param", "input", "table"):
+            declared = [n for n, (k, _) in inst.names.items() if k in ("param", "input", "table")]
+            raise BgcError(f"model `{ref.model.name}` has no parameter, input or table `{arg.name}`", arg.loc,
                            hint="it has: " + (", ".join(declared) or "none"))
     for el in ref.model.elements:
         if el.type_name in graph.PRIMITIVES:

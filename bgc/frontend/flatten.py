@@ -103,7 +103,7 @@ class _Flattener:
                 scope = scope.children[parts.pop(0)]
             if len(parts) == 1 and scope.names.get(parts[0], (None,))[0] == "table":
                 return self.g.tables[scope.prefix + parts[0]]
-        raise BgcError("the first argument of interp() must be a table", e.loc,
+        raise BgcError(f"`{ast.format_expr(e)}` is not a table", e.loc,
                        hint="declare `table NAME = [x0, y0; x1, y1];` and write interp(NAME, x)")
 
     def resolve(self, parts, loc: Loc, inst: Instance, local) -> sp.Expr:
@@ -183,6 +183,10 @@ class _Flattener:
         return float(v)
 
     def table(self, t: ast.Table, inst: Instance) -> None:
+        full = inst.prefix + t.name
+        if t.name in inst.modifiers:          # `Pump p(curve = my_curve)`: use the parent's table
+            self.g.tables[full] = self.table_ref(inst.modifiers[t.name].expr, inst.parent)
+            return
         if any(len(r) != 2 for r in t.rows) or len(t.rows) < 2:
             raise BgcError(f"table `{t.name}` must have two columns (x, y) and at least two rows", t.loc,
                            hint="write rows as `x, y` separated by ';'")
