@@ -37,11 +37,14 @@ class Assign:
 
 @dataclass
 class NewtonBlock:
-    """Solve residuals(unknowns) = 0 by Newton's method, starting from the last solution."""
+    """Solve residuals(unknowns) = 0 in the generated C: by Newton's method from the last
+    solution, or, when the residuals are linear (a mass matrix, a large linear loop), by one
+    linear solve."""
 
     unknowns: list[sp.Symbol]
     residuals: list[sp.Expr]
     jacobian: list[list[sp.Expr]]  # d residual_i / d unknown_j
+    linear: bool = False
 
 
 @dataclass
@@ -342,7 +345,11 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> lis
         linear = not (A.free_symbols & set(tears)) and not (rhs.free_symbols & set(tears))
     except (NonlinearError, PolynomialError, ValueError):
         linear = False
-    if linear:
+    if linear and len(tears) > _SYMBOLIC_LINEAR_MAX:
+        jac = [[A[i, j] for j in range(len(tears))] for i in range(len(tears))]
+        blocks.append(NewtonBlock(list(tears), residuals, jac, linear=True))
+        method = "linear-numeric"
+    elif linear:
         if len(tears) == 1:
             if A[0, 0] == 0:
                 sol = None
@@ -364,6 +371,9 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> lis
         blocks.append(Assign(v, defs[v]))
     loops.append(Loop(elements, r_elements, method, [t.name for t in tears], deriv))
     return blocks
+
+
+_SYMBOLIC_LINEAR_MAX = 2   # tear variables; larger linear loops are solved numerically in C
 
 
 def _unsolvable(elements, r_elements, g, why):
@@ -454,7 +464,8 @@ def derive_equations(cg: CausalGraph) -> Equations:
         if lp.derivative_causality and not lp.r_elements:
             continue
         what = ", ".join(lp.r_elements or lp.elements)
-        how = "symbolically (linear)" if lp.method == "linear" else "by Newton iteration in the generated C"
+        how = {"linear": "symbolically (linear)", "linear-numeric": "as a linear system in the generated C",
+               "newton": "by Newton iteration in the generated C"}[lp.method]
         eq.diagnostics.note(f"algebraic loop among {what} solved {how} for {', '.join(lp.tears)}",
                             g.elements[(lp.r_elements or lp.elements)[0]].loc)
     return eq

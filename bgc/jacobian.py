@@ -5,7 +5,8 @@ Each block variable v gets a sparse gradient {state index: expression}; a
 gradient entry that is more than a symbol or number is named
 `d(v)/d(x_j)` and computed as its own assignment, so the cost grows with
 the number of edges of the equation graph, not with its inlined size.
-Newton blocks are differentiated by the implicit function theorem.
+Newton and linear blocks are differentiated by the implicit function theorem,
+symbolically when small, by a numeric solve in the generated C when large.
 """
 from __future__ import annotations
 
@@ -18,13 +19,22 @@ from .symbols import derivative
 
 
 @dataclass
+class JacSolve:
+    """targets[j] = matrix^-1 * rhs[j], solved numerically in C (large Newton/linear blocks)."""
+
+    matrix: list[list[sp.Expr]]
+    rhs: dict[int, list[sp.Expr]]
+    targets: dict[int, list[sp.Symbol]]
+
+
+@dataclass
 class Jacobian:
-    blocks: list[Assign]                       # gradient assignments, in order
+    blocks: list                               # Assign | JacSolve, in order
     entries: dict[tuple[int, int], sp.Expr]    # (row, col) -> expression
     analytic: bool = True                      # False: let CVODE use difference quotients
 
 
-_MAX_NEWTON_SIZE = 4
+_MAX_SYMBOLIC_SIZE = 2   # unknowns; larger blocks get their Jacobian columns by a solve in C
 
 
 def jacobian(eq: Equations) -> Jacobian:
@@ -63,11 +73,18 @@ def jacobian(eq: Equations) -> Jacobian:
         if isinstance(b, Assign):
             grad[b.var] = {j: name_entry(b.var, j, e) for j, e in chain(b.expr).items() if e != 0}
             continue
-        if len(b.unknowns) > _MAX_NEWTON_SIZE:
-            return Jacobian([], {}, analytic=False)
         # R(T, z) = 0  =>  dT/dx = -(dR/dT)^-1 dR/dx
         dR = [chain(r, skip=set(b.unknowns)) for r in b.residuals]
         cols = sorted({j for d in dR for j in d})
+        if len(b.unknowns) > _MAX_SYMBOLIC_SIZE:
+            solve = JacSolve(b.jacobian, {}, {})
+            for j in cols:
+                solve.rhs[j] = [-d.get(j, sp.S.Zero) for d in dR]
+                solve.targets[j] = [sp.Symbol(f"d({t.name})/d({eq.states[j].name})", real=True) for t in b.unknowns]
+                for t, s in zip(b.unknowns, solve.targets[j]):
+                    grad.setdefault(t, {})[j] = s
+            out.append(solve)
+            continue
         JR = sp.Matrix(b.jacobian)
         for j in cols:
             rhs = sp.Matrix([-d.get(j, sp.S.Zero) for d in dR])

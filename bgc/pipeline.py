@@ -71,10 +71,13 @@ class Compilation:
         for lp in eq.loops:
             what = ", ".join(lp.r_elements or lp.elements)
             if lp.derivative_causality and not lp.r_elements:
+                how = {"linear": "symbolically", "linear-numeric": "as a linear system (mass matrix) in C",
+                       "newton": "by Newton iteration in C"}[lp.method]
                 lines.append(f"dependent storage eliminated: {', '.join(lp.derivative_causality)} "
-                             f"(solved {lp.method} for {', '.join(lp.tears)})")
+                             f"(solved {how} for {', '.join(lp.tears)})")
             else:
-                how = "symbolically (linear)" if lp.method == "linear" else "by Newton iteration in C"
+                how = {"linear": "symbolically (linear)", "linear-numeric": "as a linear system in C",
+                       "newton": "by Newton iteration in C"}[lp.method]
                 lines.append(f"algebraic loop solved {how}: {what} (tear: {', '.join(lp.tears)})")
         for k, m, loc in cg.diagnostics.items + eq.diagnostics.items:
             if k == "warning":

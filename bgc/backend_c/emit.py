@@ -137,8 +137,10 @@ class _Body:
         for b in blocks:
             if isinstance(b, Assign):
                 self.define(b.var, b.expr)
-            else:
+            elif isinstance(b, NewtonBlock):
                 self.newton(b, newton_offset)
+            else:
+                self.jac_solve(b)
 
     def targets(self, targets: list[str], exprs: list, prefix: str) -> None:
         """`target = expr;` for each pair, shared subexpressions first (sympy cse)."""
@@ -152,30 +154,40 @@ class _Body:
             self.emit([f"    {t} = {self.pr.doprint(e)};"])
 
     def newton(self, b: NewtonBlock, newton_offset: list) -> None:
+        """A Newton iteration from the last solution, or one solve from zero when linear."""
         pr, n, off = self.pr, len(b.unknowns), newton_offset[0]
         newton_offset[0] += n
         tag = f"nw{off}"
-        out = [f"    /* Newton iteration for {', '.join(u.name for u in b.unknowns)} */",
+        start = "0.0" if b.linear else f"work[{off} + i]"
+        iterations = 1 if b.linear else 50
+        out = [f"    /* {'linear solve' if b.linear else 'Newton iteration'} for "
+               f"{', '.join(u.name for u in b.unknowns)} */",
                "    {",
-               f"    double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}];",
-               f"    for (int i = 0; i < {n}; i++) {tag}_z[i] = work[{off} + i];",
-               "        int converged = 0;",
-               "        for (int it = 0; it < 50 && !converged; it++) {"]
+               f"        double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}];",
+               f"        for (int i = 0; i < {n}; i++) {tag}_z[i] = {start};",
+               f"        int converged = {int(b.linear)};",
+               f"        for (int it = 0; it < {iterations}; it++) {{"]
         for i, u in enumerate(b.unknowns):
             self.names[u] = f"{tag}_z[{i}]"
         out += [f"            {tag}_r[{i}] = {pr.doprint(r)};" for i, r in enumerate(b.residuals)]
         out += [f"            {tag}_J[{i * n + j}] = {pr.doprint(b.jacobian[i][j])};"
                 for i in range(n) for j in range(n)]
-        out += [f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;",
-                "            converged = 1;",
-                f"            for (int i = 0; i < {n}; i++) {{",
-                f"                {tag}_z[i] -= {tag}_r[i];",
-                f"                if (!isfinite({tag}_z[i])) return 1;",
-                f"                if (fabs({tag}_r[i]) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
-                "            }",
-                "        }",
-                "        if (!converged) return 1;",
-                f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];"]
+        out += [f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;"]
+        if b.linear:
+            out += [f"            for (int i = 0; i < {n}; i++) {{ {tag}_z[i] -= {tag}_r[i]; "
+                    f"if (!isfinite({tag}_z[i])) return 1; }}"]
+        else:
+            out += ["            converged = 1;",
+                    f"            for (int i = 0; i < {n}; i++) {{",
+                    f"                {tag}_z[i] -= {tag}_r[i];",
+                    f"                if (!isfinite({tag}_z[i])) return 1;",
+                    f"                if (fabs({tag}_r[i]) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
+                    "            }",
+                    "            if (converged) break;"]
+        out += ["        }",
+                "        if (!converged) return 1;"]
+        if not b.linear:
+            out.append(f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];")
         names = []
         for i, u in enumerate(b.unknowns):
             names.append(self.temp())
@@ -186,6 +198,25 @@ class _Body:
         self.emit(out)
         for u, name in zip(b.unknowns, names):
             self.names[u] = name
+
+    def jac_solve(self, js) -> None:
+        """Jacobian columns of a large Newton/linear block: one linear solve per state column."""
+        pr, n = self.pr, len(js.matrix)
+        tag = f"js{self.count}"
+        out = ["    {", f"        double {tag}_A[{n * n}], {tag}_b[{n}];"]
+        names = {}
+        for j, rhs in js.rhs.items():
+            out += [f"        {tag}_A[{r * n + c}] = {pr.doprint(js.matrix[r][c])};" for r in range(n) for c in range(n)]
+            out += [f"        {tag}_b[{r}] = {pr.doprint(e)};" for r, e in enumerate(rhs)]
+            out.append(f"        if (bgc_solve({n}, {tag}_A, {tag}_b) != 0) return 1;")
+            for r, target in enumerate(js.targets[j]):
+                names[target] = self.temp()
+                out.append(f"        {names[target]} = {tag}_b[{r}];  /* {target.name} */")
+        out.append("    }")
+        if not self.big and names:
+            out.insert(0, "    double " + ", ".join(names.values()) + ";")
+        self.emit(out)
+        self.names.update(names)
 
     def function(self, name: str) -> str:
         """The C text: one function, or chunk functions and a driver that calls them."""
@@ -211,6 +242,14 @@ class _Body:
             calls += lines
         main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
         return "\n\n".join(parts + [main])
+
+
+def _free(block) -> set:
+    """The symbols a Jacobian block reads."""
+    if isinstance(block, Assign):
+        return block.expr.free_symbols
+    exprs = [e for row in block.matrix for e in row] + [e for col in block.rhs.values() for e in col]
+    return set().union(*[e.free_symbols for e in exprs])
 
 
 def _needed_blocks(blocks: list, roots: set) -> list:
@@ -323,7 +362,7 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     # jacobian: only the blocks its entries need
     n = len(eq.states)
     keys = sorted(jac.entries)
-    roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[b.expr.free_symbols for b in jac.blocks])
+    roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[_free(b) for b in jac.blocks])
     jb = _Body(pr, dict(base), big, newton)
     pr.names = jb.names
     jb.blocks(_needed_blocks(eq.blocks, roots), [0])

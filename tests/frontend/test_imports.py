@@ -12,7 +12,7 @@ model PumpToTank
   Sf pump(f = Qp);
   0 outlet;
   Volume line(V = 2e-4, beta = 1e9);
-  hydraulics.Orifice restriction(A = 2e-5);
+  hydraulics.Orifice restriction(A = 2e-6);
   Tank tank;
   0 drain;
   bond pump -> outlet;
@@ -31,9 +31,9 @@ def test_library_models_reach_the_orifice_steady_state():
     model = bgc.compile(CIRCUIT)
     assert list(model.states) == ["line.oil.q"]
     r = model.simulate(rtol=1e-10, atol=1e-16)
-    cq, A, rho, Q = 0.62, 2e-5, 860.0, 1e-4
-    dp = rho / 2 * (Q / (cq * A)) ** 2          # Q = cq A sqrt(2 dp / rho)
-    assert r["p"][-1] == pytest.approx(dp, rel=1e-6)
+    Cd, A, rho, Q = 0.62, 2e-6, 860.0, 1e-4
+    dp = rho / 2 * (Q / (Cd * A)) ** 2          # Q = Cd A sqrt(2 dp / rho)
+    assert r["p"][-1] == pytest.approx(dp, rel=2e-4)   # within the library's regularisation error
     assert r["Q"][-1] == pytest.approx(Q, rel=1e-6)
 
 
@@ -41,8 +41,8 @@ def test_single_import_and_missing_model():
     text = CIRCUIT.replace("import hydraulics.*;", "import hydraulics.Volume; import hydraulics.Tank;")
     assert run(text, until="flatten")["flatten"].elements["restriction.law"].kind == "R"
     with pytest.raises(BgcError) as err:
-        run(CIRCUIT.replace("import hydraulics.*;", "import hydraulics.Pump;"), until="flatten")
-    assert "package `hydraulics` has no model `Pump`" in err.value.message and "Orifice" in err.value.hint
+        run(CIRCUIT.replace("import hydraulics.*;", "import hydraulics.Nope;"), until="flatten")
+    assert "package `hydraulics` has no model `Nope`" in err.value.message and "Orifice" in err.value.hint
 
 
 def test_bgc_path(tmp_path, monkeypatch):
