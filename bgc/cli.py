@@ -194,6 +194,9 @@ def main(argv=None) -> int:
     except (KeyError, ValueError) as exc:
         print(f"bgc: error: {exc}", file=sys.stderr)
         return 1
+    except BrokenPipeError:          # `bgc equations M.bg | head`
+        sys.stderr.close()
+        return 0
 
 
 if __name__ == "__main__":

@@ -1,0 +1,104 @@
+"""Planar mechanics: the manipulator of three pinned links against an independent Lagrangian
+derivation (sympy), and a pendulum against its closed-form equation."""
+import math
+
+import numpy as np
+import sympy as sp
+from scipy.integrate import solve_ivp
+
+import bgc
+
+from ..conftest import FIXTURES
+
+G = 9.80665
+# (m, J, theta0, pivot (px, py), tip (tx, ty)) as in three_links.bg
+LINKS = [(868.0, 450.9, 0.8, (-2.0, 0.2), (2.5, -0.1)),
+         (357.0, 240.2, -0.6, (-1.2, 0.0), (1.0, 0.1)),
+         (211.0, 94.9, -1.8, (-0.4, 0.05), (0.5, 0.0))]
+
+
+def rot(th, v):
+    return sp.Matrix([v[0] * sp.cos(th) - v[1] * sp.sin(th), v[0] * sp.sin(th) + v[1] * sp.cos(th)])
+
+
+def lagrangian_rhs():
+    """M(q) q'' = f(q, q') from L = T - V with absolute link angles q."""
+    t = sp.Symbol("t")
+    q = [sp.Function(f"q{i}")(t) for i in range(3)]
+    pivot = sp.Matrix([0, 0])
+    T = V = 0
+    for (m, J, _, p, tip), qi in zip(LINKS, q):
+        cog = pivot - rot(qi, p)
+        v = cog.diff(t)
+        T += sp.Rational(1, 2) * m * (v.T * v)[0] + sp.Rational(1, 2) * J * qi.diff(t) ** 2
+        V += m * G * cog[1]
+        pivot = cog + rot(qi, tip)
+    L = T - V
+    qd = [qi.diff(t) for qi in q]
+    qdd = [qi.diff(t, 2) for qi in q]
+    eqs = [sp.diff(L.diff(qdi), t) - L.diff(qi) for qi, qdi in zip(q, qd)]
+    M, f = sp.linear_eq_to_matrix([sp.expand(e) for e in eqs], qdd)
+    x, y = sp.symbols("x0:3"), sp.symbols("y0:3")
+    sub = {**{qd[i]: y[i] for i in range(3)}, **{q[i]: x[i] for i in range(3)}}
+    Mf = sp.lambdify([x, y], M.subs(sub), "numpy")
+    ff = sp.lambdify([x, y], f.subs(sub), "numpy")
+
+    def rhs(_, s):
+        th, om = s[:3], s[3:]
+        acc = np.linalg.solve(np.array(Mf(th, om), dtype=float), np.array(ff(th, om), dtype=float).ravel())
+        return np.concatenate([om, acc])
+    return rhs
+
+
+def test_three_link_manipulator_matches_lagrangian():
+    model = bgc.compile(FIXTURES / "three_links.bg")
+    r = model.simulate(rtol=1e-10, atol=1e-12)
+    y0 = [l[2] for l in LINKS] + [0.0, 0.0, 0.0]
+    ref = solve_ivp(lagrangian_rhs(), (0, 1.5), y0, method="Radau", t_eval=r.time, rtol=1e-11, atol=1e-12)
+    for i, name in enumerate(("th1", "th2", "th3")):
+        swing = np.max(np.abs(ref.y[i] - ref.y[i][0]))
+        assert swing > 0.2                       # the links really fall
+        assert np.max(np.abs(r[name] - ref.y[i])) < 1e-6 * swing, name
+    # one degree of freedom per joint: an angle and an angular momentum per link (+ CoG positions)
+    assert [s for s in model.states if s.endswith("rotation.p")] == [
+        "boom.body.rotation.p", "arm.body.rotation.p", "bucket.body.rotation.p"]
+
+
+def test_pendulum_matches_closed_form():
+    text = """model Pendulum
+  import mechanics.*;
+  parameter L = 2.0 "m";
+  parameter m = 10.0 "kg";
+  1 vx;
+  1 vy;
+  1 w;
+  PlanarBody body(m = m, J = m*L^2/12, theta0 = 0.3);
+  LinkPoint pivot(theta = body.theta, ax = -L/2, ay = 0);
+  GroundPin ground;
+  bond vx -> body.vx;
+  bond vy -> body.vy;
+  bond body.w -> w;
+  bond pivot.vx -> vx;
+  bond pivot.vy -> vy;
+  bond w -> pivot.w;
+  bond ground.x -> pivot.px;
+  bond ground.y -> pivot.py;
+  output theta = body.theta;
+  output Fy = ground.Fy;
+  experiment(t_end = 3, dt = 0.01);
+end Pendulum;
+"""
+    model = bgc.compile(text)
+    assert len([s for s in model.states if s.endswith(".p")]) == 1
+    r = model.simulate(rtol=1e-11, atol=1e-13)
+    L, m = 2.0, 10.0
+    Jp = m * L ** 2 / 12 + m * L ** 2 / 4          # about the pivot
+
+    def rhs(_, s):
+        return [s[1], -m * G * L / 2 * math.cos(s[0]) / Jp]
+
+    ref = solve_ivp(rhs, (0, 3), [0.3, 0.0], method="Radau", t_eval=r.time, rtol=1e-12, atol=1e-13)
+    assert np.max(np.abs(r["theta"] - ref.y[0])) < 1e-7
+    # at release the pivot carries the weight minus the inertial part: Fy = m g (1 - m (L/2)^2 cos^2 / Jp)
+    fy0 = m * G * (1 - m * (L / 2) ** 2 * math.cos(0.3) ** 2 / Jp)
+    assert abs(r["Fy"][0] - fy0) < 1e-6 * m * G
