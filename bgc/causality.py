@@ -21,6 +21,7 @@ class CausalGraph:
     derivative: list[str] = field(default_factory=list)   # storage in derivative causality
     arbitrary: list[str] = field(default_factory=list)    # R elements given arbitrary causality
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
+    inverted: list[str] = field(default_factory=list)     # one-way R laws solved for their input
 
     def sets_effort(self, node: str, bond: FlatBond) -> bool:
         return self.effort_by[bond.id] == node
@@ -39,6 +40,8 @@ class CausalGraph:
                 out.append(f"  {el.kind} {el.name}: {kind} causality")
         if self.arbitrary:
             out.append("  arbitrary causality (algebraic loop): " + ", ".join(self.arbitrary))
+        if self.inverted:
+            out.append("  one-way law solved for its input (Newton): " + ", ".join(self.inverted))
         return "\n".join(out)
 
 
@@ -146,17 +149,25 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
     a = _Assigner(g)
     diags = Diagnostics()
     elements = list(g.elements.values())
-    # 1. sources and one-way laws
+    # 1. sources
     for el in elements:
         (bond,) = a.bonds_at[el.name] if el.kind in ("Se", "Sf", "I", "C", "R") else (None,)
         if el.kind == "Se":
             a.assign(bond, el.name, f"source `{el.name}` sets the effort")
         elif el.kind == "Sf":
             a.assign(bond, bond.other(el.name), f"source `{el.name}` sets the flow")
-        elif el.kind == "R" and el.law() == "f":
-            a.assign(bond, bond.other(el.name), f"`{el.name}` has the one-way law f = f(e) and needs e as input")
-        elif el.kind == "R" and el.law() == "e":
-            a.assign(bond, el.name, f"`{el.name}` has the one-way law e = e(f) and sets the effort")
+    # 1b. one-way laws take their causality unless the sources already decided otherwise
+    #     (then the law is solved for its input by Newton iteration: an implicit algebraic loop)
+    inverted = []
+    for el in elements:
+        if el.kind == "R" and el.law() in ("e", "f"):
+            (bond,) = a.bonds_at[el.name]
+            want = bond.other(el.name) if el.law() == "f" else el.name
+            if a.effort_by[bond.id] is None:
+                a.assign(bond, want, f"`{el.name}` has a one-way law " +
+                         ("f = f(e) and needs e as input" if el.law() == "f" else "e = e(f) and sets the effort"))
+            elif a.effort_by[bond.id] != want:
+                inverted.append(el.name)
     # 2. storage in integral causality
     derivative = []
     for el in elements:
@@ -183,7 +194,12 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
         el = g.elements[name]
         diags.warning(f"{el.kind} `{name}` is forced into derivative causality; "
                       "its state depends on the others and is eliminated", el.loc)
+    for name in inverted:
+        el = g.elements[name]
+        given, solved = ("f = f(e)", "e") if el.law() == "f" else ("e = e(f)", "f")
+        diags.warning(f"R `{name}` is forced against its one-way law {given}; the law is solved for {solved} "
+                      "by Newton iteration (singular where the law is flat, e.g. a shut valve)", el.loc)
     if arbitrary:
         diags.note("R elements with arbitrary causality (an algebraic loop): " + ", ".join(arbitrary),
                    g.elements[arbitrary[0]].loc)
-    return CausalGraph(g, dict(a.effort_by), derivative, arbitrary, diags)
+    return CausalGraph(g, dict(a.effort_by), derivative, arbitrary, diags, inverted)

@@ -150,10 +150,15 @@ class _Builder:
         b, s, sets_e = self._one_port(el, False)
         e, f = sym(f"{el.name}.e"), sym(f"{el.name}.f")
         law = el.law()
-        if sets_e:
-            self.define(self.E(b), el.attrs["r"] * f if law == "linear" else el.attrs["e"], el.name)
+        E, F = self.E(b), self.F(b)
+        if sets_e and law == "f":      # forced against f = g(e): e is the root of g(e) - f = 0
+            self.define(E, E - (el.attrs["f"] - f), el.name)
+        elif not sets_e and law == "e":  # forced against e = h(f): f is the root of h(f) - e = 0
+            self.define(F, F - s * (el.attrs["e"] - e), el.name)
+        elif sets_e:
+            self.define(E, el.attrs["r"] * f if law == "linear" else el.attrs["e"], el.name)
         else:
-            self.define(self.F(b), s * (e / el.attrs["r"] if law == "linear" else el.attrs["f"]), el.name)
+            self.define(F, s * (e / el.attrs["r"] if law == "linear" else el.attrs["f"]), el.name)
 
     def _storage(self, el, integral_sets_e: bool):
         b, s, sets_e = self._one_port(el, False)

@@ -46,10 +46,13 @@ def test_source_bonded_to_source():
     assert "causal conflict on the bond between `a` and `b`" in e.message and e.loc.line == 4
 
 
-def test_one_way_laws_that_fight():
-    text = "model A\n  Se a(e = 1);\n  R r(e = 2*f);\n  bond a -> r;\nend A;\n"
-    e = error_of(text)
-    assert "`r`" in e.message and "one-way law" in e.message
+def test_one_way_law_forced_against_its_causality_is_solved_by_newton():
+    text = "model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n"
+    comp = run(text, until="equations")
+    report = comp.report()
+    assert comp["causality"].inverted == ["r"]
+    assert "<string>:3:3: warning: R `r` is forced against its one-way law e = e(f)" in report
+    assert "algebraic loop solved by Newton iteration in C: r" in report
 
 
 def test_derivative_causality_is_reported_and_eliminated():

@@ -267,3 +267,9 @@ end Chamber;
     assert np.max(np.abs(r["x"] - ref.y[1])) < 1e-6 * np.max(ref.y[1])
     # steady motion: v = Q/A, friction balances pressure force
     assert r["p"][-1] == pytest.approx(b * Q / A / A, rel=1e-3)
+
+
+def test_one_way_law_solved_for_its_input():
+    model = bgc.compile("model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n")
+    f = model.simulate(t_end=1, dt=0.5)["f"]
+    assert np.allclose(2 * f + f ** 3, 1.0, atol=1e-12) and f[0] == pytest.approx(0.4533976515, rel=1e-9)
