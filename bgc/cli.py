@@ -126,7 +126,8 @@ def cmd_simulate(args) -> int:
     else:
         result.to_csv(sys.stdout)
     if args.plot:
-        plot_result(result, args.plot, model.outputs or result.names)
+        top = [o for o in model.outputs if "." not in o]      # the top model's own outputs
+        plot_result(result, args.plot, top or model.outputs or result.names)
     return status
 
 
@@ -174,8 +175,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(s)
     s.add_argument("--t-end", type=float)
     s.add_argument("--dt", type=float)
-    s.add_argument("--rtol", type=float, default=1e-6)
-    s.add_argument("--atol", type=float, default=1e-9)
+    s.add_argument("--rtol", type=float, help="relative tolerance (default: the model's experiment, else 1e-6)")
+    s.add_argument("--atol", type=float, help="absolute tolerance (default: the model's experiment, else 1e-9)")
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     s.add_argument("--input", action="append", default=[], metavar="NAME=VALUE|FILE.csv")
     s.add_argument("--out", help="output CSV (default: standard output)")

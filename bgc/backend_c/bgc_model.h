@@ -19,7 +19,9 @@ int bgc_eval(double t, const double *x, const double *p, const double *u, double
 /* J = df/dx, column-major n x n. */
 int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, double *work);
 
-/* The time loop (driver.c). Returns the number of output rows written. */
+/* The time loop (driver.c). Returns the number of output rows written.
+ * stats: steps, rhs evals, jac evals, lin setups, error test fails, convergence fails,
+ * last step (ns), last order. */
 int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,

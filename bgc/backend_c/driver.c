@@ -165,6 +165,13 @@ done:
         CVodeGetNumJacEvals(mem, &stats[2]);
         CVodeGetNumLinSolvSetups(mem, &stats[3]);
         CVodeGetNumErrTestFails(mem, &stats[4]);
+        CVodeGetNumNonlinSolvConvFails(mem, &stats[5]);
+        double h = 0.0;
+        CVodeGetLastStep(mem, &h);
+        stats[6] = (long)(h * 1e9);     /* last step in ns */
+        int q = 0;
+        CVodeGetLastOrder(mem, &q);
+        stats[7] = q;
     }
     if (ud.bad_index >= 0 && *flag < 0 && msg_len > 0) {
         char extra[160];

@@ -140,10 +140,15 @@ class Model:
         return np.array(lengths or [0], dtype=np.intc), cat(ts), cat(vs)
 
     def simulate(self, t_end: float | None = None, dt: float | None = None, params: dict | None = None,
-                 inputs: dict | None = None, x0: dict | None = None, rtol: float = 1e-6, atol: float = 1e-9,
+                 inputs: dict | None = None, x0: dict | None = None, rtol: float | None = None,
+                 atol: float | None = None,
                  t_start: float | None = None, times=None, max_step: float = 0.0,
                  max_steps: int = 1_000_000) -> Result:
-        """Integrate from t_start to t_end, sampling every dt (or at `times`)."""
+        """Integrate from t_start to t_end, sampling every dt (or at `times`).
+
+        rtol, atol default to the model's experiment(...) settings, else 1e-6 and 1e-9."""
+        rtol = float(self.experiment.get("rtol", 1e-6) if rtol is None else rtol)
+        atol = float(self.experiment.get("atol", 1e-9) if atol is None else atol)
         if times is None:
             t0 = float(self.experiment.get("t_start", 0.0) if t_start is None else t_start)
             t1 = float(self.experiment.get("t_end", 1.0) if t_end is None else t_end)
@@ -167,13 +172,14 @@ class Model:
         flag = self._ffi.new("int *")
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
-        stats = self._ffi.new("long[5]")
+        stats = self._ffi.new("long[8]")
         rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                       self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
                                       self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
                                       stats, msg, _MSG_LEN)
         result = Result(times[:rows].copy())
-        result.stats = dict(zip(("steps", "rhs_evals", "jac_evals", "lin_setups", "err_test_fails"), list(stats)))
+        result.stats = dict(zip(("steps", "rhs_evals", "jac_evals", "lin_setups", "err_test_fails",
+                                 "conv_fails", "last_step_ns", "last_order"), list(stats)))
         for j, name in enumerate(self._state_names):
             result.columns[name] = xs[:rows, j].copy()
         for j, name in enumerate(self.outputs):
@@ -183,6 +189,41 @@ class Model:
                             self._ffi.string(msg).decode(errors="replace"))
             raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result, detail)
         return result
+
+    def _point(self, t, x, params, inputs):
+        """Arrays for evaluating the model at one point (inputs taken at time t)."""
+        p = self.parameter_values(params)
+        xs = np.ascontiguousarray(x, dtype=float)
+        if xs.shape != (len(self._state_names),):
+            raise ValueError(f"x must have {len(self._state_names)} entries (states: {', '.join(self._state_names)})")
+        u = np.zeros(max(len(self.meta["inputs"]), 1))
+        for k, name in enumerate(self.meta["inputs"]):
+            value = (inputs or {}).get(name, self.inputs[name])
+            if value is None:
+                raise ValueError(f"input {name!r} has no value")
+            u[k] = float(value) if np.isscalar(value) else float(np.interp(t, *value))
+        work = np.zeros(max(self._lib.bgc_n_work(), 1))
+        return p, xs, u, work
+
+    def rhs(self, t: float, x, params: dict | None = None, inputs: dict | None = None) -> np.ndarray:
+        """dx/dt at one point: the generated right-hand side, called once from Python."""
+        p, xs, u, work = self._point(t, x, params, inputs)
+        dx = np.zeros(max(xs.size, 1))
+        if self._lib.bgc_eval(t, self._ptr(xs), self._ptr(p), self._ptr(u), self._ptr(dx), self._ffi.NULL,
+                              self._ptr(work)) != 0:
+            raise ValueError("the model equations could not be evaluated at this point")
+        return dx[:xs.size]
+
+    def jacobian(self, t: float, x, params: dict | None = None, inputs: dict | None = None) -> np.ndarray:
+        """d(dx/dt)/dx at one point, from the generated analytic Jacobian."""
+        p, xs, u, work = self._point(t, x, params, inputs)
+        n = xs.size
+        dx = np.zeros(max(n, 1))
+        self._lib.bgc_eval(t, self._ptr(xs), self._ptr(p), self._ptr(u), self._ptr(dx), self._ffi.NULL, self._ptr(work))
+        J = np.zeros(max(n * n, 1))
+        if self._lib.bgc_jac(t, self._ptr(xs), self._ptr(p), self._ptr(u), self._ptr(J), self._ptr(work)) != 0:
+            raise ValueError("the Jacobian could not be evaluated at this point")
+        return J[:n * n].reshape(n, n).T.copy()   # stored column-major
 
     def _flag_name(self, flag: int) -> str:
         if flag == -100:

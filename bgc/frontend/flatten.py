@@ -35,6 +35,10 @@ class _RawBond:
     dst: str
     loc: Loc
     owner: str  # prefix of the instance that declared it
+    declared_at: Loc | None = None  # where this bond was written (loc may move when ports join)
+
+    def __post_init__(self):
+        self.declared_at = self.declared_at or self.loc
 
 
 class _Flattener:
@@ -194,7 +198,8 @@ class _Flattener:
         if any(b <= a for a, b in zip(xs, xs[1:])):
             raise BgcError(f"the x column of table `{t.name}` must increase strictly", t.loc)
         full = inst.prefix + t.name
-        self.g.tables[full] = FlatTable(full, len(self.g.tables), xs, ys, t.loc)
+        index = len({tab.index for tab in self.g.tables.values()})   # aliases share an index
+        self.g.tables[full] = FlatTable(full, index, xs, ys, t.loc)
 
     def param(self, p: ast.Param, inst: Instance) -> None:
         full = inst.prefix + p.name
@@ -284,9 +289,10 @@ class _Flattener:
                 raise BgcError(f"port `{name}` has {len(outer)} bonds outside; it joins exactly one", loc, hint=hint)
             i, o = inner[0], outer[0]
             if (i.src == port) != (o.dst == port):
-                raise BgcError(f"the bonds at port `{name}` point in opposite directions", o.loc,
-                               hint=f"power flows through a port: the inside bond at {i.loc} must continue "
-                                    "the outside bond's direction")
+                raise BgcError(f"the bonds at port `{name}` point in opposite directions", o.declared_at,
+                               hint=f"power flows through a port: the bond inside at {i.declared_at} "
+                                    f"{'leaves' if i.src == port else 'enters'} it, so the bond outside must "
+                                    f"{'enter' if i.src == port else 'leave'} it")
             far = i.dst if o.dst == port else i.src      # the inner bond's other end
             if o.dst == port:
                 o.dst = far
