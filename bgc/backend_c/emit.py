@@ -154,34 +154,49 @@ class _Body:
             self.emit([f"    {t} = {self.pr.doprint(e)};"])
 
     def newton(self, b: NewtonBlock, newton_offset: list) -> None:
-        """A Newton iteration from the last solution, or one solve from zero when linear."""
+        """A damped Newton iteration from the last solution (halving the step until the
+        residual norm falls), or one solve from zero when the block is linear."""
         pr, n, off = self.pr, len(b.unknowns), newton_offset[0]
         newton_offset[0] += n
         tag = f"nw{off}"
-        start = "0.0" if b.linear else f"work[{off} + i]"
-        iterations = 1 if b.linear else 50
-        out = [f"    /* {'linear solve' if b.linear else 'Newton iteration'} for "
+
+        def residuals(z_array: str, r_array: str) -> list[str]:
+            for i, u in enumerate(b.unknowns):
+                self.names[u] = f"{z_array}[{i}]"
+            return [f"            {r_array}[{i}] = {pr.doprint(r)};" for i, r in enumerate(b.residuals)]
+
+        out = [f"    /* {'linear solve' if b.linear else 'damped Newton iteration'} for "
                f"{', '.join(u.name for u in b.unknowns)} */",
                "    {",
-               f"        double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}];",
-               f"        for (int i = 0; i < {n}; i++) {tag}_z[i] = {start};",
+               f"        double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}], {tag}_zt[{n}], {tag}_rt[{n}];",
+               f"        for (int i = 0; i < {n}; i++) {tag}_z[i] = {'0.0' if b.linear else f'work[{off} + i]'};",
                f"        int converged = {int(b.linear)};",
-               f"        for (int it = 0; it < {iterations}; it++) {{"]
-        for i, u in enumerate(b.unknowns):
-            self.names[u] = f"{tag}_z[{i}]"
-        out += [f"            {tag}_r[{i}] = {pr.doprint(r)};" for i, r in enumerate(b.residuals)]
+               f"        for (int it = 0; it < {1 if b.linear else 60}; it++) {{"]
+        out += residuals(f"{tag}_z", f"{tag}_r")
         out += [f"            {tag}_J[{i * n + j}] = {pr.doprint(b.jacobian[i][j])};"
                 for i in range(n) for j in range(n)]
-        out += [f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;"]
+        out += [f"            double norm0 = 0.0;",
+                f"            for (int i = 0; i < {n}; i++) norm0 += {tag}_r[i] * {tag}_r[i];",
+                f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;"]
         if b.linear:
             out += [f"            for (int i = 0; i < {n}; i++) {{ {tag}_z[i] -= {tag}_r[i]; "
                     f"if (!isfinite({tag}_z[i])) return 1; }}"]
         else:
-            out += ["            converged = 1;",
+            out += ["            double lambda = 1.0;",
+                    "            for (int ls = 0; ls < 40; ls++) {",
+                    f"                for (int i = 0; i < {n}; i++) {tag}_zt[i] = {tag}_z[i] - lambda * {tag}_r[i];"]
+            out += ["    " + l for l in residuals(f"{tag}_zt", f"{tag}_rt")]
+            out += ["                double norm = 0.0;",
+                    f"                for (int i = 0; i < {n}; i++) norm += {tag}_rt[i] * {tag}_rt[i];",
+                    "                if ((isfinite(norm) && norm < (1.0 - 1e-4 * lambda) * norm0) || norm0 == 0.0) break;",
+                    "                lambda *= 0.5;",
+                    "            }",
+                    "            converged = 1;",
                     f"            for (int i = 0; i < {n}; i++) {{",
-                    f"                {tag}_z[i] -= {tag}_r[i];",
+                    f"                double step = lambda * {tag}_r[i];",
+                    f"                {tag}_z[i] = {tag}_zt[i];",
                     f"                if (!isfinite({tag}_z[i])) return 1;",
-                    f"                if (fabs({tag}_r[i]) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
+                    f"                if (fabs(step) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
                     "            }",
                     "            if (converged) break;"]
         out += ["        }",

@@ -93,3 +93,22 @@ def write_goldens():
 
 if __name__ == "__main__":
     write_goldens()
+
+
+@pytest.mark.parametrize("variant", ["merged", "two_r"])
+def test_analytic_jacobian_matches_finite_differences(variant, merged, two_r):
+    """The generated Jacobian through the mass-matrix solve and the Newton loop (implicit
+    function theorem in C) against central differences of the generated rhs."""
+    model = merged if variant == "merged" else two_r
+    r = model.simulate(t_end=0.8, dt=0.01, inputs={"u_boom": STEP})
+    x = np.array([r[s][-1] for s in model.states])
+    inputs = {"u_boom": 1.0}
+    J = model.jacobian(0.8, x, inputs=inputs)
+    for j in range(len(x)):
+        h = 1e-6 * max(abs(x[j]), 1e-9)
+        xp, xm = x.copy(), x.copy()
+        xp[j] += h
+        xm[j] -= h
+        column = (model.rhs(0.8, xp, inputs=inputs) - model.rhs(0.8, xm, inputs=inputs)) / (2 * h)
+        scale = np.abs(column) + 1e-6 * np.max(np.abs(J), axis=1) + 1e-12
+        assert np.max(np.abs(J[:, j] - column) / scale) < 1e-3, list(model.states)[j]
