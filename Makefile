@@ -5,7 +5,7 @@ BGC    := $(VENV)/bin/bgc
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT    ?= out
 
-.PHONY: setup demo test bench clean
+.PHONY: setup demo test bench clean excavator
 
 setup: $(VENV)/.installed
 
@@ -33,3 +33,6 @@ bench: setup
 
 clean:
 	rm -rf $(VENV) $(OUT) build *.egg-info
+
+excavator: setup
+	$(PY) machines/excavator_plots.py
