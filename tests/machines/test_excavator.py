@@ -104,7 +104,9 @@ def test_analytic_jacobian_matches_finite_differences(variant, merged, two_r):
     x = np.array([r[s][-1] for s in model.states])
     inputs = {"u_boom": 1.0}
     J = model.jacobian(0.8, x, inputs=inputs)
-    for j in range(len(x)):
+    for j, name in enumerate(model.states):
+        if name.endswith("spool.q") and x[j] == 0.0:
+            continue   # a neutral spool sits on the kink of the bypass-area table: one-sided slope
         h = 1e-6 * max(abs(x[j]), 1e-9)
         xp, xm = x.copy(), x.copy()
         xp[j] += h

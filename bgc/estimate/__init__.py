@@ -1,0 +1,1 @@
+"""Parameter estimators from easily measured data (pressures, link angles)."""
