@@ -199,8 +199,10 @@ class _Body:
                     f"                if (fabs(step) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
                     "            }",
                     "            if (converged) break;"]
-        out += ["        }",
-                "        if (!converged) return 1;"]
+        out += ["        }"]
+        if not b.linear and n == 1:
+            out += self.bracketing_fallback(tag, residuals(f"{tag}_zt", f"{tag}_rt"), off)
+        out += ["        if (!converged) return 1;"]
         if not b.linear:
             out.append(f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];")
         names = []
@@ -213,6 +215,33 @@ class _Body:
         self.emit(out)
         for u, name in zip(b.unknowns, names):
             self.names[u] = name
+
+    @staticmethod
+    def bracketing_fallback(tag: str, residual: list[str], off: int) -> list[str]:
+        """Scalar loops whose law is flat somewhere (a shut valve): when Newton fails, bracket the
+        root by probing ever wider around the start value, then bisect."""
+        probe = [f"            {tag}_zt[0] = probe;"] + ["    " + l.strip() and "        " + l.strip() for l in residual]
+        return ["        if (!converged) {   /* bracket, then bisect */",
+                f"            double za = work[{off}], fa = 0.0, zb = za, d = 1e-3 * (1.0 + fabs(za));",
+                "            int phase = 0, found = 0;",
+                "            for (int k = 0; k < 2000 && !found; k++) {",
+                "                double probe = phase == 0 ? za : phase == 1 ? za + d : phase == 2 ? za - d : 0.5 * (za + zb);",
+                ] + ["    " + l for l in probe] + [
+                f"                double fv = {tag}_rt[0];",
+                "                if (!isfinite(fv)) { if (phase == 0) break; if (phase == 3) { zb = probe; continue; }"
+                " d *= 0.5; continue; }",
+                "                if (phase == 0) { fa = fv; if (fv == 0.0) { zb = za; found = 1; } else phase = 1; }",
+                "                else if (phase < 3) {",
+                "                    if (fv * fa <= 0.0) { zb = probe; phase = 3; }",
+                "                    else if (phase == 1) phase = 2;",
+                "                    else { d *= 2.0; phase = 1; if (d > 1e300) break; }",
+                "                } else {",
+                "                    if (fv * fa > 0.0) { za = probe; fa = fv; } else zb = probe;",
+                "                    if (fabs(zb - za) <= 1e-13 * (1.0 + fabs(za))) found = 1;",
+                "                }",
+                "            }",
+                f"            if (found) {{ {tag}_z[0] = 0.5 * (za + zb); converged = 1; }}",
+                "        }"]
 
     def jac_solve(self, js) -> None:
         """Jacobian columns of a large Newton/linear block: one linear solve per state column."""

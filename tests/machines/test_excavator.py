@@ -107,10 +107,15 @@ def test_analytic_jacobian_matches_finite_differences(variant, merged, two_r):
     for j, name in enumerate(model.states):
         if name.endswith("spool.q") and x[j] == 0.0:
             continue   # a neutral spool sits on the kink of the bypass-area table: one-sided slope
-        h = 1e-6 * max(abs(x[j]), 1e-9)
-        xp, xm = x.copy(), x.copy()
-        xp[j] += h
-        xm[j] -= h
-        column = (model.rhs(0.8, xp, inputs=inputs) - model.rhs(0.8, xm, inputs=inputs)) / (2 * h)
-        scale = np.abs(column) + 1e-6 * np.max(np.abs(J), axis=1) + 1e-12
-        assert np.max(np.abs(J[:, j] - column) / scale) < 1e-3, list(model.states)[j]
+        errors = []
+        for rel in (1e-3, 1e-4, 1e-6):      # truncation error shrinks, round-off grows: take the best
+            h = rel * max(abs(x[j]), 1e-9)
+            xp, xm = x.copy(), x.copy()
+            xp[j] += h
+            xm[j] -= h
+            fp, fm = model.rhs(0.8, xp, inputs=inputs), model.rhs(0.8, xm, inputs=inputs)
+            column = (fp - fm) / (2 * h)
+            roundoff = 1e-13 * (np.abs(fp) + np.abs(fm)) / h      # what the difference itself resolves
+            scale = np.abs(column) + 1e-6 * np.max(np.abs(J), axis=1) + roundoff + 1e-12
+            errors.append(np.max(np.abs(J[:, j] - column) / scale))
+        assert min(errors) < 1e-3, name
