@@ -2,6 +2,8 @@
 derivation (sympy), and a pendulum against its closed-form equation."""
 import math
 
+import pytest
+
 import numpy as np
 import sympy as sp
 from scipy.integrate import solve_ivp
@@ -102,3 +104,32 @@ end Pendulum;
     # at release the pivot carries the weight minus the inertial part: Fy = m g (1 - m (L/2)^2 cos^2 / Jp)
     fy0 = m * G * (1 - m * (L / 2) ** 2 * math.cos(0.3) ** 2 / Jp)
     assert abs(r["Fy"][0] - fy0) < 1e-6 * m * G
+
+
+def test_lever_actuator_turns_force_into_torque():
+    """A force on the actuator accelerates a body about the joint with torque r(phi)*F."""
+    text = """model LeverTest
+  import mechanics.*;
+  parameter F = 1000.0 "N";
+  Se push(e = F);
+  1 w(x0 = 0.2);
+  I body(m = 10.0);
+  LeverActuator act(phi = w.x, a = 1.0, b = 0.5, phi0 = 1.0);
+  Frame frame;
+  bond push -> act.rod;
+  bond w -> act.child;
+  bond act.parent -> frame.a;
+  bond w -> body;
+  output r = act.r;
+  output L = act.L;
+  output reaction = frame.torque;
+end LeverTest;
+"""
+    r = bgc.compile(text).simulate(t_end=1e-3, dt=1e-3, rtol=1e-12, atol=1e-14)
+    a, b, psi = 1.0, 0.5, 1.2
+    L = math.sqrt(a * a + b * b - 2 * a * b * math.cos(psi))
+    arm = a * b * math.sin(psi) / L
+    assert r["L"][0] == pytest.approx(L, rel=1e-12) and r["r"][0] == pytest.approx(arm, rel=1e-12)
+    # J dw/dt = r F at rest, and the frame takes the reaction -r F
+    assert r["body.p"][1] / 1e-3 == pytest.approx(arm * 1000.0, rel=1e-4)
+    assert r["reaction"][0] == pytest.approx(-arm * 1000.0, rel=1e-9)
