@@ -1,0 +1,229 @@
+"""The calibration loop: fit, analyse, diagnose, augment, refit, report."""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..frontend.diagnostics import BgcError
+from .data import Dataset, load_data
+from .effects import Candidate, augment, candidates, probe_outputs
+from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
+from .residuals import analyse
+
+
+@dataclass
+class Stage:
+    """One model in the loop: its text, the effects it has, its fit."""
+
+    source: str
+    effects: list[Candidate]
+    fit: FitResult
+    fit_params: list[FitParam]
+
+
+@dataclass
+class Calibration:
+    stages: list[Stage] = field(default_factory=list)
+    rounds: list[list[dict]] = field(default_factory=list)     # ranked candidates per diagnosis round
+    analysis_before: dict = field(default_factory=dict)
+    analysis_after: dict = field(default_factory=dict)
+    validation: dict = field(default_factory=dict)
+    verdict: str = ""
+
+    @property
+    def before(self) -> Stage:
+        return self.stages[0]
+
+    @property
+    def after(self) -> Stage:
+        return self.stages[-1]
+
+
+def parse_fit(spec: str, model) -> FitParam:
+    """`NAME`, `NAME=LO:HI`: a parameter or a start value (`tank.q0`) to estimate."""
+    name, _, bounds = spec.partition("=")
+    name = name.strip()
+    if name not in model.parameters:
+        raise BgcError(f"--fit: the model has no parameter `{name}`",
+                       hint="parameters: " + ", ".join(p for p in model.parameters if not p.startswith("cal_")))
+    lo, hi = -math.inf, math.inf
+    if bounds:
+        try:
+            lo_s, hi_s = bounds.split(":")
+            lo, hi = float(lo_s) if lo_s else -math.inf, float(hi_s) if hi_s else math.inf
+        except ValueError:
+            raise BgcError(f"--fit {spec}: bounds must read LO:HI") from None
+        if not lo < hi:
+            raise BgcError(f"--fit {spec}: the lower bound must be below the upper")
+    initial = float(model.parameters[name])
+    if not lo <= initial <= hi:
+        initial = lo if math.isfinite(lo) and not math.isfinite(hi) else hi if not math.isfinite(lo) else 0.5 * (lo + hi)
+    scale = abs(initial) or (hi - lo if math.isfinite(hi - lo) else 1.0)
+    return FitParam(name, initial, lo, hi, scale)
+
+
+def _compile(text: str, model_name: str):
+    import bgc
+
+    return bgc.compile(text, model=model_name)
+
+
+def _sse(fit: FitResult, problem: Problem) -> float:
+    return float(sum(np.nansum((r / problem.spread[m]) ** 2) for m, r in fit.residuals.items()))
+
+
+def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
+              validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
+              max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0) -> Calibration:
+    """Run the loop; returns a Calibration and, with report_dir, writes report.json/report.md/plots."""
+    from ..frontend.loader import select_model
+    from ..frontend.parser import parse_source
+
+    text = Path(model_path).read_text() if Path(str(model_path)).exists() else str(model_path)
+    src_file = str(model_path) if Path(str(model_path)).exists() else "<string>"
+    top = select_model(parse_source(text, src_file), model).name
+    data = data if isinstance(data, Dataset) else load_data(data)
+    base_model = _compile(_with_search_path(text, model_path), top)
+    fit_params = [parse_fit(s, base_model) for s in fit]
+    cal = Calibration()
+    problem = Problem(base_model, data, inputs, outputs)
+    first = fit_model(problem, fit_params, multistart=multistart)
+    cal.stages.append(Stage(text, [], first, fit_params))
+    measured = problem.measured
+    data_inputs = {u: data.column(c) for u, c in inputs.items()}
+    cal.analysis_before = analyse(data.time, first.residuals, measured, data_inputs)
+    current_text, current = text, cal.stages[0]
+    if diagnose:
+        for _ in range(max_effects):
+            ranked = _diagnose(current, text, top, model_path, data, inputs, outputs, families)
+            cal.rounds.append([r["summary"] for r in ranked])
+            if not ranked or ranked[0]["delta_bic"] > -significance:
+                break
+            best = ranked[0]
+            cands = current.effects + [best["candidate"]]
+            new_text = augment(text, top, cands, _effect_values(current, cands))
+            new_model = _compile(_with_search_path(new_text, model_path), top)
+            params = current.fit_params + [FitParam(n, v, p.lo, p.hi, p.scale) for n, v, p in
+                                           zip(best["candidate"].param_names(), best["values"], best["candidate"].params)]
+            warm = {**current.fit.values, **best["own_values"],
+                    **dict(zip(best["candidate"].param_names(), best["values"]))}
+            params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
+            refit = fit_model(Problem(new_model, data, inputs, outputs), params, multistart=0)
+            current = Stage(new_text, cands, refit, params)
+            current.fit.extra["model"] = new_model
+            cal.stages.append(current)
+        cal.verdict = ("no significant missing effect" if len(cal.stages) == 1 else
+                       "added: " + ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects))
+    after_problem = Problem(_stage_model(cal.after, base_model), data, inputs, outputs)
+    cal.analysis_after = analyse(data.time, cal.after.fit.residuals, after_problem.measured, data_inputs)
+    if validate is not None:
+        vdata = validate if isinstance(validate, Dataset) else load_data(validate)
+        cal.validation = {"before": _validation_errors(cal.before, base_model, vdata, inputs, outputs),
+                          "after": _validation_errors(cal.after, _stage_model(cal.after, base_model), vdata,
+                                                      inputs, outputs)}
+    if report_dir is not None:
+        from .report import write_report
+
+        write_report(cal, Path(report_dir), data, inputs, outputs, top, base_model)
+    return cal
+
+
+def _with_search_path(text: str, model_path) -> str:
+    """Source text compiled from a string still finds the imports of the model's folder."""
+    if Path(str(model_path)).exists():
+        folder = str(Path(model_path).resolve().parent)
+        import os
+
+        paths = os.environ.get("BGC_PATH", "")
+        if folder not in paths.split(":"):
+            os.environ["BGC_PATH"] = f"{folder}:{paths}" if paths else folder
+    return text
+
+
+def _stage_model(stage: Stage, base_model):
+    return stage.fit.extra.get("model", base_model)
+
+
+def _effect_values(stage: Stage, cands: list[Candidate]) -> dict:
+    return {k: v for k, v in stage.fit.values.items()}
+
+
+def _validation_errors(stage: Stage, model, vdata: Dataset, inputs, outputs) -> dict:
+    problem = Problem(model, vdata, inputs, outputs)
+    sim = problem.simulate(stage.fit.values)
+    return {m: channel_errors(problem.measured[m], np.nan_to_num(sim[m])) for m in outputs}
+
+
+def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, outputs, families) -> list[dict]:
+    """Rank every candidate at every place by a short refit of its own parameters (the others fixed):
+    the score is the fraction of the residual it explains, the test a BIC difference."""
+    from ..pipeline import run
+
+    base_model = _stage_model(stage, None)
+    probe_text = _add_probes(stage.source, top, model_path)
+    probe_model = _compile(probe_text, top)
+    problem = Problem(probe_model, data, inputs, outputs)
+    fixed_values = dict(stage.fit.values)
+    probe = {}
+    try:
+        r = probe_model.simulate(times=data.time, params=fixed_values,
+                                 inputs={u: (data.time, data.column(c)) for u, c in inputs.items()})
+        probe = {n: r[n] for n in r.names if n.startswith("_probe_")}
+    except Exception:   # a probe that fails to simulate gives no scales; the defaults apply
+        probe = {}
+    flat = run(_with_search_path(stage.source, model_path), model=top, until="flatten")["flatten"]
+    cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
+                       float(data.time[-1] - data.time[0]), families)
+    taken = {(c.effect, c.location) for c in stage.effects}
+    base_problem = Problem(base_model if base_model is not None else _compile(stage.source, top), data, inputs, outputs)
+    sse0 = _sse(stage.fit, base_problem)
+    n = stage.fit.n_samples
+    ranked = []
+    for c in cands:
+        if (c.effect, c.location) in taken:
+            continue
+        try:
+            text = augment(original, top, stage.effects + [c], _effect_values(stage, stage.effects))
+            m = _compile(_with_search_path(text, model_path), top)
+        except BgcError:
+            continue          # this place does not accept the fragment (causality): not a candidate
+        # refit the effect's parameters together with the model's own (warm-started), so that a
+        # parameter that compensated for the missing effect (a viscous term standing in for Coulomb
+        # friction) is released
+        cp = Problem(m, data, inputs, outputs)
+        names = c.param_names()
+        starts = [[p.initial for p in c.params]]
+        if c.effect in ("overflow", "end_stop"):   # a threshold: try levels inside the observed span
+            p0 = c.params[0]
+            starts = [[p0.initial - f * p0.scale, c.params[1].scale] for f in (0.05, 0.2, 0.4)]
+        own = [FitParam(fp.name, fixed_values.get(fp.name, fp.initial), fp.lo, fp.hi, fp.scale) for fp in stage.fit_params]
+        best = None
+        for s0 in starts:
+            fps = own + [FitParam(nm, v, p.lo, p.hi, p.scale) for nm, v, p in zip(names, s0, c.params)]
+            res = fit_model(cp, fps, max_nfev=40)
+            if best is None or res.cost < best.cost:
+                best = res
+        sse = _sse(best, cp)
+        k = len(names)
+        delta_bic = n * math.log(max(sse, 1e-300) / max(sse0, 1e-300)) + k * math.log(n)
+        score = 1.0 - sse / sse0 if sse0 > 0 else 0.0
+        ranked.append({"candidate": c, "values": [best.values[nm] for nm in names], "delta_bic": delta_bic,
+                       "own_values": {fp.name: best.values[fp.name] for fp in own},
+                       "summary": {"effect": c.effect, "location": c.location, "score": score,
+                                   "delta_bic": delta_bic, "params": {nm: best.values[nm] for nm in names}}})
+    ranked.sort(key=lambda r: r["delta_bic"])
+    return ranked
+
+
+def _add_probes(text: str, top: str, model_path) -> str:
+    from ..pipeline import run
+    from .effects import model_span
+
+    flat = run(_with_search_path(text, model_path), model=top, until="flatten")["flatten"]
+    probes = probe_outputs(flat)
+    start, header_end, end = model_span(text, top)
+    lines = "".join(f"  output {k} = {v};\n" for k, v in probes.items())
+    return text[:end] + lines + text[end:]
