@@ -131,6 +131,45 @@ def cmd_simulate(args) -> int:
     return status
 
 
+def _mapping(items: list[str], what: str) -> dict[str, str]:
+    out = {}
+    for text in items:
+        name, column = _parse_assignment(text, what)
+        out[name] = column
+    return out
+
+
+def cmd_calibrate(args) -> int:
+    from .calibrate import calibrate
+    from .calibrate.effects import FAMILIES
+
+    if not args.output:
+        raise BgcError("calibrate needs at least one --output MODEL_OUTPUT=DATA_COLUMN")
+    families = None
+    if args.effects:
+        families = [f.strip() for f in args.effects.split(",") if f.strip()]
+        unknown = [f for f in families if f not in FAMILIES]
+        if unknown:
+            raise BgcError(f"--effects: unknown effect `{unknown[0]}`", hint="effects: " + ", ".join(FAMILIES))
+    cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"), outputs=_mapping(args.output, "output"),
+                    fit=args.fit, validate=args.validate, diagnose=args.diagnose, report_dir=args.report,
+                    model=args.model, max_effects=args.max_effects, multistart=args.multistart, families=families)
+    for m, before in cal.before.fit.errors.items():
+        after = cal.after.fit.errors[m]
+        print(f"{m}: RMSE {before['rmse']:.4g} -> {after['rmse']:.4g}, fit {before['fit']:.1f}% -> {after['fit']:.1f}%")
+    if cal.validation:
+        for m, before in cal.validation["before"].items():
+            print(f"{m} (validation): RMSE {before['rmse']:.4g} -> {cal.validation['after'][m]['rmse']:.4g}")
+    for k, v in cal.after.fit.values.items():
+        se = cal.after.fit.stderr.get(k)
+        print(f"  {k} = {v:.6g}" + (f" +- {se:.3g}" if se is not None else ""))
+    if args.diagnose:
+        print(cal.verdict)
+    if args.report:
+        print(f"report: {args.report}/report.md")
+    return 0
+
+
 def plot_result(result, path, names) -> None:
     import matplotlib
 
@@ -182,6 +221,20 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output CSV (default: standard output)")
     s.add_argument("--plot", help="write a PNG plot of the outputs")
     s.set_defaults(func=cmd_simulate)
+    c = sub.add_parser("calibrate", help="fit parameters to measured data; optionally diagnose missing effects")
+    common(c)
+    c.add_argument("--data", required=True, help="CSV (or Parquet) with a `time` column")
+    c.add_argument("--input", action="append", default=[], metavar="MODEL_INPUT=COLUMN")
+    c.add_argument("--output", action="append", default=[], metavar="MODEL_OUTPUT=COLUMN")
+    c.add_argument("--fit", action="append", default=[], metavar="NAME[=LO:HI]",
+                   help="a parameter or start value (e.g. tank.q0) to estimate")
+    c.add_argument("--validate", help="a second data set: report the error on it before and after")
+    c.add_argument("--diagnose", action="store_true", help="find, add and fit missing effects")
+    c.add_argument("--report", help="write report.json, report.md and plots here")
+    c.add_argument("--max-effects", type=int, default=3)
+    c.add_argument("--multistart", type=int, default=0, help="extra random starts for the first fit")
+    c.add_argument("--effects", help="restrict the candidate families (comma-separated)")
+    c.set_defaults(func=cmd_calibrate)
     return p
 
 

@@ -110,3 +110,30 @@ def test_compile_to_folder(tmp_path):
     r = bgc("compile", EXAMPLES / "mass_spring_damper.bg", "-o", tmp_path / "build")
     assert r.returncode == 0, r.stderr
     assert (tmp_path / "build" / "model.c").exists() and (tmp_path / "build" / "meta.json").exists()
+
+
+def test_calibrate_command_fits_and_reports(tmp_path):
+    """bgc calibrate on the orifice tank: recovers the orifice area from noisy level data."""
+    import pandas as pd
+
+    import bgc as bgc_api
+
+    model = bgc_api.compile(EXAMPLES / "orifice_tank.bg")
+    t = np.linspace(0, 200, 201)
+    q = 3e-4 + 1e-4 * np.sin(2 * np.pi * t / 80)
+    r = model.simulate(times=t, inputs={"Qin": (t, q)}, params={"A0": 1.5e-4}, rtol=1e-10, atol=1e-14)
+    rng = np.random.default_rng(5)
+    level = r["level"] + rng.normal(0, 1e-4, t.size)
+    pd.DataFrame({"time": t, "pump": q, "h": level}).to_csv(tmp_path / "d.csv", index=False)
+    out = bgc("calibrate", EXAMPLES / "orifice_tank.bg", "--data", tmp_path / "d.csv", "--input", "Qin=pump",
+              "--output", "level=h", "--fit", "A0=1e-5:1e-3", "--report", tmp_path / "rep")
+    assert out.returncode == 0, out.stderr
+    line = [l for l in out.stdout.splitlines() if l.strip().startswith("A0 =")][0]
+    assert float(line.split("=")[1].split("+-")[0]) == pytest.approx(1.5e-4, rel=0.01)
+    import json
+
+    rep = json.loads((tmp_path / "rep" / "report.json").read_text())
+    assert rep["error_after"]["level"]["rmse"] < 2e-4 and rep["effects_added"] == []
+    bad = bgc("calibrate", EXAMPLES / "orifice_tank.bg", "--data", tmp_path / "d.csv", "--input", "Qin=nope",
+              "--output", "level=h", "--fit", "A0")
+    assert bad.returncode == 1 and "no column `nope`" in bad.stderr and "Traceback" not in bad.stderr

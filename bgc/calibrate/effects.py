@@ -44,6 +44,7 @@ FAMILIES = {
     "external_leakage": "leakage Q = G*p from a 0-junction to tank (effects.ExternalLeakage)",
     "internal_leakage": "leakage Q = G*(p_a - p_b) between two 0-junctions (effects.InternalLeakage)",
     "overflow": "a store spills above e_max: Q = k*(e - e_max) at a 0-junction (effects.Overflow)",
+    "overflow_split": "a store spills above e_max and a fraction frac reaches another store (effects.OverflowSplit)",
     "dead_band": "dead band of width d on an input: u -> 0 for |u| < d, u - d*sign(u) beyond",
     "input_lag": "first-order lag tau on an input: tau*du_eff/dt = u - u_eff (Se-1-R-C fragment)",
 }
@@ -130,6 +131,23 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                 out.append(Candidate("internal_leakage", f"{a}->{b}", [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
                                      [f"effects.InternalLeakage {tag}_leak;", f"bond {a} -> {tag}_leak.a;",
                                       f"bond {tag}_leak.b -> {b};"], tag=f"{tag}_leak"))
+    if "overflow_split" in families:
+        for a in zeros:
+            e = np.asarray(probe.get(f"_probe_{a}_e", [0.0]), float)
+            if e.size < 2 or np.ptp(e) <= 0:
+                continue
+            span = float(np.ptp(e))
+            Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a)] + [0.0]) or 1.0
+            for b in zeros:
+                if b == a:
+                    continue
+                tag = f"cal_{a}_{b}_split"
+                out.append(Candidate("overflow_split", f"{a}->{b}",
+                                     [EffectParam("e_max", float(e.max()), float(e.min()), float(e.max()) + span, span),
+                                      EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span),
+                                      EffectParam("frac", 0.5, 0.0, 1.0, 1.0)],
+                                     [f"effects.OverflowSplit {tag}(w = {1e-3 * span!r});", f"bond {a} -> {tag}.a;",
+                                      f"bond {tag}.b -> {b};"], tag=tag))
     for u, values in inputs.items():
         span = float(np.ptp(values)) or 1.0
         if "dead_band" in families:

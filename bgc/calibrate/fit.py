@@ -53,7 +53,7 @@ class Problem:
     """Model + data + the mapping of inputs and outputs to columns."""
 
     def __init__(self, model: Model, data: Dataset, inputs: dict[str, str], outputs: dict[str, str],
-                 fixed: dict | None = None, input_transform=None, rtol: float = 1e-9, atol: float | None = None):
+                 fixed: dict | None = None, input_transform=None, rtol: float = 1e-8, atol: float | None = None):
         self.model, self.data = model, data
         # tight tolerances: finite-difference sensitivities need the integration error well below
         # the effect of a parameter step

@@ -111,7 +111,7 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
             warm = {**current.fit.values, **best["own_values"],
                     **dict(zip(best["candidate"].param_names(), best["values"]))}
             params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
-            refit = fit_model(Problem(new_model, data, inputs, outputs), params, multistart=0)
+            refit = fit_model(Problem(new_model, data, inputs, outputs), params, multistart=multistart)
             current = Stage(new_text, cands, refit, params)
             current.fit.extra["model"] = new_model
             cal.stages.append(current)
@@ -195,17 +195,20 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
         # friction) is released
         cp = Problem(m, data, inputs, outputs)
         names = c.param_names()
+        alone = Problem(m, data, inputs, outputs, fixed=fixed_values)
         starts = [[p.initial for p in c.params]]
-        if c.effect in ("overflow", "end_stop"):   # a threshold: try levels inside the observed span
-            p0 = c.params[0]
-            starts = [[p0.initial - f * p0.scale, c.params[1].scale] for f in (0.05, 0.2, 0.4)]
+        if c.effect in ("overflow", "overflow_split", "end_stop", "dead_band"):
+            starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
         own = [FitParam(fp.name, fixed_values.get(fp.name, fp.initial), fp.lo, fp.hi, fp.scale) for fp in stage.fit_params]
-        best = None
+        # first the effect alone (the model's parameters fixed: cheap), then everything from there
+        first = None
         for s0 in starts:
-            fps = own + [FitParam(nm, v, p.lo, p.hi, p.scale) for nm, v, p in zip(names, s0, c.params)]
-            res = fit_model(cp, fps, max_nfev=40)
-            if best is None or res.cost < best.cost:
-                best = res
+            res = fit_model(alone, [FitParam(nm, v, p.lo, p.hi, p.scale) for nm, v, p in zip(names, s0, c.params)],
+                            max_nfev=25)
+            if first is None or res.cost < first.cost:
+                first = res
+        fps = own + [FitParam(nm, first.values[nm], p.lo, p.hi, p.scale) for nm, p in zip(names, c.params)]
+        best = fit_model(cp, fps, max_nfev=25)
         sse = _sse(best, cp)
         k = len(names)
         delta_bic = n * math.log(max(sse, 1e-300) / max(sse0, 1e-300)) + k * math.log(n)
@@ -216,6 +219,23 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
                                    "delta_bic": delta_bic, "params": {nm: best.values[nm] for nm in names}}})
     ranked.sort(key=lambda r: r["delta_bic"])
     return ranked
+
+
+def _grid_start(problem: Problem, c: Candidate, names: list[str]) -> list[float]:
+    """Start values for a threshold effect: the best of a grid over its first parameter."""
+    p0 = c.params[0]
+    rest = [p.scale if p.initial == 0 else p.initial for p in c.params[1:]]   # an active effect (k at its scale)
+    if c.effect == "dead_band":
+        grid = [p0.scale * f for f in (0.1, 0.25, 0.5, 0.75, 1.0, 1.5, 2.0, 3.0)]
+    else:                                            # a level inside the observed span, from the top
+        grid = [p0.initial - f * p0.scale for f in (0.02, 0.05, 0.1, 0.2, 0.3, 0.45, 0.6)]
+    best, best_sse = None, math.inf
+    for g0 in grid:
+        values = dict(zip(names, [g0] + rest))
+        sse = float(np.sum(problem.scaled_residual(values) ** 2))
+        if sse < best_sse:
+            best, best_sse = [g0] + rest, sse
+    return best
 
 
 def _add_probes(text: str, top: str, model_path) -> str:
