@@ -40,10 +40,12 @@ class Candidate:
 FAMILIES = {
     "viscous_friction": "viscous friction F = b*v on a mechanical 1-junction (effects.ViscousFriction)",
     "coulomb_friction": "Coulomb friction F = Fc*tanh(v/v_eps) on a mechanical 1-junction (effects.CoulombFriction)",
+    "stribeck_friction": "Stribeck friction (Fc + (Fs - Fc) exp(-(v/vs)^2)) tanh(v/v_eps) on a 1-junction (effects.StribeckFriction)",
     "end_stop": "contact with an end stop at x_max on a 1-junction (effects.EndStop)",
     "external_leakage": "leakage Q = G*p from a 0-junction to tank (effects.ExternalLeakage)",
     "internal_leakage": "leakage Q = G*(p_a - p_b) between two 0-junctions (effects.InternalLeakage)",
     "overflow": "a store spills above e_max: Q = k*(e - e_max) at a 0-junction (effects.Overflow)",
+    "entrained_air": "free air in the oil at a 0-junction: pressure-dependent compliance (effects.EntrainedAir)",
     "overflow_split": "a store spills above e_max and a fraction frac reaches another store (effects.OverflowSplit)",
     "dead_band": "dead band of width d on an input: u -> 0 for |u| < d, u - d*sign(u) beyond",
     "input_lag": "first-order lag tau on an input: tau*du_eff/dt = u - u_eff (Se-1-R-C fragment)",
@@ -99,6 +101,12 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                 out.append(Candidate("coulomb_friction", j, [EffectParam("Fc", 0.0, 0.0, 10 * F, F)],
                                      [f"effects.CoulombFriction {tag}_coul(v_eps = {0.01 * v!r});",
                                       f"bond {j} -> {tag}_coul.a;"], tag=f"{tag}_coul"))
+            if "stribeck_friction" in families:
+                out.append(Candidate("stribeck_friction", j,
+                                     [EffectParam("Fc", 0.0, 0.0, 10 * F, F), EffectParam("Fs", 0.0, 0.0, 20 * F, F),
+                                      EffectParam("vs", 0.1 * v, 1e-3 * v, 10 * v, v)],
+                                     [f"effects.StribeckFriction {tag}_strib(v_eps = {0.01 * v!r});",
+                                      f"bond {j} -> {tag}_strib.a;"], tag=f"{tag}_strib"))
             if "end_stop" in families and x.size > 1 and np.ptp(x) > 0:
                 span = float(np.ptp(x))
                 out.append(Candidate("end_stop", j, [EffectParam("x_max", float(x.max()), float(x.min()),
@@ -114,6 +122,13 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                 out.append(Candidate("external_leakage", j, [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
                                      [f"effects.ExternalLeakage {tag}_leak;", f"bond {j} -> {tag}_leak.a;"],
                                      tag=f"{tag}_leak"))
+            if "entrained_air" in families and any(g.elements[n].kind == "C" for n in near):
+                c_oil = [n for n in near if g.elements[n].kind == "C"]
+                q_rms = max(_rms(probe.get(f"_probe_{n}_q", [])) for n in c_oil) if c_oil else 0.0
+                V = max(1e-3 * Q * t_span, 1e-9)        # air volume scale: a fraction of what flows
+                out.append(Candidate("entrained_air", j, [EffectParam("V_air", 0.0, 0.0, 1e3 * V, V)],
+                                     [f"effects.EntrainedAir {tag}_air;", f"bond {j} -> {tag}_air.a;"],
+                                     tag=f"{tag}_air"))
             if "overflow" in families and e.size > 1 and np.ptp(e) > 0:
                 span = float(np.ptp(e))
                 out.append(Candidate("overflow", j, [EffectParam("e_max", float(e.max()), float(e.min()),
