@@ -57,6 +57,22 @@ def _rms(x) -> float:
     return float(np.sqrt(np.mean(x ** 2))) if x.size else 0.0
 
 
+def _reaches_capacitance(g: FlatGraph, start: str) -> bool:
+    """Is a C on the same common-effort node as `start` (through 0-junctions, nested ones too)?"""
+    seen, todo = {start}, [start]
+    while todo:
+        node = todo.pop()
+        for b in g.bonds_of(node):
+            other = b.other(node)
+            kind = g.elements[other].kind if other in g.elements else None
+            if kind == "C":
+                return True
+            if kind == "0" and other not in seen:
+                seen.add(other)
+                todo.append(other)
+    return False
+
+
 def probe_outputs(g: FlatGraph) -> dict[str, str]:
     """Extra outputs that measure each top-level site: name -> expression."""
     probes = {}
@@ -122,9 +138,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                 out.append(Candidate("external_leakage", j, [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
                                      [f"effects.ExternalLeakage {tag}_leak;", f"bond {j} -> {tag}_leak.a;"],
                                      tag=f"{tag}_leak"))
-            if "entrained_air" in families and any(g.elements[n].kind == "C" for n in near):
-                c_oil = [n for n in near if g.elements[n].kind == "C"]
-                q_rms = max(_rms(probe.get(f"_probe_{n}_q", [])) for n in c_oil) if c_oil else 0.0
+            if "entrained_air" in families and _reaches_capacitance(g, j):
                 V = max(1e-3 * Q * t_span, 1e-9)        # air volume scale: a fraction of what flows
                 out.append(Candidate("entrained_air", j, [EffectParam("V_air", 0.0, 0.0, 1e3 * V, V)],
                                      [f"effects.EntrainedAir {tag}_air;", f"bond {j} -> {tag}_air.a;"],
