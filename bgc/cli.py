@@ -170,6 +170,58 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_linearize(args) -> int:
+    import bgc
+
+    from .linearize import bode_plot, linearize, symbolic, transfer_functions
+
+    inputs = [u for u in args.inputs.split(",") if u]
+    outputs = [y for y in args.outputs.split(",") if y]
+    t, x = None, None
+    if args.at:
+        kind, _, rest = args.at.partition("=")
+        if kind == "t":
+            try:
+                t = float(rest)
+            except ValueError:
+                raise BgcError(f"--at t=T: {rest!r} is not a number") from None
+        elif kind == "state":
+            x = {}
+            for item in rest.split(","):
+                name, _, value = item.partition("=")
+                try:
+                    x[name.strip()] = float(value)
+                except ValueError:
+                    raise BgcError(f"--at state=NAME=VALUE,...: bad item {item!r}") from None
+        else:
+            raise BgcError(f"--at {args.at}: write --at t=T or --at state=NAME=VALUE,...")
+    values = {}
+    for text in args.input:
+        name, value = _parse_assignment(text, "input")
+        values[name] = float(value)
+    params = {}
+    for text in args.param:
+        name, value = _parse_assignment(text, "param")
+        params[name] = float(value)
+    model = bgc.compile(args.file, model=args.model)
+    lin = linearize(model, inputs, outputs, t=t, x=x, input_values=values, params=params)
+    print(lin.format())
+    if args.symbolic:
+        A, B, C, D = symbolic(args.file, inputs, outputs, model=args.model)
+        import sympy as sp
+
+        for name, M in (("A", A), ("B", B), ("C", C), ("D", D)):
+            print(f"{name} (symbolic) = {sp.sstr(M)}")
+        G = transfer_functions(A, B, C, D)
+        for i, y in enumerate(outputs):
+            for j, u in enumerate(inputs):
+                print(f"G[{y} <- {u}](s) = {G[i, j]}")
+    if args.bode:
+        bode_plot(lin, args.bode)
+        print(f"wrote {args.bode}")
+    return 0
+
+
 def plot_result(result, path, names) -> None:
     import matplotlib
 
@@ -221,6 +273,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output CSV (default: standard output)")
     s.add_argument("--plot", help="write a PNG plot of the outputs")
     s.set_defaults(func=cmd_simulate)
+    lz = sub.add_parser("linearize", help="state-space matrices and transfer functions at an operating point")
+    common(lz)
+    lz.add_argument("--inputs", required=True, help="comma-separated model inputs")
+    lz.add_argument("--outputs", required=True, help="comma-separated model outputs")
+    lz.add_argument("--at", help="t=T (simulate to T with constant inputs) or state=NAME=VALUE,...")
+    lz.add_argument("--input", action="append", default=[], metavar="NAME=VALUE", help="input values at the point")
+    lz.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
+    lz.add_argument("--symbolic", action="store_true", help="also the symbolic matrices and transfer functions")
+    lz.add_argument("--bode", help="write a Bode plot (PNG)")
+    lz.set_defaults(func=cmd_linearize)
     c = sub.add_parser("calibrate", help="fit parameters to measured data; optionally diagnose missing effects")
     common(c)
     c.add_argument("--data", required=True, help="CSV (or Parquet) with a `time` column")

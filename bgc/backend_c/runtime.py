@@ -214,6 +214,16 @@ class Model:
             raise ValueError("the model equations could not be evaluated at this point")
         return dx[:xs.size]
 
+    def outputs_at(self, t: float, x, params: dict | None = None, inputs: dict | None = None) -> np.ndarray:
+        """The outputs (in `self.outputs` order) at one point."""
+        p, xs, u, work = self._point(t, x, params, inputs)
+        dx = np.zeros(max(xs.size, 1))
+        y = np.zeros(max(len(self.outputs), 1))
+        if self._lib.bgc_eval(t, self._ptr(xs), self._ptr(p), self._ptr(u), self._ptr(dx), self._ptr(y),
+                              self._ptr(work)) != 0:
+            raise ValueError("the model equations could not be evaluated at this point")
+        return y[:len(self.outputs)]
+
     def jacobian(self, t: float, x, params: dict | None = None, inputs: dict | None = None) -> np.ndarray:
         """d(dx/dt)/dx at one point, from the generated analytic Jacobian."""
         p, xs, u, work = self._point(t, x, params, inputs)
