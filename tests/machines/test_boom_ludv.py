@@ -39,3 +39,16 @@ def test_simulation_matches_the_linear_model():
     # on average (the oil column still rings) the piston moves at Q1/A1 = Kq*xv/A1
     v = (r["y"][-1] - r["y"][500]) / (t[-1] - t[500])
     assert abs(v - 0.4 * 1e-3 / 1.131e-2) < 0.02 * 0.4 * 1e-3 / 1.131e-2
+
+
+def test_both_boom_variants_follow_a_current_step():
+    step = (np.array([0.0, 0.5, 0.501, 10.0]), np.array([0.0, 0.0, 0.8, 0.8]))
+    expected = 2.825e-4 * (0.8 - 0.1)                    # Kq*KI*(I - Id), eq. (1) and (4)
+    for variant in ("ExcavatorBoomLudv", "ExcavatorBoomLudvSimplified"):
+        model = bgc.compile(ROOT / "machines" / "excavator_boom_ludv.bg", model=variant)
+        r = model.simulate(inputs={"I": step})
+        assert r.time[-1] == 3.0
+        hold = r["theta"][: int(0.5 / 0.005)]
+        assert np.ptp(hold) < 1e-3                       # the start pressures hold the pose
+        assert r["Q1"][-1] == np.float64(r["Q1"][-1]) and abs(r["Q1"][-1] - expected) < 0.01 * expected
+        assert r["theta"][-1] - r["theta"][0] > 0.05     # the boom rises
