@@ -52,3 +52,18 @@ def test_both_boom_variants_follow_a_current_step():
         assert np.ptp(hold) < 1e-3                       # the start pressures hold the pose
         assert r["Q1"][-1] == np.float64(r["Q1"][-1]) and abs(r["Q1"][-1] - expected) < 0.01 * expected
         assert r["theta"][-1] - r["theta"][0] > 0.05     # the boom rises
+
+
+def test_linearised_boom_follows_the_nonlinear_one_for_a_small_load_step():
+    model = bgc.compile(ROOT / "machines" / "excavator_boom_ludv.bg", model="ExcavatorBoomLudvSimplified")
+    settle = model.simulate(t_end=3.0, dt=0.01, params={"cyl.b_visc": 2e5})      # a damped settling run
+    x_eq = {s: settle[s][-1] for s in model.states}
+    lin = linearize(model, ["links.tau_ext"], ["y"], x=x_eq, params={"cyl.b_visc": 2e5})
+    t = np.linspace(0, 1.0, 501)
+    step = 500.0                                         # N m, 0.3 % of the gravity torque
+    r = model.simulate(times=t, x0=x_eq, inputs={"links.tau_ext": step}, params={"cyl.b_visc": 2e5},
+                       rtol=1e-10, atol=1e-15)
+    _, y, _ = lsim(StateSpace(lin.A, lin.B, lin.C, lin.D), np.full(t.size, step), t)
+    dy = r["y"] - r["y"][0]
+    assert np.max(np.abs(dy)) > 0
+    assert np.max(np.abs(dy - y)) < 0.01 * np.max(np.abs(dy))
