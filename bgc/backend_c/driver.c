@@ -32,6 +32,90 @@ typedef struct {
     int ml, mu;
 } bgc_ud;
 
+/* ---- vector kernels.  Debian's SUNDIALS serial N_Vector is built without optimisation; these
+ * replace its hot operations (same semantics, compiled here with -O2) on every vector CVODE uses. */
+#define BGC_N(v) NV_LENGTH_S(v)
+#define BGC_D(v) NV_DATA_S(v)
+static void bgc_linearsum(sunrealtype a, N_Vector x, sunrealtype b, N_Vector y, N_Vector z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x), *yd = BGC_D(y); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = a * xd[i] + b * yd[i];
+}
+static void bgc_const(sunrealtype c, N_Vector z) {
+    sunindextype n = BGC_N(z); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = c;
+}
+static void bgc_prod(N_Vector x, N_Vector y, N_Vector z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x), *yd = BGC_D(y); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = xd[i] * yd[i];
+}
+static void bgc_div(N_Vector x, N_Vector y, N_Vector z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x), *yd = BGC_D(y); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = xd[i] / yd[i];
+}
+static void bgc_scale(sunrealtype c, N_Vector x, N_Vector z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = c * xd[i];
+}
+static void bgc_abs(N_Vector x, N_Vector z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = fabs(xd[i]);
+}
+static void bgc_inv(N_Vector x, N_Vector z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = 1.0 / xd[i];
+}
+static void bgc_addconst(N_Vector x, sunrealtype b, N_Vector z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x); double *zd = BGC_D(z);
+    for (sunindextype i = 0; i < n; i++) zd[i] = xd[i] + b;
+}
+static sunrealtype bgc_wsqrsum(N_Vector x, N_Vector w) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x), *wd = BGC_D(w); double s = 0.0;
+    for (sunindextype i = 0; i < n; i++) { double p = xd[i] * wd[i]; s += p * p; }
+    return s;
+}
+static sunrealtype bgc_wrmsnorm(N_Vector x, N_Vector w) {
+    return sqrt(bgc_wsqrsum(x, w) / (double)BGC_N(x));
+}
+static sunrealtype bgc_maxnorm(N_Vector x) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x); double m = 0.0;
+    for (sunindextype i = 0; i < n; i++) if (fabs(xd[i]) > m) m = fabs(xd[i]);
+    return m;
+}
+static int bgc_linearcombination(int k, sunrealtype *c, N_Vector *X, N_Vector z) {
+    sunindextype n = BGC_N(z); double *zd = BGC_D(z);
+    const double *x0 = BGC_D(X[0]);
+    if (X[0] == z) { for (sunindextype i = 0; i < n; i++) zd[i] *= c[0]; }
+    else { for (sunindextype i = 0; i < n; i++) zd[i] = c[0] * x0[i]; }
+    for (int j = 1; j < k; j++) {
+        const double *xj = BGC_D(X[j]); double cj = c[j];
+        for (sunindextype i = 0; i < n; i++) zd[i] += cj * xj[i];
+    }
+    return 0;
+}
+static int bgc_scaleaddmulti(int k, sunrealtype *a, N_Vector x, N_Vector *Y, N_Vector *Z) {
+    sunindextype n = BGC_N(x); const double *xd = BGC_D(x);
+    for (int j = 0; j < k; j++) {
+        const double *yd = BGC_D(Y[j]); double *zd = BGC_D(Z[j]); double aj = a[j];
+        for (sunindextype i = 0; i < n; i++) zd[i] = aj * xd[i] + yd[i];
+    }
+    return 0;
+}
+static void bgc_fast_vector(N_Vector v) {
+    v->ops->nvlinearsum = bgc_linearsum;
+    v->ops->nvconst = bgc_const;
+    v->ops->nvprod = bgc_prod;
+    v->ops->nvdiv = bgc_div;
+    v->ops->nvscale = bgc_scale;
+    v->ops->nvabs = bgc_abs;
+    v->ops->nvinv = bgc_inv;
+    v->ops->nvaddconst = bgc_addconst;
+    v->ops->nvwrmsnorm = bgc_wrmsnorm;
+    v->ops->nvwsqrsumlocal = bgc_wsqrsum;
+    v->ops->nvmaxnorm = bgc_maxnorm;
+    v->ops->nvlinearcombination = bgc_linearcombination;
+    v->ops->nvscaleaddmulti = bgc_scaleaddmulti;
+}
+
 static void eval_inputs(bgc_ud *ud, double t) {
     int n = bgc_n_inputs(), off = 0;
     for (int k = 0; k < n; k++) {
@@ -128,6 +212,7 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     }
     if (SUNContext_Create(NULL, &ctx) != 0) { *flag = -101; goto done; }
     y = N_VNew_Serial(n, ctx);
+    bgc_fast_vector(y);          /* CVODE's clones of y copy these operations */
     memcpy(NV_DATA_S(y), x0, sizeof(double) * (size_t)n);
     mem = CVodeCreate(CV_BDF, ctx);
     if (!mem) { *flag = -101; goto done; }
