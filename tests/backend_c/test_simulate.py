@@ -273,3 +273,19 @@ def test_one_way_law_solved_for_its_input():
     model = bgc.compile("model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n")
     f = model.simulate(t_end=1, dt=0.5)["f"]
     assert np.allclose(2 * f + f ** 3, 1.0, atol=1e-12) and f[0] == pytest.approx(0.4533976515, rel=1e-9)
+
+
+def test_banded_chain_matches_radau():
+    """A chain of 20 I-C stages: 40 states with a banded Jacobian, so the band solver runs."""
+    import sys
+
+    sys.path.insert(0, str(EXAMPLES.parent / "bench"))
+    from bench_chain import chain_numpy, chain_source
+
+    model = bgc.compile(chain_source(20))
+    assert "jacobian: analytic" in model.report
+    r = model.simulate(t_end=5.0, dt=0.05, rtol=1e-9, atol=1e-12)
+    ref = solve_ivp(chain_numpy(20), (0, 5.0), np.zeros(40), method="Radau", t_eval=r.time, rtol=1e-10, atol=1e-13)
+    for i, name in enumerate(model.states):
+        assert np.max(np.abs(r[name] - ref.y[i])) < 1e-6 * (np.max(np.abs(ref.y)) + 1e-12), name
+    assert np.max(np.abs(r["i19.p"])) > 1e-6          # the wave reaches the end of the chain
