@@ -116,6 +116,134 @@ static void bgc_fast_vector(N_Vector v) {
     v->ops->nvscaleaddmulti = bgc_scaleaddmulti;
 }
 
+/* ---- band and dense LU with partial pivoting (the algorithms of SUNDIALS' GBTRF/GBTRS and
+ * GETRF/GETRS on its storage, compiled here with -O2), as a matrix-based direct SUNLinearSolver:
+ * Debian's SUNDIALS kernels are built without optimisation. */
+typedef struct { sunindextype *pivots; sunindextype n; } bgc_direct_ls;
+
+static int bgc_band_factor(SUNMatrix A, sunindextype *p) {
+    sunindextype n = SM_COLUMNS_B(A), ml = SM_LBAND_B(A), mu = SM_UBAND_B(A), smu = SM_SUBAND_B(A);
+    double **a = SM_COLS_B(A);
+    for (sunindextype c = 0; c < n; c++)            /* clear the fill-in rows above the band */
+        for (sunindextype r = 0; r < smu - mu; r++) a[c][r] = 0.0;
+    for (sunindextype k = 0; k < n; k++) {
+        double *col_k = a[k];
+        sunindextype last_row = k + ml < n - 1 ? k + ml : n - 1, l = k;
+        double big = fabs(col_k[smu]);
+        for (sunindextype i = k + 1; i <= last_row; i++)
+            if (fabs(col_k[i - k + smu]) > big) { big = fabs(col_k[i - k + smu]); l = i; }
+        p[k] = l;
+        if (col_k[l - k + smu] == 0.0) return (int)(k + 1);
+        if (l != k) { double t = col_k[l - k + smu]; col_k[l - k + smu] = col_k[smu]; col_k[smu] = t; }
+        double mult = -1.0 / col_k[smu];
+        for (sunindextype i = k + 1; i <= last_row; i++) col_k[i - k + smu] *= mult;
+        sunindextype last_col = k + smu < n - 1 ? k + smu : n - 1;
+        for (sunindextype j = k + 1; j <= last_col; j++) {
+            double *col_j = a[j];
+            sunindextype sl = l - j + smu, sk = k - j + smu;
+            double a_kj = col_j[sl];
+            if (l != k) { col_j[sl] = col_j[sk]; col_j[sk] = a_kj; }
+            if (a_kj != 0.0)
+                for (sunindextype i = k + 1; i <= last_row; i++) col_j[i - j + smu] += a_kj * col_k[i - k + smu];
+        }
+    }
+    return 0;
+}
+
+static void bgc_band_backsolve(SUNMatrix A, const sunindextype *p, double *b) {
+    sunindextype n = SM_COLUMNS_B(A), ml = SM_LBAND_B(A), smu = SM_SUBAND_B(A);
+    double **a = SM_COLS_B(A);
+    for (sunindextype k = 0; k < n - 1; k++) {      /* L y = P b */
+        sunindextype l = p[k];
+        double mult = b[l];
+        if (l != k) { b[l] = b[k]; b[k] = mult; }
+        const double *diag = a[k] + smu;
+        sunindextype last_row = k + ml < n - 1 ? k + ml : n - 1;
+        for (sunindextype i = k + 1; i <= last_row; i++) b[i] += mult * diag[i - k];
+    }
+    for (sunindextype k = n - 1; k >= 0; k--) {     /* U x = y */
+        const double *diag = a[k] + smu;
+        sunindextype first_row = k - smu > 0 ? k - smu : 0;
+        b[k] /= diag[0];
+        double mult = -b[k];
+        for (sunindextype i = first_row; i < k; i++) b[i] += mult * diag[i - k];
+    }
+}
+
+/* dense LU with partial pivoting on the column-major dense storage */
+static int bgc_dense_factor(SUNMatrix A, sunindextype *p) {
+    sunindextype n = SM_COLUMNS_D(A);
+    double **a = SM_COLS_D(A);                      /* a[j][i] = A(i, j) */
+    for (sunindextype k = 0; k < n; k++) {
+        double *col_k = a[k];
+        sunindextype l = k;
+        for (sunindextype i = k + 1; i < n; i++) if (fabs(col_k[i]) > fabs(col_k[l])) l = i;
+        p[k] = l;
+        if (col_k[l] == 0.0) return (int)(k + 1);
+        if (l != k) for (sunindextype j = 0; j < n; j++) { double t = a[j][l]; a[j][l] = a[j][k]; a[j][k] = t; }
+        double mult = 1.0 / col_k[k];
+        for (sunindextype i = k + 1; i < n; i++) col_k[i] *= mult;
+        for (sunindextype j = k + 1; j < n; j++) {
+            double *col_j = a[j], a_kj = col_j[k];
+            if (a_kj != 0.0) for (sunindextype i = k + 1; i < n; i++) col_j[i] -= a_kj * col_k[i];
+        }
+    }
+    return 0;
+}
+
+static void bgc_dense_backsolve(SUNMatrix A, const sunindextype *p, double *b) {
+    sunindextype n = SM_COLUMNS_D(A);
+    double **a = SM_COLS_D(A);
+    for (sunindextype k = 0; k < n; k++) {          /* P b, then L y = P b (unit diagonal) */
+        sunindextype l = p[k];
+        if (l != k) { double t = b[l]; b[l] = b[k]; b[k] = t; }
+    }
+    for (sunindextype k = 0; k < n; k++) {
+        const double *col_k = a[k];
+        double bk = b[k];
+        for (sunindextype i = k + 1; i < n; i++) b[i] -= bk * col_k[i];
+    }
+    for (sunindextype k = n - 1; k >= 0; k--) {     /* U x = y */
+        const double *col_k = a[k];
+        b[k] /= col_k[k];
+        double bk = b[k];
+        for (sunindextype i = 0; i < k; i++) b[i] -= bk * col_k[i];
+    }
+}
+
+static SUNLinearSolver_Type bgc_ls_type(SUNLinearSolver S) { (void)S; return SUNLINEARSOLVER_DIRECT; }
+static int bgc_ls_setup(SUNLinearSolver S, SUNMatrix A) {
+    sunindextype *p = ((bgc_direct_ls *)S->content)->pivots;
+    return SUNMatGetID(A) == SUNMATRIX_BAND ? bgc_band_factor(A, p) : bgc_dense_factor(A, p);
+}
+static int bgc_ls_solve(SUNLinearSolver S, SUNMatrix A, N_Vector x, N_Vector b, sunrealtype tol) {
+    (void)tol;
+    N_VScale(1.0, b, x);
+    sunindextype *p = ((bgc_direct_ls *)S->content)->pivots;
+    if (SUNMatGetID(A) == SUNMATRIX_BAND) bgc_band_backsolve(A, p, NV_DATA_S(x));
+    else bgc_dense_backsolve(A, p, NV_DATA_S(x));
+    return 0;
+}
+static int bgc_ls_free(SUNLinearSolver S) {
+    if (!S) return 0;
+    if (S->content) { free(((bgc_direct_ls *)S->content)->pivots); free(S->content); S->content = NULL; }
+    SUNLinSolFreeEmpty(S);
+    return 0;
+}
+static SUNLinearSolver bgc_direct_solver(sunindextype n, SUNContext ctx) {
+    SUNLinearSolver S = SUNLinSolNewEmpty(ctx);
+    if (!S) return NULL;
+    bgc_direct_ls *c = malloc(sizeof *c);
+    c->n = n;
+    c->pivots = calloc((size_t)n, sizeof(sunindextype));
+    S->content = c;
+    S->ops->gettype = bgc_ls_type;
+    S->ops->setup = bgc_ls_setup;
+    S->ops->solve = bgc_ls_solve;
+    S->ops->free = bgc_ls_free;
+    return S;
+}
+
 static void eval_inputs(bgc_ud *ud, double t) {
     int n = bgc_n_inputs(), off = 0;
     for (int k = 0; k < n; k++) {
@@ -225,10 +353,10 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
         /* a banded Jacobian (chains, ladders): the band LU costs O(n b^2), not O(n^3) */
         ud.jac_dense = calloc((size_t)n * (size_t)n, sizeof(double));
         A = SUNBandMatrix(n, ud.mu, ud.ml, ctx);
-        LS = SUNLinSol_Band(y, A, ctx);
+        LS = bgc_direct_solver(n, ctx);
     } else {
         A = SUNDenseMatrix(n, n, ctx);
-        LS = SUNLinSol_Dense(y, A, ctx);
+        LS = bgc_direct_solver(n, ctx);
     }
     if ((*flag = CVodeSetLinearSolver(mem, LS, A)) < 0) goto done;
     if (bgc_has_jacobian()) CVodeSetJacFn(mem, jac);
