@@ -33,6 +33,17 @@ class Jacobian:
     entries: dict[tuple[int, int], sp.Expr]    # (row, col) -> expression
     analytic: bool = True                      # False: let CVODE use difference quotients
 
+    def format(self) -> str:
+        """The `jacobian` dump: the gradient assignments and the nonzero entries."""
+        out = [f"jacobian: {len(self.entries)} nonzero entries"]
+        for b in self.blocks:
+            if isinstance(b, Assign):
+                out.append(f"  {b.var} = {b.expr}")
+            else:
+                out.append(f"  linear solve for {len(b.rhs)} column(s) of a {len(b.matrix)}x{len(b.matrix)} block")
+        out += [f"  J[{i},{j}] = {e}" for (i, j), e in sorted(self.entries.items())]
+        return "\n".join(out)
+
 
 _MAX_SYMBOLIC_SIZE = 2   # unknowns; larger blocks get their Jacobian columns by a solve in C
 

@@ -27,13 +27,15 @@ def test_check_reports_solved_loop():
     assert r.returncode == 0 and "algebraic loop solved symbolically (linear): " in r.stdout
 
 
-@pytest.mark.parametrize("dump", ["parse", "elaborate", "flatten", "causality", "equations", "codegen"])
+@pytest.mark.parametrize("dump", ["parse", "elaborate", "flatten", "causality", "equations", "jacobian", "codegen",
+                                  "build"])
 def test_check_dump_each_pass(dump):
     r = bgc("check", EXAMPLES / "mass_spring_damper.bg", "--dump", dump)
     assert r.returncode == 0, r.stderr
     marker = {"parse": "model MassSpringDamper", "elaborate": "<top>: MassSpringDamper",
               "flatten": "bond b0: force -> v", "causality": "b0: force ---|> v",
-              "equations": "b2.e = k*spring.q", "codegen": "int bgc_eval("}[dump]
+              "equations": "b2.e = k*spring.q", "jacobian": "J[0,1] = d(b1.e)/d(spring.q)", "codegen": "int bgc_eval(",
+              "build": "cache"}[dump]
     assert marker in r.stdout
 
 
