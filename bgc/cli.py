@@ -164,6 +164,10 @@ def cmd_calibrate(args) -> int:
         se = cal.after.fit.stderr.get(k)
         print(f"  {k} = {v:.6g}" + (f" +- {se:.3g}" if se is not None else ""))
     if args.diagnose:
+        for i, rnd in enumerate(cal.rounds, 1):
+            top = ", ".join(f"{c['effect']} at {c['location']} (score {c['score']:.2f}, dBIC {c['delta_bic']:.0f})"
+                            for c in rnd[:3])
+            print(f"round {i}: {top or 'no candidates'}")
         print(cal.verdict)
     if args.report:
         print(f"report: {args.report}/report.md")
