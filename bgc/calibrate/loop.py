@@ -22,6 +22,7 @@ class Stage:
     effects: list[Candidate]
     fit: FitResult
     fit_params: list[FitParam]
+    model: object = None             # the compiled model of `source`
 
 
 @dataclass
@@ -65,10 +66,11 @@ def parse_fit(spec: str, model) -> FitParam:
     return FitParam(name, initial, lo, hi, scale)
 
 
-def _compile(text: str, model_name: str):
+def _compile(text: str, model_name: str, model_path=None):
+    """Compile model text; imports also search the original model's folder."""
     import bgc
 
-    return bgc.compile(text, model=model_name)
+    return bgc.compile(_with_search_path(text, model_path), model=model_name)
 
 
 def _sse(fit: FitResult, problem: Problem) -> float:
@@ -86,12 +88,12 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     src_file = str(model_path) if Path(str(model_path)).exists() else "<string>"
     top = select_model(parse_source(text, src_file), model).name
     data = data if isinstance(data, Dataset) else load_data(data)
-    base_model = _compile(_with_search_path(text, model_path), top)
+    base_model = _compile(text, top, model_path)
     fit_params = [parse_fit(s, base_model) for s in fit]
     cal = Calibration()
     problem = Problem(base_model, data, inputs, outputs)
     first = fit_model(problem, fit_params, multistart=multistart)
-    cal.stages.append(Stage(text, [], first, fit_params))
+    cal.stages.append(Stage(text, [], first, fit_params, base_model))
     measured = problem.measured
     data_inputs = {u: data.column(c) for u, c in inputs.items()}
     cal.analysis_before = analyse(data.time, first.residuals, measured, data_inputs)
@@ -104,25 +106,24 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
                 break
             best = ranked[0]
             cands = current.effects + [best["candidate"]]
-            new_text = augment(text, top, cands, _effect_values(current, cands))
-            new_model = _compile(_with_search_path(new_text, model_path), top)
+            new_text = augment(text, top, cands, current.fit.values)
+            new_model = _compile(new_text, top, model_path)
             params = current.fit_params + [FitParam(n, v, p.lo, p.hi, p.scale) for n, v, p in
                                            zip(best["candidate"].param_names(), best["values"], best["candidate"].params)]
             warm = {**current.fit.values, **best["own_values"],
                     **dict(zip(best["candidate"].param_names(), best["values"]))}
             params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
             refit = fit_model(Problem(new_model, data, inputs, outputs), params, multistart=multistart)
-            current = Stage(new_text, cands, refit, params)
-            current.fit.extra["model"] = new_model
+            current = Stage(new_text, cands, refit, params, new_model)
             cal.stages.append(current)
         cal.verdict = ("no significant missing effect" if len(cal.stages) == 1 else
                        "added: " + ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects))
-    after_problem = Problem(_stage_model(cal.after, base_model), data, inputs, outputs)
+    after_problem = Problem(cal.after.model, data, inputs, outputs)
     cal.analysis_after = analyse(data.time, cal.after.fit.residuals, after_problem.measured, data_inputs)
     if validate is not None:
         vdata = validate if isinstance(validate, Dataset) else load_data(validate)
         cal.validation = {"before": _validation_errors(cal.before, base_model, vdata, inputs, outputs),
-                          "after": _validation_errors(cal.after, _stage_model(cal.after, base_model), vdata,
+                          "after": _validation_errors(cal.after, cal.after.model, vdata,
                                                       inputs, outputs)}
     if report_dir is not None:
         from .report import write_report
@@ -143,14 +144,6 @@ def _with_search_path(text: str, model_path) -> str:
     return text
 
 
-def _stage_model(stage: Stage, base_model):
-    return stage.fit.extra.get("model", base_model)
-
-
-def _effect_values(stage: Stage, cands: list[Candidate]) -> dict:
-    return {k: v for k, v in stage.fit.values.items()}
-
-
 def _validation_errors(stage: Stage, model, vdata: Dataset, inputs, outputs) -> dict:
     problem = Problem(model, vdata, inputs, outputs)
     sim = problem.simulate(stage.fit.values)
@@ -162,9 +155,8 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
     the score is the fraction of the residual it explains, the test a BIC difference."""
     from ..pipeline import run
 
-    base_model = _stage_model(stage, None)
     probe_text = _add_probes(stage.source, top, model_path)
-    probe_model = _compile(probe_text, top)
+    probe_model = _compile(probe_text, top, model_path)
     problem = Problem(probe_model, data, inputs, outputs)
     fixed_values = dict(stage.fit.values)
     probe = {}
@@ -178,7 +170,7 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
     cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
                        float(data.time[-1] - data.time[0]), families)
     taken = {(c.effect, c.location) for c in stage.effects}
-    base_problem = Problem(base_model if base_model is not None else _compile(stage.source, top), data, inputs, outputs)
+    base_problem = Problem(stage.model, data, inputs, outputs)
     sse0 = _sse(stage.fit, base_problem)
     n = stage.fit.n_samples
     ranked = []
@@ -186,8 +178,8 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
         if (c.effect, c.location) in taken:
             continue
         try:
-            text = augment(original, top, stage.effects + [c], _effect_values(stage, stage.effects))
-            m = _compile(_with_search_path(text, model_path), top)
+            text = augment(original, top, stage.effects + [c], stage.fit.values)
+            m = _compile(text, top, model_path)
         except BgcError:
             continue          # this place does not accept the fragment (causality): not a candidate
         # refit the effect's parameters together with the model's own (warm-started), so that a
