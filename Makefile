@@ -5,7 +5,7 @@ BGC    := $(VENV)/bin/bgc
 SUDO   := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 OUT    ?= out
 
-.PHONY: setup demo test bench clean excavator
+.PHONY: setup demo test bench clean excavator fuzz
 
 setup: $(VENV)/.installed
 
@@ -29,6 +29,9 @@ demo: setup
 
 test: setup
 	$(PY) -m pytest -q
+
+fuzz: setup
+	$(PY) -m tests.fuzzing --count $${FUZZ_COUNT:-3000} --seed $${FUZZ_SEED:-1} --simulate 0.1 --keep $(OUT)/fuzz
 
 bench: setup
 	$(PY) bench/bench_chain.py
