@@ -40,7 +40,7 @@ def elaborate(sf: ast.SourceFile, model: str | None = None, loader: Loader | Non
     loader = loader or Loader()
     loader.add_source(sf)
     top = ModelRef(select_model(sf, model), sf)
-    return _build(top, "", "", top.model.loc, {}, None, loader, [top.model.name])
+    return _build(top, "", "", top.model.loc, {}, None, loader, [top])
 
 
 def _local_names(m: ast.ModelDef) -> dict[str, tuple[str, object]]:
@@ -60,7 +60,11 @@ def _local_names(m: ast.ModelDef) -> dict[str, tuple[str, object]]:
 
 
 def _build(ref: ModelRef, name: str, prefix: str, loc: Loc, modifiers: dict, parent,
-           loader: Loader, stack: list[str]) -> Instance:
+           loader: Loader, stack: list[ModelRef]) -> Instance:
+    """The instance of `ref` and, recursively, its children.  `stack` holds the definitions
+    being built above it: a definition met again there is a recursion.  Definitions are
+    compared by identity (the loader parses each file once), not by name, so `Valve`
+    may hold an `inner.Valve`."""
     inst = Instance(name, prefix, ref, loc, modifiers, parent)
     inst.names = _local_names(ref.model)
     loader.visible_models(ref)  # resolve every import now, so a bad one is reported
@@ -74,9 +78,9 @@ def _build(ref: ModelRef, name: str, prefix: str, loc: Loc, modifiers: dict, par
         if el.type_name in graph.PRIMITIVES:
             continue
         child_ref = loader.resolve_type(ref, el.type_name, el.loc)
-        if child_ref.model.name in stack:
-            raise BgcError(f"model `{child_ref.model.name}` instantiates itself (via {' -> '.join(stack)})",
-                           el.loc)
+        if any(r.model is child_ref.model for r in stack):
+            chain = " -> ".join(r.model.name for r in stack)
+            raise BgcError(f"model `{child_ref.model.name}` instantiates itself (via {chain})", el.loc)
         mods: dict[str, ast.Arg] = {}
         for a in el.args:
             if a.name in mods:
@@ -84,5 +88,5 @@ def _build(ref: ModelRef, name: str, prefix: str, loc: Loc, modifiers: dict, par
             mods[a.name] = a
         inst.names[el.name] = ("instance", el)
         inst.children[el.name] = _build(child_ref, el.name, f"{prefix}{el.name}.", el.loc, mods, inst,
-                                        loader, stack + [child_ref.model.name])
+                                        loader, stack + [child_ref])
     return inst

@@ -53,3 +53,28 @@ def test_bgc_path(tmp_path, monkeypatch):
     text = "model T\n  import mylib.*;\n  Se f(e = 2);\n  Spring sp(k = 4);\n  bond f -> sp.a;\nend T;\n"
     flat = run(text, until="flatten")["flatten"]
     assert str(flat.params["sp.k"].expr) == "4" and flat.bonds[0].src == "f" and flat.bonds[0].dst == "sp.s"
+
+
+INNER_VALVE = "model Valve\n  port a;\n  parameter r = 2;\n  R law(r = r);\n  bond a -> law;\nend Valve;\n"
+
+
+def test_model_named_like_the_one_it_instantiates_from_a_package(tmp_path, monkeypatch):
+    """`Valve` holding an `inner.Valve` is two definitions, not a recursion (issue 8, item 12)."""
+    (tmp_path / "inner").mkdir()
+    (tmp_path / "inner" / "valve.bg").write_text(INNER_VALVE)
+    monkeypatch.setenv("BGC_PATH", str(tmp_path))
+    text = ("model Valve\n  Se src(e = 2);\n  inner.Valve v(r = 4);\n  bond src -> v.a;\n"
+            "  output f = v.law.f;\nend Valve;\n")
+    flat = run(text, until="flatten")["flatten"]
+    assert flat.elements["v.law"].kind == "R" and str(flat.params["v.r"].expr) == "4"
+    assert bgc.compile(text).simulate(t_end=0.1, dt=0.05)["f"][-1] == pytest.approx(0.5)
+
+
+def test_real_recursion_names_the_chain():
+    text = ("model A\n  port a;\n  B b;\n  bond a -> b.a;\nend A;\n"
+            "model B\n  port a;\n  A inner;\n  bond a -> inner.a;\nend B;\n"
+            "model Top\n  Se s(e = 1);\n  A x;\n  bond s -> x.a;\nend Top;\n")
+    with pytest.raises(BgcError) as err:
+        run(text, until="elaborate")
+    assert err.value.message == "model `A` instantiates itself (via Top -> A -> B)"
+    assert err.value.loc.line == 8      # `A inner;` in B
