@@ -60,7 +60,9 @@ class FlatBond:
 
     @property
     def name(self) -> str:
-        return f"b{self.id}"
+        """`b#N`: the prefix of the bond's variables `b#N.e`, `b#N.f`.  A .bg name cannot
+        contain `#`, so no element, instance or parameter can take these names."""
+        return f"b#{self.id}"
 
     def other(self, node: str) -> str:
         return self.dst if node == self.src else self.src
@@ -141,7 +143,7 @@ class FlatGraph:
         for b in self.bonds:
             out.append(f"  bond {b.name}: {b.src} -> {b.dst}" + (f" [size {b.size}]" if b.size != 1 else ""))
         for name, (bid, sign) in self.ports.items():
-            out.append(f"  port {name} = b{bid}")
+            out.append(f"  port {name} = {self.bonds[bid].name}")
         for j in self.displacements:
             out.append(f"  displacement {j}.x")
         for o in self.outputs.values():

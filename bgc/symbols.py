@@ -1,7 +1,11 @@
 """Symbols and functions shared by all passes.
 
 Every model quantity is a real sympy Symbol named by its dotted name
-(`boom_cyl.A1`, `mass.p`, `b3.e`).  Tables enter expressions through
+(`boom_cyl.A1`, `mass.p`, `b#3.e`).  Names the compiler makes up live where no
+user name can reach (a .bg name is [A-Za-z_][A-Za-z0-9_]*, dotted only through
+instances): bonds are `b#N`, derivatives `der(...)`, Jacobian entries
+`d(...)/d(...)`, C temporaries `cse#...`, and time is a symbol of its own class,
+so a user's top-level `t` is a different symbol.  Tables enter expressions through
 `Interp(k, x)`, whose derivative is `InterpSlope(k, x)`, so that the analytic
 Jacobian stays exact for piecewise-linear tables.
 """
@@ -11,7 +15,14 @@ from functools import lru_cache
 
 import sympy as sp
 
-T = sp.Symbol("t", real=True)
+
+
+class _Time(sp.Symbol):
+    """The time symbol.  It prints as `t`, but being of its own class it never equals
+    `sym("t")`, the symbol of a top-level parameter or input that a user named `t`."""
+
+
+T = _Time("t", real=True)
 G_STANDARD = 9.80665  # m/s^2, standard gravity
 
 

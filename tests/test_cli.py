@@ -33,8 +33,8 @@ def test_check_dump_each_pass(dump):
     r = bgc("check", EXAMPLES / "mass_spring_damper.bg", "--dump", dump)
     assert r.returncode == 0, r.stderr
     marker = {"parse": "model MassSpringDamper", "elaborate": "<top>: MassSpringDamper",
-              "flatten": "bond b0: force -> v", "causality": "b0: force ---|> v",
-              "equations": "b2.e = k*spring.q", "jacobian": "J[0,1] = d(b1.e)/d(spring.q)", "codegen": "int bgc_eval(",
+              "flatten": "bond b#0: force -> v", "causality": "b#0: force ---|> v",
+              "equations": "b#2.e = k*spring.q", "jacobian": "J[0,1] = d(b#1.e)/d(spring.q)", "codegen": "int bgc_eval(",
               "build": "cache"}[dump]
     assert marker in r.stdout
 

@@ -147,7 +147,9 @@ class _Body:
         if not exprs:
             return
         if len(exprs) <= _CSE_LIMIT:
-            reps, exprs = sp.cse(exprs, symbols=sp.numbered_symbols(f"{prefix}_", real=True), optimizations=None)
+            # `#`: a name no user symbol has (sympy's cse only avoids the symbols in `exprs`)
+            temps = sp.numbered_symbols(f"cse#{prefix}_", real=True)
+            reps, exprs = sp.cse(exprs, symbols=temps, optimizations=None)
             for sym_, e in reps:
                 self.define(sym_, e)
         for t, e in zip(targets, exprs):

@@ -3,6 +3,7 @@ independently written equations."""
 import math
 
 import numpy as np
+import sympy as sp
 import pytest
 from scipy.integrate import solve_ivp
 
@@ -289,3 +290,97 @@ def test_banded_chain_matches_radau():
     for i, name in enumerate(model.states):
         assert np.max(np.abs(r[name] - ref.y[i])) < 1e-6 * (np.max(np.abs(ref.y)) + 1e-12), name
     assert np.max(np.abs(r["i19.p"])) > 1e-6          # the wave reaches the end of the chain
+
+
+# ---- user names never meet generated names (issue 8, item 4) ------------------------------
+def _same_run(template: str, clashing: str, innocent: str, t_end: float = 2.0) -> tuple:
+    """Simulate the model with a name that once clashed and with an innocent one."""
+    runs = []
+    for name in (clashing, innocent):
+        r = bgc.compile(template.replace("NAME", name)).simulate(t_end=t_end, dt=0.1, rtol=1e-10, atol=1e-12)
+        runs.append({n: r[n] for n in r.names if n.startswith("out_")})
+    return runs
+
+
+SOURCE_MODULE = """model Push
+  port a;
+  parameter e = 3;
+  Se s(e = e);
+  bond s -> a;
+end Push;
+model Top
+  Push NAME(e = 2);
+  1 j;
+  C spring(c = 0.5);
+  R damp(r = 4);
+  bond NAME.a -> j;
+  bond j -> spring;
+  bond j -> damp;
+  output out_q = spring.q;
+end Top;
+"""
+
+
+def test_instance_named_like_a_bond_simulates_like_any_other_name():
+    clash, plain = _same_run(SOURCE_MODULE, "b0", "push")
+    # q' = (2 - q/0.5)/4 from q = 0: q = 1 - exp(-t/2)
+    assert clash["out_q"][-1] == pytest.approx(1 - math.exp(-1.0), rel=1e-7)
+    np.testing.assert_allclose(clash["out_q"], plain["out_q"], rtol=1e-12, atol=1e-15)
+
+
+def test_junction_named_like_a_bond_is_accepted():
+    text = """model Top
+  Sf pump(f = 2);
+  0 NAME;
+  C tank(c = 0.5);
+  R leak(r = 4);
+  bond pump -> NAME;
+  bond NAME -> tank;
+  bond NAME -> leak;
+  output out_q = tank.q;
+end Top;
+"""
+    clash, plain = _same_run(text, "b0", "node")
+    # q' = 2 - (q/0.5)/4 from q = 0: q = 4 (1 - exp(-t/2))
+    assert clash["out_q"][-1] == pytest.approx(4 * (1 - math.exp(-1.0)), rel=1e-7)
+    np.testing.assert_allclose(clash["out_q"], plain["out_q"], rtol=1e-12, atol=1e-15)
+
+
+def test_top_level_parameter_named_t_leaves_time_alone():
+    text = """model Clock
+  port a;
+  Se s(e = sin(t));
+  bond s -> a;
+end Clock;
+model Top
+  parameter NAME = 0.5;
+  Clock clock;
+  0 j;
+  C spring(c = NAME);
+  R damp(r = 1);
+  bond clock.a -> j;
+  bond j -> spring;
+  bond j -> damp;
+  output out_q = spring.q;
+  output out_k = NAME;
+end Top;
+"""
+    clash, plain = _same_run(text, "t", "tau")
+    np.testing.assert_allclose(clash["out_q"], plain["out_q"], rtol=1e-12, atol=1e-15)
+    assert clash["out_k"][-1] == 0.5 and clash["out_q"][-1] > 0.05
+
+
+def test_cse_temporaries_never_rename_a_parameter():
+    """The shared subexpressions of one target list must not take a user's symbol: a parameter
+    `cd_0` printed after the derivatives' temporaries stays `p[0]`."""
+    from bgc.backend_c.emit import _Body, _Printer
+    from bgc.symbols import sym
+
+    k, a, b = sym("cd_0"), sym("m.a"), sym("m.b")
+    names = {k: "p[0]", a: "x[0]", b: "x[1]"}
+    pr = _Printer(names)
+    body = _Body(pr, names, big=False, scratch=0)
+    pr.names = body.names
+    body.targets(["dx[0]", "dx[1]"], [sp.sin(a * b) + 1, sp.sin(a * b) * 2], "cd")
+    assert pr.doprint(k + a) == "p[0] + x[0]"
+    assert body.segments[-1][1][0] == ["    const double v0 = sin(x[0]*x[1]);  /* cse#cd_0 */"]
