@@ -139,6 +139,7 @@ def run(path_or_source, model: str | None = None, until: str = "build", out_dir=
     meta = {"name": flat.name, "states": cm.states, "state_starts": cm.state_starts, "params": cm.params,
             "param_docs": cm.param_docs, "inputs": cm.inputs, "input_defaults": cm.input_defaults,
             "outputs": cm.outputs, "experiment": flat.experiment, "report": comp.report(),
-            "analytic_jacobian": cm.analytic_jacobian, "version": __version__}
+            "analytic_jacobian": cm.analytic_jacobian, "newton_blocks": cm.info["newton_blocks"],
+            "version": __version__}
     step("build", build_library, cm, key, meta, Path(out_dir) if out_dir else None)
     return comp

@@ -30,6 +30,8 @@ typedef struct {
     int msg_len;
     double *jac_dense;      /* n x n scratch when the linear solver is banded */
     int ml, mu;
+    int eval_code;          /* what the last failed evaluation returned (1 + Newton block), or 0 */
+    double eval_time;
 } bgc_ud;
 
 /* ---- vector kernels.  Debian's SUNDIALS serial N_Vector is built without optimisation; these
@@ -265,7 +267,9 @@ static int rhs(sunrealtype t, N_Vector y, N_Vector ydot, void *user_data) {
     bgc_ud *ud = (bgc_ud *)user_data;
     eval_inputs(ud, t);
     double *dx = NV_DATA_S(ydot);
-    if (bgc_eval(t, NV_DATA_S(y), ud->p, ud->u, dx, NULL, ud->work) != 0) return 1;
+    int code = bgc_eval(t, NV_DATA_S(y), ud->p, ud->u, dx, NULL, ud->work);
+    ud->eval_code = code;     /* a later success means CVODE recovered from this failure */
+    if (code != 0) { ud->eval_time = t; return 1; }
     int n = bgc_n_states();
     for (int i = 0; i < n; i++) {
         if (!isfinite(dx[i])) { ud->bad_index = i; ud->bad_time = t; return 1; }
@@ -302,7 +306,31 @@ static void on_error(int code, const char *module, const char *function, char *m
 
 static int outputs_at(bgc_ud *ud, double t, const double *x, double *dx, double *y) {
     eval_inputs(ud, t);
-    return bgc_eval(t, x, ud->p, ud->u, dx, y, ud->work);
+    int code = bgc_eval(t, x, ud->p, ud->u, dx, y, ud->work);
+    if (code != 0) { ud->eval_code = code; ud->eval_time = t; }
+    return code;
+}
+
+static void append(char *msg, int msg_len, const char *text) {
+    if (msg_len > 0) strncat(msg, text, (size_t)msg_len - strlen(msg) - 1);
+}
+
+/* After a CVODE failure: the state whose estimated local error, weighted as in CVODE's error
+ * test, is largest (-1 when none is nonzero): the state the step size was shrinking for. */
+static int worst_state(void *mem, N_Vector y) {
+    N_Vector ewt = N_VClone(y), ele = N_VClone(y);
+    int worst = -1;
+    if (ewt && ele && CVodeGetErrWeights(mem, ewt) == CV_SUCCESS && CVodeGetEstLocalErrors(mem, ele) == CV_SUCCESS) {
+        double big = 0.0;
+        const double *w = NV_DATA_S(ewt), *e = NV_DATA_S(ele);
+        for (sunindextype i = 0; i < NV_LENGTH_S(y); i++) {
+            double v = fabs(w[i] * e[i]);
+            if (isfinite(v) && v > big) { big = v; worst = (int)i; }
+        }
+    }
+    if (ewt) N_VDestroy(ewt);
+    if (ele) N_VDestroy(ele);
+    return worst;
 }
 
 int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
@@ -315,7 +343,7 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     *flag = 0;
     *t_reached = times[0];
     if (msg_len > 0) msg[0] = 0;
-    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0};
+    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0, 0, 0.0};
     ud.u = calloc((size_t)(nu + 1), sizeof(double));
     ud.in_pos = calloc((size_t)(nu + 1), sizeof(int));
     ud.work = calloc((size_t)(nw + 1), sizeof(double));
@@ -386,10 +414,22 @@ done:
         CVodeGetLastOrder(mem, &q);
         stats[7] = q;
     }
-    if (ud.bad_index >= 0 && *flag < 0 && msg_len > 0) {
-        char extra[160];
+    char extra[160];
+    if (ud.bad_index >= 0 && *flag < 0) {
         snprintf(extra, sizeof extra, " [rhs gave NaN/inf in der(state %d) at t=%.9g]", ud.bad_index, ud.bad_time);
-        strncat(msg, extra, (size_t)msg_len - strlen(msg) - 1);
+        append(msg, msg_len, extra);
+    }
+    /* the runtime turns "block K" and "state N" into the block's unknowns and the state's name */
+    if (*flag < 0 && ud.eval_code > 0) {
+        snprintf(extra, sizeof extra, " [block %d failed at t=%.9g]", ud.eval_code, ud.eval_time);
+        append(msg, msg_len, extra);
+    }
+    if (*flag < 0 && *flag != -100 && *flag != -101 && mem && y) {
+        int worst = worst_state(mem, y);
+        if (worst >= 0) {
+            snprintf(extra, sizeof extra, " [largest weighted local error in state %d]", worst);
+            append(msg, msg_len, extra);
+        }
     }
     if (LS) SUNLinSolFree(LS);
     if (A) SUNMatDestroy(A);

@@ -133,12 +133,13 @@ class _Body:
         self.emit([f"    {decl}{name} = {self.pr.doprint(expr)};  /* {var.name} */"])
         self.names[var] = name
 
-    def blocks(self, blocks: list, newton_offset: list) -> None:
+    def blocks(self, blocks: list, slots: dict) -> None:
+        """Statements for the blocks; `slots` maps each Newton block (by id) to its `_Slot`."""
         for b in blocks:
             if isinstance(b, Assign):
                 self.define(b.var, b.expr)
             elif isinstance(b, NewtonBlock):
-                self.newton(b, newton_offset)
+                self.newton(b, slots[id(b)])
             else:
                 self.jac_solve(b)
 
@@ -155,11 +156,12 @@ class _Body:
         for t, e in zip(targets, exprs):
             self.emit([f"    {t} = {self.pr.doprint(e)};"])
 
-    def newton(self, b: NewtonBlock, newton_offset: list) -> None:
+    def newton(self, b: NewtonBlock, slot: "_Slot") -> None:
         """A damped Newton iteration from the last solution (halving the step until the
-        residual norm falls), or one solve from zero when the block is linear."""
-        pr, n, off = self.pr, len(b.unknowns), newton_offset[0]
-        newton_offset[0] += n
+        residual norm falls), or one solve from zero when the block is linear.  On failure
+        the function returns the block's own code, which the driver reports."""
+        pr, n, off = self.pr, len(b.unknowns), slot.offset
+        fail = f"return {slot.code};"
         tag = f"nw{off}"
 
         def residuals(z_array: str, r_array: str) -> list[str]:
@@ -179,10 +181,12 @@ class _Body:
                 for i in range(n) for j in range(n)]
         out += [f"            double norm0 = 0.0;",
                 f"            for (int i = 0; i < {n}; i++) norm0 += {tag}_r[i] * {tag}_r[i];",
-                f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) return 1;"]
+                # a singular Jacobian: a linear block has failed; a Newton block tries the fallback
+                f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) "
+                + (fail if b.linear else "break;")]
         if b.linear:
             out += [f"            for (int i = 0; i < {n}; i++) {{ {tag}_z[i] -= {tag}_r[i]; "
-                    f"if (!isfinite({tag}_z[i])) return 1; }}"]
+                    f"if (!isfinite({tag}_z[i])) {fail} }}"]
         else:
             out += ["            double lambda = 1.0;",
                     "            for (int ls = 0; ls < 40; ls++) {",
@@ -197,14 +201,14 @@ class _Body:
                     f"            for (int i = 0; i < {n}; i++) {{",
                     f"                double step = lambda * {tag}_r[i];",
                     f"                {tag}_z[i] = {tag}_zt[i];",
-                    f"                if (!isfinite({tag}_z[i])) return 1;",
+                    f"                if (!isfinite({tag}_z[i])) {fail}",
                     f"                if (fabs(step) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
                     "            }",
                     "            if (converged) break;"]
         out += ["        }"]
         if not b.linear and n == 1:
             out += self.bracketing_fallback(tag, residuals(f"{tag}_zt", f"{tag}_rt"), off)
-        out += ["        if (!converged) return 1;"]
+        out += [f"        if (!converged) {fail}"]
         if not b.linear:
             out.append(f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];")
         names = []
@@ -280,7 +284,7 @@ class _Body:
                     part = f"{name}_part{len(parts)}"
                     body = [l for st in statements[k:k + self.CHUNK] for l in st]
                     parts.append(f"static int {part}({sig}) {{\n{prologue}" + "\n".join(body) + "\n    return 0;\n}")
-                    lines.append(f"    if ({part}({args})) return 1;")
+                    lines.append(f"    {{ int rc = {part}({args}); if (rc) return rc; }}")
             else:
                 lines = [l for st in statements for l in st]
             if condition:
@@ -288,6 +292,30 @@ class _Body:
             calls += lines
         main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
         return "\n\n".join(parts + [main])
+
+
+@dataclass
+class _Slot:
+    """Where a Newton block keeps its start values (`work[offset...]`), and the code
+    (1 + its number) that the generated functions return when it fails."""
+
+    code: int
+    offset: int
+
+
+def _newton_slots(eq: Equations) -> tuple[dict, list[dict]]:
+    """Each Newton block's `_Slot` (by id), and what the runtime says about the block that
+    failed: its unknowns and the elements of its loop, in code order."""
+    loops = {tuple(lp.tears): lp for lp in eq.loops}
+    slots, info, offset = {}, [], 0
+    for b in eq.blocks:
+        if isinstance(b, NewtonBlock):
+            slots[id(b)] = _Slot(len(info) + 1, offset)
+            offset += len(b.unknowns)
+            lp = loops.get(tuple(u.name for u in b.unknowns))
+            info.append({"unknowns": [u.name for u in b.unknowns], "linear": b.linear,
+                         "elements": (lp.r_elements or lp.elements) if lp else []})
+    return slots, info
 
 
 def _free(block) -> set:
@@ -399,9 +427,10 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     # eval: the sorted blocks, then derivatives and (optionally) outputs
     big = len(eq.blocks) + len(jac.blocks) > _BIG_MODEL
     newton = sum(len(b.unknowns) for b in eq.blocks if isinstance(b, NewtonBlock))
+    slots, block_info = _newton_slots(eq)
     ev = _Body(pr, dict(base), big, newton)
     pr.names = ev.names
-    ev.blocks(eq.blocks, [0])
+    ev.blocks(eq.blocks, slots)
     ev.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd")
     ev.begin("y")
     ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co")
@@ -414,8 +443,8 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[_free(b) for b in jac.blocks])
     jb = _Body(pr, dict(base), big, newton)
     pr.names = jb.names
-    jb.blocks(_needed_blocks(eq.blocks, roots), [0])
-    jb.blocks(jac.blocks, [0])
+    jb.blocks(_needed_blocks(eq.blocks, roots), slots)
+    jb.blocks(jac.blocks, slots)
     jb.targets([f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj")
     src.append(jb.function("bgc_jac"))
     src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
@@ -432,4 +461,5 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     src.append(f"void bgc_bandwidth(int *lower, int *upper) {{ *lower = {lower}; *upper = {upper}; }}")
     return CModel("\n\n".join(src) + "\n", [s.name for s in eq.states], [s.start for s in eq.states], params,
                   [g.params[p].doc for p in params], list(eq.inputs),
-                  [g.inputs[i].default for i in eq.inputs], [n for n, _ in eq.outputs], n_work, jac.analytic)
+                  [g.inputs[i].default for i in eq.inputs], [n for n, _ in eq.outputs], n_work, jac.analytic,
+                  {"newton_blocks": block_info})

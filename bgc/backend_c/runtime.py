@@ -185,10 +185,27 @@ class Model:
         for j, name in enumerate(self.outputs):
             result.columns[name] = ys[:rows, j].copy()
         if flag[0] < 0:
-            detail = re.sub(r"state (\d+)", lambda m: self._state_names[int(m.group(1))],
-                            self._ffi.string(msg).decode(errors="replace"))
+            detail = self._describe(self._ffi.string(msg).decode(errors="replace"))
             raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result, detail)
         return result
+
+    def _describe(self, msg: str) -> str:
+        """The driver's message in model terms: `state N` becomes the state's name and
+        `block K failed at t=T` the Newton block's unknowns and the elements of its loop."""
+        msg = re.sub(r"block (\d+) failed at t=(\S+?)\]", lambda m: self._block_failure(int(m.group(1)), m.group(2)) + "]",
+                     msg)
+        return re.sub(r"state (\d+)", lambda m: self._state_names[int(m.group(1))], msg).strip()
+
+    def _block_failure(self, code: int, t: str) -> str:
+        blocks = self.meta.get("newton_blocks", [])
+        if not 1 <= code <= len(blocks):
+            return f"the model equations failed (code {code}) at t = {t}"
+        b = blocks[code - 1]
+        elements = b["elements"]
+        where = f" ({'element' if len(elements) == 1 else 'elements'} {', '.join(elements)})" if elements else ""
+        what = "the linear solve for" if b["linear"] else "the Newton block for"
+        verdict = "found a singular matrix" if b["linear"] else "did not converge"
+        return f"{what} {', '.join(b['unknowns'])}{where} {verdict} at t = {t}"
 
     def _point(self, t, x, params, inputs):
         """Arrays for evaluating the model at one point (inputs taken at time t)."""

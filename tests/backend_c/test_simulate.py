@@ -1,6 +1,7 @@
 """Simulations against analytic solutions and against scipy's Radau on
 independently written equations."""
 import math
+import re
 
 import numpy as np
 import sympy as sp
@@ -384,3 +385,102 @@ def test_cse_temporaries_never_rename_a_parameter():
     body.targets(["dx[0]", "dx[1]"], [sp.sin(a * b) + 1, sp.sin(a * b) * 2], "cd")
     assert pr.doprint(k + a) == "p[0] + x[0]"
     assert body.segments[-1][1][0] == ["    const double v0 = sin(x[0]*x[1]);  /* cse#cd_0 */"]
+
+
+# ---- solver failures name the state or the block (issue 8, item 15) -----------------------
+def test_too_much_work_names_the_state_with_the_largest_weighted_error():
+    text = """model TwoCircuits
+  Se one(e = 1);
+  1 slow;
+  C cap(c = 1);
+  R res(r = 1);
+  bond one -> slow;
+  bond slow -> cap;
+  bond slow -> res;
+  Se shake(e = sin(300*t));
+  1 fast;
+  I mass(m = 1);
+  C spring(c = 1e-4);
+  bond shake -> fast;
+  bond fast -> mass;
+  bond fast -> spring;
+end TwoCircuits;
+"""
+    model = bgc.compile(text)
+    with pytest.raises(bgc.SolverError) as err:
+        model.simulate(t_end=1.0, dt=0.5, max_steps=30)
+    e = err.value
+    assert e.flag == "CV_TOO_MUCH_WORK" and 0 < e.t < 0.5
+    assert e.detail.endswith("[largest weighted local error in mass.p]"), e.detail
+    assert str(e) == f"solver failed with CV_TOO_MUCH_WORK at t = {e.t:.9g}: {e.detail}"
+
+
+RIG = """model Valve
+  port a;
+  R law(e = f^2 + 1);
+  bond a -> law;
+end Valve;
+model Rig
+  parameter e0 = 2;
+  Se supply(e = e0 - 4*t);
+  Valve valve;
+  bond supply -> valve.a;
+  Sf pump(f = 1);
+  C tank(c = 1);
+  bond pump -> tank;
+  output flow = valve.law.f;
+end Rig;
+"""
+
+
+def test_newton_failure_names_the_block_and_its_elements():
+    text = RIG
+    model = bgc.compile(text)
+    with pytest.raises(bgc.SolverError) as err:
+        model.simulate(t_end=1.0, dt=0.1)
+    e = err.value                 # e = f^2 + 1 has no root once the supply falls below 1 (t > 0.25)
+    assert 0.25 <= e.t <= 0.3 and len(e.result.time) == 3
+    assert e.result["tank.q"][2] == pytest.approx(0.2) and abs(e.result["flow"][2]) == pytest.approx(math.sqrt(0.2))
+    assert re.search(r"the Newton block for b#\d+\.f \(element valve\.law\) did not converge at t = 0\.2[5-9]",
+                     e.detail), e.detail
+    with pytest.raises(bgc.SolverError) as err:       # no root at the start: the first sample fails
+        model.simulate(t_end=1.0, dt=0.1, params={"e0": 0.5})
+    assert err.value.flag.startswith("BGC_EVAL_FAILURE") and err.value.t == 0.0
+    assert err.value.detail.endswith("[the Newton block for b#0.f (element valve.law) did not converge at t = 0]")
+
+
+def test_newton_failure_code_passes_through_the_chunk_functions_of_a_big_model(tmp_path, monkeypatch):
+    from bgc.backend_c import emit
+
+    monkeypatch.setattr(emit, "_BIG_MODEL", 0)          # every model is "big": split into chunks
+    monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path))  # keep this build out of the shared cache
+    steady = "  Se steady(e = 3);\n  R good(e = f^3 + f);\n  bond steady -> good;\n  output g = good.f;\n"
+    model = bgc.compile(RIG.replace("  Se supply", steady + "  Se supply"))
+    assert "bgc_eval_part0" in (model.folder / "model.c").read_text()
+    assert [b["elements"] for b in model.meta["newton_blocks"]] == [["good"], ["valve.law"]]
+    with pytest.raises(bgc.SolverError) as err:
+        model.simulate(t_end=1.0, dt=0.1, params={"e0": 0.5})
+    assert err.value.detail == "[the Newton block for b#1.f (element valve.law) did not converge at t = 0]"
+
+
+def test_jacobian_newton_block_starts_from_its_own_last_solution():
+    """The Jacobian evaluates only the Newton blocks it needs; each must still use its own
+    start values, or a block with two roots is differentiated at the wrong one."""
+    text = """model TwoRoots
+  Se steady(e = -3);
+  R good(e = f^3 + f);
+  bond steady -> good;
+  output g = good.f;
+  Se supply(e = tank.q);
+  R valve(e = f^2 + f + 1);
+  bond supply -> valve;
+  Sf drain(f = -valve.f);
+  C tank(c = 1, q0 = 3);
+  bond drain -> tank;
+end TwoRoots;
+"""
+    model = bgc.compile(text)
+    assert [b["elements"] for b in model.meta["newton_blocks"]] == [["good"], ["valve"]]
+    assert model.rhs(0.0, [3.0])[0] == pytest.approx(-1.0)        # f = 1 is the root Newton finds from 0
+    # der(q) = -f(q) with f^2 + f + 1 = q: d der(q)/dq = -1/(2f + 1) = -1/3 at f = 1 (the other root, -2, gives 1/3)
+    assert model.jacobian(0.0, [3.0])[0, 0] == pytest.approx(-1.0 / 3.0, rel=1e-9)
