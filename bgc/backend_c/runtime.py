@@ -192,11 +192,12 @@ class Model:
     def _describe(self, msg: str) -> str:
         """The driver's message in model terms: `state N` becomes the state's name and
         `block K failed at t=T` the Newton block's unknowns and the elements of its loop."""
-        msg = re.sub(r"block (\d+) failed at t=(\S+?)\]", lambda m: self._block_failure(int(m.group(1)), m.group(2)) + "]",
-                     msg)
+        msg = re.sub(r"block (\d+) failed at t=(\S+?)\]",
+                     lambda m: self._block_failure(int(m.group(1)), m.group(2)) + "]", msg)
         return re.sub(r"state (\d+)", lambda m: self._state_names[int(m.group(1))], msg).strip()
 
     def _block_failure(self, code: int, t: str) -> str:
+        """What failed, from the code a generated function returned (1 + the Newton block's number)."""
         blocks = self.meta.get("newton_blocks", [])
         if not 1 <= code <= len(blocks):
             return f"the model equations failed (code {code}) at t = {t}"
