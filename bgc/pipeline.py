@@ -13,10 +13,9 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 from . import __version__
-from .backend_c.build import build_library, cache_key, cached
+from .backend_c.build import build_library, cache_key, cached, output_folder
 from .backend_c.emit import emit_c
 from .causality import assign_causality
 from .equations import derive_equations
@@ -98,6 +97,8 @@ def run(path_or_source, model: str | None = None, until: str = "build", out_dir=
     """Run the passes up to and including `until`."""
     if until not in PASSES:
         raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(PASSES))
+    if until == "build" and out_dir is not None:
+        out_dir = output_folder(out_dir)       # absolute, and refused before any work if unusable
     text = str(path_or_source)
     comp = Compilation("<string>" if _is_source_text(text) else text)
     stop = PASSES.index(until)
@@ -119,9 +120,10 @@ def run(path_or_source, model: str | None = None, until: str = "build", out_dir=
     if stop < 3:
         return comp
     key = cache_key(flat.format())
-    if until == "build" and use_cache and out_dir is None and cached(key):
+    hit = cached(key) if until == "build" and use_cache and out_dir is None else None
+    if hit:
         comp.cache_hit = True
-        comp.results["build"] = cached(key)
+        comp.results["build"] = hit
         comp.timings["build"] = 0.0
         return comp
     cg = step("causality", assign_causality, flat)
@@ -140,5 +142,5 @@ def run(path_or_source, model: str | None = None, until: str = "build", out_dir=
             "param_docs": cm.param_docs, "inputs": cm.inputs, "input_defaults": cm.input_defaults,
             "outputs": cm.outputs, "experiment": flat.experiment, "report": comp.report(),
             "analytic_jacobian": cm.analytic_jacobian, "version": __version__}
-    step("build", build_library, cm, key, meta, Path(out_dir) if out_dir else None)
+    step("build", build_library, cm, key, meta, out_dir)
     return comp

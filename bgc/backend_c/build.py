@@ -5,18 +5,37 @@ own sources, so a second compile of the same model is a hit and any change to
 bgc invalidates old entries.  A build goes to a private temporary folder and is
 renamed into place, under a file lock: two processes compiling one model at
 once neither corrupt the cache nor build twice.
+
+Every build folder holds a `meta.json` whose `bgc` key lists the files bgc
+wrote and the sha256 of the library and of `model.c`.  A folder is checked
+against it before its library is loaded (a truncated or overwritten library
+would crash the process on dlopen): a bad cache entry is rebuilt, a bad `-o`
+folder is a `BgcError`.  The same list is the marker that lets `-o DIR` replace
+a previous build: bgc never deletes a folder or a file it did not write.
+
+A cache folder that cannot be written (a file in its place, a read-only file
+system) is not an error: the process builds into a temporary cache instead,
+removed at exit, and says so in one line on stderr.  Temporary build folders and
+lock files that a killed build left in the cache are removed when the cache is
+next built into.
 """
 from __future__ import annotations
 
+import atexit
+import contextlib
+import errno
 import fcntl
 import hashlib
 import importlib.util
 import json
 import os
 import re
+import secrets
 import shutil
 import sys
 import tempfile
+import threading
+import time
 from functools import lru_cache
 from pathlib import Path
 
@@ -26,6 +45,12 @@ HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
 LIBRARIES = ["sundials_cvode", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
              "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
+FORMAT = 1                       # of the `bgc` record in meta.json
+CHECKED = ("library", "model.c")  # the files whose sha256 the record holds
+ORPHAN_AGE_S = 3600              # a temporary folder or lock older than this, and not locked, is left over
+_COMPILING = threading.Lock()     # cffi changes directory and we redirect fds 1 and 2: one build at a time
+OUT_DIR_HINT = "choose a new or empty folder (bgc replaces only a folder that holds a previous bgc build)"
+
 
 def _cdef() -> str:
     """The cffi declarations: the model/driver header without comments and preprocessor lines."""
@@ -35,9 +60,41 @@ def _cdef() -> str:
 
 
 def cache_root() -> Path:
+    """The configured cache folder, absolute ($BGC_CACHE_DIR, else the XDG cache home)."""
     root = os.environ.get("BGC_CACHE_DIR") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "bgc")
-    return Path(root)
+    return Path(os.path.abspath(root))
+
+
+_fallback: dict[str, Path] = {}
+
+
+def _build_root() -> Path:
+    """The folder to build cache entries in: the cache root if it can be written, else a
+    per-process temporary cache (created once, announced once on stderr, removed at exit)."""
+    root = cache_root()
+    problem = _unwritable(root)
+    if problem is None:
+        return root
+    if str(root) not in _fallback:
+        tmp = Path(tempfile.mkdtemp(prefix="bgc-cache-"))
+        atexit.register(shutil.rmtree, tmp, ignore_errors=True)
+        _fallback[str(root)] = tmp
+        print(f"bgc: warning: cannot write the cache folder {root} ({problem}); "
+              f"using a temporary cache for this process: {tmp}", file=sys.stderr)
+    return _fallback[str(root)]
+
+
+def _unwritable(folder: Path) -> str | None:
+    """Why `folder` cannot be created or written into, or None when it can."""
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".probe", dir=folder)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        return exc.strerror or str(exc)
+    return None
 
 
 @lru_cache(maxsize=1)
@@ -57,38 +114,275 @@ def cache_key(flat_text: str) -> str:
 
 
 def cached(key: str) -> Path | None:
-    path = cache_root() / key
-    return path if (path / "meta.json").exists() else None
+    """The valid cache entry for `key` (in the cache root, or this process's fallback cache), or None."""
+    roots = [cache_root()] + ([_fallback[str(cache_root())]] if str(cache_root()) in _fallback else [])
+    for root in roots:
+        if _entry_problem(root / key, key) is None:
+            return root / key
+    return None
 
+
+# --- checking a build folder ---------------------------------------------------------------------------
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _read_meta(folder: Path) -> dict | None:
+    """meta.json as a dict, or None when it is missing, unreadable or not a JSON object."""
+    try:
+        meta = json.loads((folder / "meta.json").read_text())
+    except (OSError, ValueError):
+        return None
+    return meta if isinstance(meta, dict) else None
+
+
+def _bgc_record(meta: dict | None) -> dict | None:
+    """The `bgc` record (files written, checksums) of a build's meta, or None if it has none."""
+    record = meta.get("bgc") if meta else None
+    ok = (isinstance(record, dict) and isinstance(record.get("files"), list)
+          and isinstance(record.get("sha256"), dict))
+    return record if ok else None
+
+
+REQUIRED = {"module": str, "library": str, "key": str, "name": str, "states": list, "state_starts": list,
+            "params": list, "inputs": list, "input_defaults": list, "outputs": list}
+
+
+def _entry_problem(folder: Path, key: str | None = None) -> str | None:
+    """What is wrong with a build folder (checked before its library is loaded), or None."""
+    meta = _read_meta(folder)
+    if meta is None:
+        return "meta.json is missing or is not a JSON object"
+    bad = [k for k, kind in REQUIRED.items() if not isinstance(meta.get(k), kind)]
+    record = _bgc_record(meta)
+    if bad or record is None:
+        return "meta.json lacks " + ", ".join(f"`{k}`" for k in bad + ([] if record else ["bgc"]))
+    if key is not None and meta["key"] != key:
+        return f"meta.json is for key {meta['key']}, not {key}"
+    if meta["module"] != f"_bgc_{meta['key']}" or Path(meta["library"]).name != meta["library"]:
+        return "meta.json names a module or library that bgc did not write"
+    for name in (meta["library"], "model.c"):
+        try:
+            digest = _sha256(folder / name)
+        except OSError:
+            return f"{name} is missing"
+        if digest != record["sha256"].get(name):
+            return f"the checksum of {name} does not match the one written at build time"
+    return None
+
+
+def load_module(folder: Path):
+    """Import a build folder's library (after checking it against its meta.json); return it and the meta."""
+    folder = Path(folder)
+    problem = _entry_problem(folder)
+    if problem:
+        raise BgcError(f"{folder} is not a usable bgc build: {problem}", None,
+                       hint="compile the model again (bgc compile MODEL.bg -o FOLDER)")
+    meta = _read_meta(folder)
+    name = meta["module"]
+    if name in sys.modules:
+        return sys.modules[name], meta
+    try:
+        spec = importlib.util.spec_from_file_location(name, folder / meta["library"])
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    except ImportError as exc:
+        raise BgcError(f"cannot load the compiled model in {folder}: {exc}", None,
+                       hint="is libsundials-dev installed? (apt-get install libsundials-dev)") from None
+    sys.modules[name] = mod
+    return mod, meta
+
+
+# --- the output folder of `-o DIR` ---------------------------------------------------------------------
+
+def output_folder(out_dir) -> Path:
+    """`out_dir` as an absolute path, checked: missing, empty, or a previous bgc build; else a BgcError.
+
+    Called before the passes run (so that a bad `-o` fails at once) and again under the lock."""
+    path = Path(os.path.abspath(os.path.expanduser(str(out_dir))))
+    if path.is_dir():
+        path = path.resolve()
+    _foreign_files(path)
+    return path
+
+
+def _foreign_files(path: Path) -> None:
+    """Raise a BgcError unless `path` is missing, an empty folder, or holds only files of a bgc build."""
+    if not path.exists() and not path.is_symlink():
+        above = next(p for p in path.parents if p.exists())
+        if not above.is_dir():
+            raise BgcError(f"cannot build into {path}: {above} is a file, not a folder", None, hint=OUT_DIR_HINT)
+        return
+    if not path.is_dir():
+        raise BgcError(f"cannot build into {path}: it is a file, not a folder", None, hint=OUT_DIR_HINT)
+    record = _bgc_record(_read_meta(path))
+    ours = set(record["files"]) | {"meta.json"} if record else set()
+    foreign = sorted(p.name for p in path.iterdir() if p.name not in ours or not p.is_file() or p.is_symlink())
+    if foreign:
+        shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
+        raise BgcError(f"cannot build into {path}: it holds files bgc did not write ({shown})", None,
+                       hint=OUT_DIR_HINT)
+
+
+# --- locks, temporary folders, swapping a new build in -------------------------------------------------
+
+def _acquire(lock_path: Path, blocking: bool = True) -> int | None:
+    """Lock `lock_path` (created if needed); the fd, or None if not blocking and someone holds it.
+
+    The holder removes the file when it is done (`_release`), so a waiter that wakes up on a
+    removed file tries again on the new one: lock files do not accumulate."""
+    while True:
+        fd = os.open(lock_path, os.O_RDWR | os.O_CREAT, 0o666)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        try:
+            if os.stat(lock_path).st_ino == os.fstat(fd).st_ino:
+                return fd
+        except FileNotFoundError:
+            pass
+        os.close(fd)
+
+
+def _release(lock_path: Path, fd: int) -> None:
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(lock_path)
+    os.close(fd)
+
+
+@contextlib.contextmanager
+def _locked(lock_path: Path):
+    fd = _acquire(lock_path)
+    try:
+        yield
+    finally:
+        _release(lock_path, fd)
+
+
+def _new_folder(parent: Path, prefix: str) -> Path:
+    """A new, uniquely named folder (with the umask's permissions, unlike mkdtemp's 0700)."""
+    while True:
+        path = parent / f"{prefix}{secrets.token_hex(4)}"
+        try:
+            path.mkdir()
+            return path
+        except FileExistsError:
+            continue
+
+
+def _swap_in(tmp: Path, final: Path, owned: bool = False) -> None:
+    """Put the finished build `tmp` at `final`: a missing or empty `final` is replaced by one rename; a
+    previous build is renamed aside first and then only the files it lists are deleted (all of it when
+    bgc `owned` the folder: a cache entry)."""
+    if owned and (final.is_symlink() or final.exists() and not final.is_dir()):
+        final.unlink()
+    try:
+        os.rename(tmp, final)
+        return
+    except OSError as exc:
+        if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
+            raise
+    record = _bgc_record(_read_meta(final)) or {"files": []}
+    aside = _new_folder(final.parent, f".{final.name}.old")
+    os.rename(final, aside)
+    try:
+        os.rename(tmp, final)
+    except OSError:
+        os.rename(aside, final)
+        raise
+    if owned:
+        shutil.rmtree(aside, ignore_errors=True)
+        return
+    for name in record["files"] + ["meta.json"]:
+        with contextlib.suppress(FileNotFoundError, IsADirectoryError):
+            (aside / name).unlink()
+    try:
+        aside.rmdir()
+    except OSError:
+        print(f"bgc: warning: left {aside}: it holds files that bgc did not write", file=sys.stderr)
+
+
+def remove_orphans(root: Path, age_s: float = ORPHAN_AGE_S) -> None:
+    """Delete what killed builds left in the cache: `.KEY.tmpXXXX` and `.KEY.oldXXXX` folders and
+    `.KEY.lock` files older than `age_s` whose lock no running build holds."""
+    now = time.time()
+    try:
+        entries = list(root.iterdir())
+    except OSError:
+        return
+    for path in entries:
+        match = re.fullmatch(r"\.(.+?)\.(tmp|old)[0-9a-z_]+|\.(.+)\.lock", path.name)
+        try:
+            if not match or now - path.lstat().st_mtime < age_s:
+                continue
+        except FileNotFoundError:
+            continue
+        lock = root / f".{match.group(1) or match.group(3)}.lock"
+        fd = _acquire(lock, blocking=False)
+        if fd is None:
+            continue               # a build is running
+        try:
+            if path.is_dir() and not path.is_symlink():
+                shutil.rmtree(path, ignore_errors=True)
+        finally:
+            _release(lock, fd)     # removes the lock file too
+
+
+# --- building --------------------------------------------------------------------------------------------
 
 def build_library(cmodel, key: str, meta: dict, out_dir: Path | None = None) -> Path:
-    """Compile the C model with the driver into a Python extension; return its folder."""
-    final = Path(out_dir) if out_dir else cache_root() / key
-    if out_dir is None and (final / "meta.json").exists():
-        return final
+    """Compile the C model with the driver into a Python extension; return its folder.
+
+    Without `out_dir` the folder is the cache entry for `key` (reused when valid, rebuilt when not).
+    With it, see `output_folder`: bgc refuses a folder that holds anything it did not write."""
+    if out_dir is not None:
+        final = output_folder(out_dir)
+    else:
+        root = _build_root()
+        final = root / key
+        if _entry_problem(final, key) is None:
+            return final
+        remove_orphans(root)
+    try:
+        return _build_locked(cmodel, key, meta, final, owned=out_dir is None)
+    except OSError as exc:
+        raise BgcError(f"cannot build into {final}: {exc.strerror or exc}", None,
+                       hint=OUT_DIR_HINT if out_dir is not None else
+                       "check the disk and the cache folder (BGC_CACHE_DIR)") from None
+
+
+def _build_locked(cmodel, key: str, meta: dict, final: Path, owned: bool) -> Path:
+    """Build into a temporary folder beside `final` and swap it in, under `final`'s lock file.
+
+    `owned`: `final` is a cache entry (reused if another process built it meanwhile, and replaced
+    whole if it is bad); otherwise a user's `-o` folder, checked again under the lock."""
     final.parent.mkdir(parents=True, exist_ok=True)
-    lock_path = final.parent / f".{final.name}.lock"
-    with open(lock_path, "w") as lock:
-        fcntl.flock(lock, fcntl.LOCK_EX)
+    with _locked(final.parent / f".{final.name}.lock"):
+        if owned and _entry_problem(final, key) is None:
+            return final          # another process built it while we waited
+        if not owned:
+            _foreign_files(final)
+        tmp = _new_folder(final.parent, f".{final.name}.tmp")
         try:
-            if out_dir is None and (final / "meta.json").exists():
-                return final      # another process built it while we waited
-            tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.tmp", dir=final.parent))
-            try:
-                _compile(cmodel, key, meta, tmp)
-                if final.exists():
-                    shutil.rmtree(final)
-                os.rename(tmp, final)
-            finally:
-                if tmp.exists():
-                    shutil.rmtree(tmp, ignore_errors=True)
+            _compile(cmodel, key, meta, tmp)
+            _swap_in(tmp, final, owned)
         finally:
-            fcntl.flock(lock, fcntl.LOCK_UN)
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
     return final
 
 
 def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
     import cffi
+
+    from .. import __version__
 
     (folder / "model.c").write_text(cmodel.source)
     shutil.copy(HERE / "driver.c", folder / "driver.c")
@@ -101,24 +395,68 @@ def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
                    sources=[str(folder / "model.c"), str(folder / "driver.c")],
                    include_dirs=[str(folder)], libraries=LIBRARIES,
                    extra_compile_args=["-O1" if big else "-O2", "-g0", "-w"])
-    try:
-        lib_path = ffi.compile(tmpdir=str(folder), verbose=False)
-    except Exception as exc:  # compiler errors: a missing SUNDIALS is the usual cause
-        raise BgcError(f"building the C model failed: {exc}", None,
-                       hint="is libsundials-dev installed? (apt-get install libsundials-dev)") from None
-    meta = dict(meta, module=module, library=Path(lib_path).name, key=key)
-    for junk in folder.rglob("*.o"):
-        junk.unlink()
+    failure = None
+    with _COMPILING, _compiler_output() as output:
+        try:
+            lib_path = ffi.compile(tmpdir=str(folder), verbose=False)
+        except Exception as exc:  # noqa: BLE001 - cffi/setuptools raise several kinds
+            failure = exc
+    if failure is not None:
+        raise compile_error(output[0], folder, failure)
+    _remove_objects(folder)
+    library = Path(lib_path).name
+    files = sorted(p.name for p in folder.iterdir())
+    sums = {name: _sha256(folder / name) for name in (library, "model.c")}
+    meta = dict(meta, module=module, library=library, key=key,
+                bgc={"format": FORMAT, "version": __version__, "files": files, "sha256": sums})
     (folder / "meta.json").write_text(json.dumps(meta, indent=1))
 
 
-def load_module(folder: Path):
-    meta = json.loads((folder / "meta.json").read_text())
-    name = meta["module"]
-    if name in sys.modules:
-        return sys.modules[name], meta
-    spec = importlib.util.spec_from_file_location(name, folder / meta["library"])
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    sys.modules[name] = mod
-    return mod, meta
+def _remove_objects(folder: Path) -> None:
+    """Delete the object files setuptools leaves, and the empty folders they were in."""
+    for junk in folder.rglob("*.o"):
+        junk.unlink()
+    for sub in sorted((p for p in folder.rglob("*") if p.is_dir()), key=lambda p: -len(p.parts)):
+        with contextlib.suppress(OSError):
+            sub.rmdir()
+
+
+@contextlib.contextmanager
+def _compiler_output():
+    """Send what the compiler writes to fds 1 and 2 (setuptools runs gcc with our fds) to a
+    temporary file while the block runs; the list it yields holds that text afterwards."""
+    output: list[str] = []
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with tempfile.TemporaryFile(mode="w+", errors="replace") as log:
+        saved = [os.dup(1), os.dup(2)]
+        try:
+            os.dup2(log.fileno(), 1)
+            os.dup2(log.fileno(), 2)
+            yield output
+        finally:
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            log.seek(0)
+            output.append(log.read())
+
+
+SUNDIALS = re.compile(r"cvode|sundials|nvector|sunmatrix|sunlinsol")
+
+
+def compile_error(output: str, folder: Path, exc: Exception) -> BgcError:
+    """The BgcError for a failed C build: the compiler's first error line (paths relative to the build
+    folder), with the libsundials-dev hint only when that error is about a SUNDIALS header or library."""
+    lines = [line.replace(f"{folder}/", "").strip() for line in output.splitlines()]
+    errors = [line for line in lines
+              if ("error:" in line or re.search(r"\bld: ", line)) and not line.startswith("collect2:")]
+    first = errors[0] if errors else (f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__)
+    if SUNDIALS.search(first) or (not errors and "sundials" in output):
+        hint = "is libsundials-dev installed? (apt-get install libsundials-dev)"
+    else:
+        hint = "the C code is bgc's own C output: this is a bug in bgc, please report it with the model"
+    return BgcError(f"building the C model failed: {first}", None, hint=hint)
