@@ -272,3 +272,14 @@ def test_a_missing_sundials_header_gives_the_sundials_hint(tmp_path, monkeypatch
         build_library(cm, "c0ffee", {"name": "Broken"})
     assert "fatal error: cvode/cvode_no_such_header.h: No such file or directory" in err.value.message
     assert "libsundials-dev" in err.value.hint
+
+
+def test_a_missing_sundials_library_gives_the_sundials_hint(tmp_path):
+    from bgc.backend_c.build import compile_error
+
+    output = ("/usr/bin/ld: cannot find -lsundials_cvode: No such file or directory\n"
+              "collect2: error: ld returned 1 exit status\n")
+    err = compile_error(output, tmp_path, RuntimeError("command '/usr/bin/gcc' failed with exit code 1"))
+    assert err.message == ("building the C model failed: /usr/bin/ld: cannot find -lsundials_cvode: "
+                           "No such file or directory")
+    assert "libsundials-dev" in err.hint
