@@ -1,7 +1,7 @@
 """One test per diagnostic: message, element names, line."""
 import pytest
 
-from bgc.frontend.diagnostics import BgcError
+from bgc.frontend.diagnostics import BgcError, Loc
 from bgc.pipeline import run
 
 
@@ -178,3 +178,14 @@ def test_parameter_without_value_in_instance():
 def test_condition_used_as_number():
     e = error_of("model A\n  output y = (t > 1) * 2;\nend A;\n")
     assert "condition is used as a number" in e.message
+
+
+
+def test_function_without_a_c_equivalent_is_a_located_error():
+    """sympy inverts `f = p*exp(p)` (derivative causality) with LambertW, which C lacks: it crashed
+    codegen with PrintMethodNotImplementedError."""
+    text = ("model A\n  Se s(e = 1);\n  1 v;\n  I m1(m = 1);\n  I m2(f = p*exp(p));\n  R r(r = 1);\n"
+            "  bond s -> v;\n  bond v -> m1;\n  bond v -> m2;\n  bond v -> r;\n  output y = m1.f;\nend A;\n")
+    e = error_of(text, until="codegen")
+    assert e.message.startswith("cannot generate C code for ") and "`LambertW(" in e.message
+    assert e.message.endswith("has no C equivalent") and e.loc.line in (4, 5, 8, 9)

@@ -8,12 +8,15 @@ across the final derivatives, outputs and Jacobian entries).
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import sympy as sp
 from sympy.printing.c import C99CodePrinter
+from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from ..equations import Assign, Equations, NewtonBlock
+from ..frontend.diagnostics import BgcError, Loc
 from ..graph import FlatGraph
 from ..jacobian import Jacobian
 from ..symbols import T
@@ -40,10 +43,67 @@ class CModel:
         return self.source
 
 
+class _Unprintable(Exception):
+    """A sympy object that is no C double: an infinity, NaN, I, a number beyond a double, or a
+    function C does not have (sympy's solve can give LambertW)."""
+
+    def __init__(self, expr, why: str):
+        super().__init__(why)
+        self.expr, self.why = expr, why
+
+
 class _Printer(C99CodePrinter):
-    def __init__(self, names: dict):
+    """sympy -> C.  Every number is printed as a double literal that round-trips (`repr(float)`):
+    sympy's integer literals overflow from 2^64 on (`1e20` became 7.77e18), and an integer `1/3`
+    would be C integer division.  What C cannot represent is a located BgcError, never a
+    PrintMethodNotImplementedError or text that reaches gcc."""
+
+    def __init__(self, names: dict, graph: FlatGraph | None = None):
         super().__init__()
         self.names = names
+        self.graph = graph
+        self.subject = None   # the variable whose statement is printed: it locates an error
+
+    def doprint(self, expr, assign_to=None):
+        try:
+            return super().doprint(expr, assign_to)
+        except PrintMethodNotImplementedError:
+            raise self._error(_Unprintable(expr, "cannot be written in C")) from None
+        except _Unprintable as exc:
+            raise self._error(exc) from None
+
+    def _error(self, exc: _Unprintable) -> BgcError:
+        text = str(exc.expr)
+        text = text if len(text) <= 60 else type(exc.expr).__name__
+        candidates = [self.subject] + sorted(getattr(exc.expr, "free_symbols", ()), key=str)
+        loc, what = next((found for found in (_locate(self.graph, c) for c in candidates) if found),
+                         (None, f"model `{self.graph.name}`" if self.graph else "the model"))
+        return BgcError(f"cannot generate C code for {what}: `{text}` {exc.why}", loc,
+                        hint="rewrite the law with the functions of docs/language.md and finite constants")
+
+    def _double(self, e) -> str:
+        value = float(e)
+        if not math.isfinite(value):
+            raise _Unprintable(e, "is too large for a double")
+        return repr(value)
+
+    _print_Integer = _print_Rational = _print_Zero = _double
+    _print_NumberSymbol = _print_Pi = _print_Exp1 = _print_GoldenRatio = _print_EulerGamma = _double
+    _print_Catalan = _double
+
+    def _print_Infinity(self, e):
+        raise _Unprintable(e, "is infinite")
+
+    _print_NegativeInfinity = _print_ComplexInfinity = _print_Infinity
+
+    def _print_NaN(self, e):
+        raise _Unprintable(e, "is undefined (NaN)")
+
+    def _print_ImaginaryUnit(self, e):
+        raise _Unprintable(e, "is not a real number")
+
+    def _print_not_supported(self, e):
+        raise _Unprintable(e, "has no C equivalent")
 
     def _print_Symbol(self, s):
         try:
@@ -64,14 +124,34 @@ class _Printer(C99CodePrinter):
             out = f"(({c}) ? ({v}) : ({out}))"
         return out
 
-    def _print_Float(self, e):
-        return repr(float(e))
+    _print_Float = _double
 
     def _print_BooleanTrue(self, e):
         return "1"
 
     def _print_BooleanFalse(self, e):
         return "0"
+
+
+def _locate(g: FlatGraph | None, subject) -> tuple[Loc, str] | None:
+    """Where a variable comes from (parameter, output, element or bond), and its name for a
+    message; None when it is not one of those (a temporary of common subexpressions)."""
+    name = getattr(subject, "name", subject)
+    if g is None or not isinstance(name, str):
+        return None
+    if name.startswith("der(") and name.endswith(")"):
+        name = name[4:-1]
+    if name in g.params:
+        return g.params[name].loc, f"parameter `{name}`"
+    if name in g.outputs:
+        return g.outputs[name].loc, f"output `{name}`"
+    head = name.rsplit(".", 1)[0]
+    if head in g.elements:
+        return g.elements[head].loc, f"{g.elements[head].kind} `{head}`"
+    bond = next((b for b in g.bonds if b.name == head), None)
+    if bond is not None:
+        return bond.loc, f"the bond `{bond.src} -> {bond.dst}`"
+    return None
 
 
 def _param_order(g: FlatGraph) -> list[str]:
@@ -122,6 +202,7 @@ class _Body:
         return f"work[{self.scratch + k}]" if self.big else f"v{k}"
 
     def define(self, var: sp.Symbol, expr: sp.Expr) -> None:
+        self.pr.subject = var
         if expr.is_Symbol and expr in self.names:          # an alias: no statement
             self.names[var] = self.names[expr]
             return
@@ -142,15 +223,17 @@ class _Body:
             else:
                 self.jac_solve(b)
 
-    def targets(self, targets: list[str], exprs: list, prefix: str) -> None:
-        """`target = expr;` for each pair, shared subexpressions first (sympy cse)."""
+    def targets(self, targets: list[str], exprs: list, prefix: str, subjects: list) -> None:
+        """`target = expr;` for each pair, shared subexpressions first (sympy cse); `subjects` name
+        the variable each target is (for errors)."""
         if not exprs:
             return
         if len(exprs) <= _CSE_LIMIT:
             reps, exprs = sp.cse(exprs, symbols=sp.numbered_symbols(f"{prefix}_", real=True), optimizations=None)
             for sym_, e in reps:
                 self.define(sym_, e)
-        for t, e in zip(targets, exprs):
+        for t, e, subject in zip(targets, exprs, subjects):
+            self.pr.subject = subject
             self.emit([f"    {t} = {self.pr.doprint(e)};"])
 
     def newton(self, b: NewtonBlock, newton_offset: list) -> None:
@@ -163,6 +246,7 @@ class _Body:
         def residuals(z_array: str, r_array: str) -> list[str]:
             for i, u in enumerate(b.unknowns):
                 self.names[u] = f"{z_array}[{i}]"
+            pr.subject = b.unknowns[0]
             return [f"            {r_array}[{i}] = {pr.doprint(r)};" for i, r in enumerate(b.residuals)]
 
         out = [f"    /* {'linear solve' if b.linear else 'damped Newton iteration'} for "
@@ -246,6 +330,7 @@ class _Body:
     def jac_solve(self, js) -> None:
         """Jacobian columns of a large Newton/linear block: one linear solve per state column."""
         pr, n = self.pr, len(js.matrix)
+        pr.subject = None   # located by the symbols of what cannot be printed
         tag = f"js{self.count}"
         out = ["    {", f"        double {tag}_A[{n * n}], {tag}_b[{n}];"]
         names = {}
@@ -386,11 +471,14 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
         base[sp.Symbol(n, real=True)] = f"p[{i}]"
     for i, n in enumerate(eq.inputs):
         base[sp.Symbol(n, real=True)] = f"u[{i}]"
-    pr = _Printer(dict(base))
+    pr = _Printer(dict(base), g)
     src = [_PRELUDE % {"version": version, "model": g.name, "tables": _tables(g)}]
     counts = {"states": len(eq.states), "params": len(params), "inputs": len(eq.inputs), "outputs": len(eq.outputs)}
     # param_eval and initial
-    body = [f"    if (!fixed[{i}]) p[{i}] = {pr.doprint(g.params[n].expr)};  /* {n} */" for i, n in enumerate(params)]
+    body = []
+    for i, n in enumerate(params):
+        pr.subject = n
+        body.append(f"    if (!fixed[{i}]) p[{i}] = {pr.doprint(g.params[n].expr)};  /* {n} */")
     src.append("void bgc_param_eval(double *p, const int *fixed) {\n" + "\n".join(body) + "\n}")
     init = [f"    x[{i}] = p[{params.index(s.start)}];  /* {s.name} */" for i, s in enumerate(eq.states)]
     src.append("void bgc_initial(const double *p, double *x) {\n    (void)p; (void)x;\n" + "\n".join(init) + "\n}")
@@ -400,9 +488,11 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     ev = _Body(pr, dict(base), big, newton)
     pr.names = ev.names
     ev.blocks(eq.blocks, [0])
-    ev.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd")
+    rates = [f"der({s.name})" for s in eq.states]
+    ev.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd", rates)
     ev.begin("y")
-    ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co")
+    ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co",
+               [n for n, _ in eq.outputs])
     src.append(ev.function("bgc_eval"))
     src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, "
                "double *work) {\n    return bgc_eval_body(t, x, p, u, work, dx, y, 0);\n}")
@@ -414,7 +504,8 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     pr.names = jb.names
     jb.blocks(_needed_blocks(eq.blocks, roots), [0])
     jb.blocks(jac.blocks, [0])
-    jb.targets([f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj")
+    jb.targets([f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj",
+               [rates[i] for i, _ in keys])
     src.append(jb.function("bgc_jac"))
     src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")

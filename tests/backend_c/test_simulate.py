@@ -289,3 +289,39 @@ def test_banded_chain_matches_radau():
     for i, name in enumerate(model.states):
         assert np.max(np.abs(r[name] - ref.y[i])) < 1e-6 * (np.max(np.abs(ref.y)) + 1e-12), name
     assert np.max(np.abs(r["i19.p"])) > 1e-6          # the wave reaches the end of the chain
+
+
+def test_whole_numbers_beyond_64_bits_and_fractions_are_exact_doubles():
+    """Whole numbers of 2^64 and above were printed as C integer literals and overflowed
+    (1e20 gave 7.77e18, 1e100 gave 0): every number is emitted as a double literal that round-trips."""
+    text = """model Big
+  parameter k = 1e20;
+  parameter third = 1/3;
+  Se big(e = 1e100);
+  Se pow2(e = 2^70);
+  Se frac(e = 1/3);
+  R r1(r = 1);
+  R r2(r = 1);
+  R r3(r = 2);
+  bond big -> r1;
+  bond pow2 -> r2;
+  bond frac -> r3;
+  output yk = k;
+  output ythird = third;
+  output ybig = r1.f;
+  output ypow = r2.f;
+  output yfrac = r3.f;
+  output ylin = 2^70 * (1 + t) + 1e20 * t;
+  output ypi = pi + 0 * t;
+end Big;
+"""
+    model = bgc.compile(text)
+    assert model.parameters["k"] == 1e20 and model.parameters["third"] == 1 / 3
+    r = model.simulate(t_end=1, dt=1)
+    assert list(r["yk"]) == [1e20, 1e20]
+    assert list(r["ythird"]) == [1 / 3, 1 / 3]
+    assert list(r["ybig"]) == [1e100, 1e100]
+    assert list(r["ypow"]) == [2.0 ** 70, 2.0 ** 70]
+    assert list(r["yfrac"]) == [1 / 6, 1 / 6]
+    assert r["ylin"][0] == 2.0 ** 70 and r["ylin"][1] == pytest.approx(2.0 ** 71 + 1e20, rel=1e-15)
+    assert list(r["ypi"]) == [math.pi, math.pi]
