@@ -180,6 +180,65 @@ def test_condition_used_as_number():
     assert "condition is used as a number" in e.message
 
 
+# ---- conditions and numbers (language reference: a comparison is not a number)
+def col_of(text, needle, occurrence=1):
+    line = text.splitlines()[line_of(text, needle) - 1]
+    at = -1
+    for _ in range(occurrence):
+        at = line.index(needle, at + 1)
+    return at + 1
+
+
+WRAP = "model A\n  Se s(e = 1);\n  C spring(c = 1);\n  bond s -> spring;\n{}\nend A;\n"
+
+
+@pytest.mark.parametrize("item, needle, context", [
+    ("  parameter k = 1 < 2;", "<", "parameter `k`"),
+    ("  output x = spring.q > 0;", "> 0", "output `x`"),
+    ("  C c2(c = 1 < 2);\n  bond s -> c2;", "<", "attribute `c` of C `c2`"),
+    ("  output x = sin(t >= 1);", ">=", "argument of `sin`"),
+    ("  output x = 2 * (t == 1);", "==", "operand of `*`"),
+    ("  output x = if t > 1 then t > 2 else 0;", "> 2", "branch of `if`"),
+    ("  experiment(t_end = 1 != 2);", "!=", "experiment setting `t_end`"),
+    ("  input u = 1 <= 2;", "<=", "input `u`"),
+])
+def test_comparison_used_as_a_number_is_one_located_error(item, needle, context):
+    """`parameter k = 1 < 2` gave 1 and `C c(c = 1 < 2)` crashed with a TypeError."""
+    text = WRAP.format(item)
+    e = error_of(text)
+    assert e.message.startswith("a condition is used as a number") and context in e.message
+    assert (e.loc.line, e.loc.col) == (line_of(text, needle), col_of(text, needle))
+    assert "if C then A else B" in e.hint
+
+
+@pytest.mark.parametrize("item, needle, op", [
+    ("  output x = not 3;", "3", "not"),
+    ("  output x = if 2 then 1 else 0;", "2", "if"),
+    ("  output x = if t > 1 and spring.q then 1 else 0;", "spring.q", "and"),
+    ("  output x = if t or t > 1 then 1 else 0;", "t or", "or"),
+])
+def test_number_used_as_a_condition_is_one_located_error(item, needle, op):
+    text = WRAP.format(item)
+    e = error_of(text)
+    assert f"`{op}` needs a condition" in e.message and "is a number" in e.message
+    assert (e.loc.line, e.loc.col) == (line_of(text, needle), col_of(text, needle))
+    assert "x > 0" in e.hint
+
+
+def test_modifier_condition_is_located_in_the_parent():
+    text = ("model M\n  port a;\n  parameter k = 1;\n  C c(c = k);\n  bond a -> c;\nend M;\n"
+            "model T\n  Se s(e = 1);\n  M m(k = t > 0);\n  bond s -> m.a;\nend T;\n")
+    e = error_of(text)
+    assert "a condition is used as a number in modifier `k` of `m`" in e.message
+    assert (e.loc.line, e.loc.col) == (9, col_of(text, "> 0"))
+
+
+def test_conditions_where_conditions_belong_still_compile():
+    text = WRAP.format("  output x = if t > 1 and not (t > 2) or spring.q < 0 then -1 else 2 * t;")
+    comp = run(text, until="equations")
+    assert "x" in comp["flatten"].outputs
+
+
 
 def test_function_without_a_c_equivalent_is_a_located_error():
     """sympy inverts `f = p*exp(p)` (derivative causality) with LambertW, which C lacks: it crashed

@@ -13,7 +13,7 @@ import sympy as sp
 from .. import graph
 from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
 from ..symbols import G_STANDARD, T, Interp, sym
-from . import ast
+from . import ast, typecheck
 from .diagnostics import BgcError, Loc
 from .elaborate import Instance
 
@@ -49,6 +49,18 @@ class _Flattener:
         self.port_owner: dict[str, str] = {}   # "port:full" -> prefix of its instance
         self.port_loc: dict[str, Loc] = {}
         self._expanding: set[str] = set()
+
+    # ---- checks
+    def typecheck(self) -> None:
+        """Type-check each model definition of the instance tree once, before any sympy is built
+        (an element may read the output of an instance flattened later)."""
+        seen, todo = set(), [self.top]
+        while todo:
+            inst = todo.pop()
+            if id(inst.model) not in seen:
+                seen.add(id(inst.model))
+                typecheck.check_model(inst.model)
+            todo.extend(inst.children.values())
 
     # ---- expressions
     def expr(self, e, inst: Instance, local: dict | None = None) -> sp.Expr:
@@ -161,7 +173,8 @@ class _Flattener:
             self.param(p, inst)
         for i in m.inputs:
             if i.name not in inst.modifiers:
-                default = None if i.default is None else self.constant(i.default, inst, "an input default")
+                what = f"the default of input `{inst.prefix + i.name}`"
+                default = None if i.default is None else self.constant(i.default, inst, what)
                 self.g.inputs[inst.prefix + i.name] = FlatInput(inst.prefix + i.name, default, i.doc, i.loc)
         for p in m.ports:
             self.port_owner["port:" + inst.prefix + p.name] = inst.prefix
@@ -341,6 +354,7 @@ class _Flattener:
 
 def flatten(top: Instance) -> FlatGraph:
     f = _Flattener(top)
+    f.typecheck()
     f.instance(top)
     g = f.finish()
     exp = top.model.experiment
