@@ -17,6 +17,7 @@ from sympy.polys.polyerrors import PolynomialError
 from sympy.solvers.solveset import NonlinearError
 
 from .causality import CausalGraph
+from .frontend import finite
 from .frontend.diagnostics import BgcError, Diagnostics, Note
 from .graph import STATE_OF, FlatGraph
 from .symbols import T, derivative, sym
@@ -114,6 +115,22 @@ class _Builder:
             raise BgcError(f"internal: {var} defined twice")
         self.defs[var] = sp.sympify(expr)
         self.owner[var] = list(owners)
+        self._check_finite(var, owners)
+
+    def _check_finite(self, var: sp.Symbol, owners) -> None:
+        """A law that is infinite in its causality (C c = 0 gives e = q/0) is an error at the element
+        that names the attribute, not C code that cannot be printed."""
+        why = finite.problem(self.defs[var], evaluate=False)
+        if why is None:
+            return
+        el = next((self.g.elements[o] for o in owners if o in self.g.elements), None)
+        if el is None:
+            raise BgcError(f"the equation of `{var}` is {why}", None, hint=finite.HINT)
+        zero = next((a for a, v in el.attrs.items() if v == 0), None)
+        if zero:
+            raise BgcError(f"the law of {el.kind} `{el.name}` divides by zero: its attribute `{zero}` is 0", el.loc,
+                           hint=f"give `{zero}` a nonzero value: in this causality the law divides by it")
+        raise BgcError(f"the law of {el.kind} `{el.name}` is {why}", el.loc, hint=finite.HINT)
 
     @staticmethod
     def E(b):

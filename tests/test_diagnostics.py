@@ -239,6 +239,71 @@ def test_conditions_where_conditions_belong_still_compile():
     assert "x" in comp["flatten"].outputs
 
 
+# ---- laws and values that are not finite real numbers at compile time
+@pytest.mark.parametrize("element, what, needle", [
+    ("C spring(c = 1/0)", "attribute `c` of C `spring` is infinite", "c = "),
+    ("C spring(c = 1, q0 = log(0))", "attribute `q0` of C `spring` is infinite", "q0"),
+    ("C spring(e = 0^-1 * q)", "attribute `e` of C `spring` is infinite", "e = "),
+    ("C spring(c = sqrt(-1))", "attribute `c` of C `spring` is not a real number", "c = "),
+    ("C spring(c = asin(2))", "attribute `c` of C `spring` is not a real number", "c = "),
+    ("C spring(c = 10^400)", "attribute `c` of C `spring` is too large for a double", "c = "),
+    ("C spring(c = 0 * 1/0)", "attribute `c` of C `spring` is undefined (NaN)", "c = "),
+])
+def test_attribute_that_is_not_a_finite_real_number(element, what, needle):
+    """`c = 1/0` silently turned the spring law into e = 0; log(0), 0^-1 crashed codegen and
+    sqrt(-1) reached gcc."""
+    text = f"model A\n  Sf s(f = 1);\n  {element};\n  bond s -> spring;\n  output y = spring.e;\nend A;\n"
+    e = error_of(text)
+    assert e.message.startswith(what)
+    assert (e.loc.line, e.loc.col) == (3, col_of(text, needle))
+    assert "division by zero" in e.hint
+
+
+@pytest.mark.parametrize("item, what", [
+    ("  parameter k = log(0);", "parameter `k` is infinite"),
+    ("  output y = 1/0 + t;", "output `y` is infinite"),
+    ("  input u = sqrt(-4);", "the default of input `u` is not a real number"),
+    ("  experiment(t_end = 1/0);", "experiment setting `t_end` is infinite"),
+])
+def test_parameter_output_and_setting_that_are_not_finite(item, what):
+    e = error_of(WRAP.format(item))
+    assert e.message.startswith(what) and e.loc.line == 5
+
+
+def test_literal_too_large_for_a_double():
+    text = WRAP.format("  output y = 1e400 * t;")
+    e = error_of(text)
+    assert "the number `1e400` is too large for a double" in e.message
+    assert (e.loc.line, e.loc.col) == (5, col_of(text, "1e400"))
+
+
+def test_table_value_too_large_for_a_double():
+    text = WRAP.format("  table tb = [0, 1; 1, 1e400];\n  output y = interp(tb, t);")
+    e = error_of(text)
+    assert "table `tb` has a value that is not a finite number" in e.message and e.loc.line == 5
+
+
+@pytest.mark.parametrize("source, element, attribute", [
+    ("Sf s(f = 1)", "C spring(c = 0)", "c"), ("Se s(e = 1)", "I spring(m = 0)", "m"),
+    ("Se s(e = 1)", "R spring(r = 0)", "r"),
+])
+def test_law_that_divides_by_a_zero_attribute(source, element, attribute):
+    """`C spring(c = 0)` crashed codegen with PrintMethodNotImplementedError: ComplexInfinity."""
+    text = f"model A\n  {source};\n  1 n;\n  {element};\n  bond s -> n;\n  bond n -> spring;\n" \
+           f"  output y = spring.e + spring.f;\nend A;\n"
+    e = error_of(text)
+    kind = element.split()[0]
+    assert e.message == f"the law of {kind} `spring` divides by zero: its attribute `{attribute}` is 0"
+    assert (e.loc.line, e.loc.col) == (4, 3)
+
+
+def test_transformer_with_zero_modulus_that_divides():
+    text = ("model A\n  Se s(e = 1);\n  TF tf(r = 0);\n  R load(r = 1);\n  bond s -> tf;\n  bond tf -> load;\n"
+            "  output y = load.f;\nend A;\n")
+    e = error_of(text)
+    assert e.message == "the law of TF `tf` divides by zero: its attribute `r` is 0" and e.loc.line == 3
+
+
 
 def test_function_without_a_c_equivalent_is_a_located_error():
     """sympy inverts `f = p*exp(p)` (derivative causality) with LambertW, which C lacks: it crashed

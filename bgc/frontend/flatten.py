@@ -6,6 +6,7 @@ inside it to the one bond outside it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import sympy as sp
@@ -13,7 +14,7 @@ import sympy as sp
 from .. import graph
 from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
 from ..symbols import G_STANDARD, T, Interp, sym
-from . import ast, typecheck
+from . import ast, finite, typecheck
 from .diagnostics import BgcError, Loc
 from .elaborate import Instance
 
@@ -61,6 +62,13 @@ class _Flattener:
                 seen.add(id(inst.model))
                 typecheck.check_model(inst.model)
             todo.extend(inst.children.values())
+
+    @staticmethod
+    def check_finite(value: sp.Expr, loc: Loc, what: str) -> None:
+        """A value that is infinite, NaN, complex or beyond a double is an error at `loc`."""
+        why = finite.problem(value)
+        if why:
+            raise BgcError(f"{what} is {why}", loc, hint=finite.HINT)
 
     # ---- expressions
     def expr(self, e, inst: Instance, local: dict | None = None) -> sp.Expr:
@@ -191,10 +199,13 @@ class _Flattener:
             self.instance(child)
         for o in m.outputs:
             full = inst.prefix + o.name
-            self.g.outputs[full] = FlatOutput(full, self.expr(o.expr, inst), o.doc, o.loc)
+            value = self.expr(o.expr, inst)
+            self.check_finite(value, o.loc, f"output `{full}`")
+            self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
 
     def constant(self, e, inst, what: str) -> float:
         v = self.expr(e, inst)
+        self.check_finite(v, e.loc, what)
         if not v.is_number:
             raise BgcError(f"{what} must be a constant number", e.loc)
         return float(v)
@@ -207,6 +218,10 @@ class _Flattener:
         if any(len(r) != 2 for r in t.rows) or len(t.rows) < 2:
             raise BgcError(f"table `{t.name}` must have two columns (x, y) and at least two rows", t.loc,
                            hint="write rows as `x, y` separated by ';'")
+        bad = next((n for n, r in enumerate(t.rows, 1) if not all(map(math.isfinite, r))), None)
+        if bad:
+            raise BgcError(f"table `{t.name}` has a value that is not a finite number (row {bad})", t.loc,
+                           hint="doubles end at about 1.8e308; rescale the table's units")
         xs, ys = [r[0] for r in t.rows], [r[1] for r in t.rows]
         if any(b <= a for a, b in zip(xs, xs[1:])):
             raise BgcError(f"the x column of table `{t.name}` must increase strictly", t.loc)
@@ -217,14 +232,17 @@ class _Flattener:
     def param(self, p: ast.Param, inst: Instance) -> None:
         full = inst.prefix + p.name
         if p.name in inst.modifiers:
+            loc = inst.modifiers[p.name].loc
             value = self.expr(inst.modifiers[p.name].expr, inst.parent)
         elif p.default is not None:
+            loc = p.loc
             value = self.expr(p.default, inst)
         else:
             where = f" of instance `{inst.name}`" if inst.name else ""
             raise BgcError(f"parameter `{p.name}`{where} has no value", inst.loc if inst.name else p.loc,
                            hint=f"give it a default (`parameter {p.name} = ...;`) or a modifier "
                                 f"(`{inst.model.name} {inst.name or 'x'}({p.name} = ...)`)")
+        self.check_finite(value, loc, f"parameter `{full}`")
         self.check_parametric(value, p.loc, f"parameter `{full}`")
         self.g.params[full] = FlatParam(full, value, p.doc, p.loc)
 
@@ -247,6 +265,7 @@ class _Flattener:
             law_var = _LAW_LOCALS.get((kind, a.name))
             local = {law_var: sym(f"{full}.{law_var}")} if law_var else None
             attrs[a.name] = self.expr(a.expr, inst, local)
+            self.check_finite(attrs[a.name], a.loc, f"attribute `{a.name}` of {kind} `{el.name}`")
         required = _REQUIRED.get(kind, ())
         given = [r for r in required if r in attrs]
         if required and len(given) != 1:
