@@ -304,6 +304,43 @@ def test_transformer_with_zero_modulus_that_divides():
     assert e.message == "the law of TF `tf` divides by zero: its attribute `r` is 0" and e.loc.line == 3
 
 
+# ---- files and parameters
+def test_invalid_utf8_names_the_file_and_position(tmp_path):
+    path = tmp_path / "latin1.bg"
+    path.write_bytes(b"model A\n  // caf\xe9 au lait\n  Se s(e = 1);\nend A;\n")
+    e = error_of(str(path), until="parse")
+    assert e.loc == Loc(str(path), 2, 9)
+    assert "is not valid UTF-8" in e.message and "0xe9" in e.message and "UTF-8" in e.hint
+    assert e.format().startswith(f"{path}:2:9: error: ")
+
+
+@pytest.mark.parametrize("text", ["", "// only a comment\n/* and a block */\n"])
+def test_file_without_a_model(tmp_path, text):
+    path = tmp_path / "empty.bg"
+    path.write_text(text)
+    e = error_of(str(path), until="elaborate")
+    assert e.format().startswith(f"{path}:1:1: error: the file defines no model")
+    assert "model NAME" in e.hint
+
+
+def test_parameter_defined_by_itself():
+    e = error_of(WRAP.format("  parameter k = 2 * k;"))
+    assert e.message == "parameter `k` is defined by itself: `k` -> `k` is a cycle" and e.loc.line == 5
+
+
+def test_parameters_in_a_cycle_are_named():
+    text = WRAP.format("  parameter a = 1 + b;\n  parameter c = 3;\n  parameter b = c * a;")
+    e = error_of(text)
+    assert e.message == "parameters `a` -> `b` -> `a` form a cycle" and e.loc.line == 5
+    assert "does not depend" in e.hint
+
+
+def test_cycle_through_an_instance_parameter():
+    text = ("model M\n  port p;\n  parameter k = 1;\n  C c(c = k);\n  bond p -> c;\nend M;\n"
+            "model T\n  parameter a = m.k;\n  Se s(e = 1);\n  M m(k = a);\n  bond s -> m.p;\nend T;\n")
+    e = error_of(text)
+    assert e.message == "parameters `a` -> `m.k` -> `a` form a cycle" and e.loc.line == 8
+
 
 def test_function_without_a_c_equivalent_is_a_located_error():
     """sympy inverts `f = p*exp(p)` (derivative causality) with LambertW, which C lacks: it crashed
@@ -313,3 +350,11 @@ def test_function_without_a_c_equivalent_is_a_located_error():
     e = error_of(text, until="codegen")
     assert e.message.startswith("cannot generate C code for ") and "`LambertW(" in e.message
     assert e.message.endswith("has no C equivalent") and e.loc.line in (4, 5, 8, 9)
+
+
+def test_junction_start_value_must_be_parametric():
+    """`1 v(x0 = t)` was not checked (it reached code generation)."""
+    text = "model A\n  Se s(e = 1);\n  1 v(x0 = t);\n  R r(r = 1);\n  bond s -> v;\n  bond v -> r;\n" \
+           "  output pos = v.x;\nend A;\n"
+    e = error_of(text)
+    assert e.message == "the start value of `v.x` depends on `t`, which is not a parameter" and e.loc.line == 3

@@ -15,7 +15,7 @@ from .. import graph
 from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
 from ..symbols import G_STANDARD, T, Interp, sym
 from . import ast, finite, typecheck
-from .diagnostics import BgcError, Loc
+from .diagnostics import BgcError, Loc, Note
 from .elaborate import Instance
 
 _FUNCS = {
@@ -50,6 +50,7 @@ class _Flattener:
         self.port_owner: dict[str, str] = {}   # "port:full" -> prefix of its instance
         self.port_loc: dict[str, Loc] = {}
         self._expanding: set[str] = set()
+        self._parametric: list[tuple[sp.Expr, Loc, str]] = []   # checked once every parameter is known
 
     # ---- checks
     def typecheck(self) -> None:
@@ -247,10 +248,29 @@ class _Flattener:
         self.g.params[full] = FlatParam(full, value, p.doc, p.loc)
 
     def check_parametric(self, value, loc, what: str) -> None:
-        bad = [s for s in value.free_symbols if s.name not in self.g.params]
-        if bad:
-            raise BgcError(f"{what} depends on `{bad[0].name}`, which is not a parameter", loc,
-                           hint="parameters and start values may use only parameters and constants")
+        """Note that `value` may use only parameters; checked by `check_parameters` once all are
+        known, so that the order of declarations does not matter."""
+        self._parametric.append((value, loc, what))
+
+    def check_parameters(self) -> None:
+        """Each parametric value uses only parameters, and no parameter depends on itself."""
+        for value, loc, what in self._parametric:
+            bad = sorted(s.name for s in value.free_symbols if s.name not in self.g.params)
+            if bad:
+                raise BgcError(f"{what} depends on `{bad[0]}`, which is not a parameter", loc,
+                               hint="parameters and start values may use only parameters and constants")
+        cycle = _first_cycle({n: sorted(s.name for s in p.expr.free_symbols if s.name in self.g.params)
+                              for n, p in self.g.params.items()})
+        if cycle:
+            params = self.g.params
+            if len(cycle) == 1:
+                message = f"parameter `{cycle[0]}` is defined by itself: `{cycle[0]}` -> `{cycle[0]}` is a cycle"
+            else:
+                message = "parameters " + " -> ".join(f"`{n}`" for n in cycle + cycle[:1]) + " form a cycle"
+            hint = (f"give `{cycle[0]}` a value that does not use it" if len(cycle) == 1 else
+                    "give one of them a value that does not depend on the others")
+            raise BgcError(message, params[cycle[0]].loc,
+                           notes=[Note(params[n].loc, f"`{n}` is declared here") for n in cycle[1:]], hint=hint)
 
     def element(self, el: ast.Element, inst: Instance) -> None:
         kind, full = el.type_name, inst.prefix + el.name
@@ -365,10 +385,38 @@ class _Flattener:
                 raise BgcError(f"junction `{name}` has no bonds", el.loc)
         for j in g.displacements:
             x0 = g.elements[j].attrs.pop("x0", sp.Integer(0))
+            self.check_parametric(x0, g.elements[j].loc, f"the start value of `{j}.x`")
             g.params[f"{j}.x0"] = FlatParam(f"{j}.x0", x0, f"start value of {j}.x", g.elements[j].loc)
         for el in g.elements.values():
             el.attrs.pop("x0", None)
+        self.check_parameters()
         return g
+
+
+def _first_cycle(deps: dict[str, list[str]]) -> list[str] | None:
+    """The first cycle of a dependency graph (a depth-first search with an explicit stack), as its
+    members from the earliest-declared one; None when there is none."""
+    state: dict[str, int] = {}          # 1: on the current path, 2: done
+    for root in deps:
+        if root in state:
+            continue
+        path, pending = [root], [iter(deps[root])]
+        state[root] = 1
+        while path:
+            nxt = next(pending[-1], None)
+            if nxt is None:
+                state[path.pop()] = 2
+                pending.pop()
+            elif state.get(nxt) == 1:
+                cycle = path[path.index(nxt):]
+                order = {n: k for k, n in enumerate(deps)}
+                first = min(range(len(cycle)), key=lambda k: order[cycle[k]])
+                return cycle[first:] + cycle[:first]
+            elif nxt not in state:
+                state[nxt] = 1
+                path.append(nxt)
+                pending.append(iter(deps[nxt]))
+    return None
 
 
 def flatten(top: Instance) -> FlatGraph:

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from . import ast
-from .diagnostics import BgcError
+from .diagnostics import BgcError, Loc
 from .parser import parse_file
 
 LIBRARIES_DIR = Path(__file__).resolve().parents[2] / "libraries"
@@ -98,7 +98,8 @@ class Loader:
 def select_model(sf: ast.SourceFile, model: str | None) -> ast.ModelDef:
     """The top model: the one named, else the last in the file."""
     if not sf.models:
-        raise BgcError("the file defines no model", ast.Loc(sf.path) if hasattr(ast, "Loc") else None)
+        raise BgcError("the file defines no model", Loc(sf.path, 1, 1),
+                       hint="a .bg file holds one or more `model NAME ... end NAME;` (see docs/language.md)")
     if model is None:
         return sf.models[-1]
     for m in sf.models:

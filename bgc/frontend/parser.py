@@ -26,12 +26,27 @@ def _parser() -> lark.Lark:
 
 
 def parse_file(path: str | Path) -> ast.SourceFile:
+    """Read a .bg file as UTF-8 (a leading byte order mark is allowed) and parse it."""
     path = str(path)
     try:
-        text = Path(path).read_text()
+        data = Path(path).read_bytes()
     except OSError as exc:
         raise BgcError(f"cannot read model file: {exc.strerror}", Loc(path)) from None
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        raise _not_utf8(path, data, exc) from None
     return parse_source(text, path)
+
+
+def _not_utf8(path: str, data: bytes, exc: UnicodeDecodeError) -> BgcError:
+    """The error for a file that is not UTF-8, at the line and column of the first bad byte."""
+    line_start = data.rfind(b"\n", 0, exc.start) + 1
+    line = data.count(b"\n", 0, exc.start) + 1
+    col = len(data[line_start:exc.start].decode("utf-8", "replace")) + 1
+    register_source(path, data.decode("utf-8", "replace"))   # so that the line can be quoted
+    return BgcError(f"the file is not valid UTF-8 text: byte 0x{data[exc.start]:02x} cannot be decoded",
+                    Loc(path, line, col), hint="save the file as UTF-8 (most editors have an encoding option)")
 
 
 def parse_source(text: str, path: str = "<string>") -> ast.SourceFile:

@@ -325,3 +325,30 @@ end Big;
     assert list(r["yfrac"]) == [1 / 6, 1 / 6]
     assert r["ylin"][0] == 2.0 ** 70 and r["ylin"][1] == pytest.approx(2.0 ** 71 + 1e20, rel=1e-15)
     assert list(r["ypi"]) == [math.pi, math.pi]
+
+
+def test_parameters_may_use_parameters_declared_later():
+    """Declaration order does not matter: a parameter may use one declared after it, also one of an
+    instance declared later in the model (they were rejected as 'not a parameter')."""
+    text = """model Spring
+  port a;
+  parameter k = 4;
+  C c(c = 1/k);
+  bond a -> c;
+end Spring;
+model Top
+  parameter a = 2*b;
+  parameter stiff = s.k * a;
+  parameter b = 3;
+  Sf push(f = a);
+  Spring s;
+  bond push -> s.a;
+  output y = a;
+  output z = stiff;
+end Top;
+"""
+    model = bgc.compile(text)
+    r = model.simulate(t_end=1, dt=1)
+    assert list(r["y"]) == [6.0, 6.0] and list(r["z"]) == [24.0, 24.0]
+    assert list(r["s.c.q"]) == pytest.approx([0.0, 6.0], rel=1e-9)
+    assert model.simulate(t_end=1, dt=1, params={"b": 5.0})["y"][-1] == 10.0
