@@ -1,7 +1,7 @@
 """One test per diagnostic: message, element names, line."""
 import pytest
 
-from bgc.frontend.diagnostics import BgcError
+from bgc.frontend.diagnostics import BgcError, Loc
 from bgc.pipeline import run
 
 
@@ -178,3 +178,183 @@ def test_parameter_without_value_in_instance():
 def test_condition_used_as_number():
     e = error_of("model A\n  output y = (t > 1) * 2;\nend A;\n")
     assert "condition is used as a number" in e.message
+
+
+# ---- conditions and numbers (language reference: a comparison is not a number)
+def col_of(text, needle, occurrence=1):
+    line = text.splitlines()[line_of(text, needle) - 1]
+    at = -1
+    for _ in range(occurrence):
+        at = line.index(needle, at + 1)
+    return at + 1
+
+
+WRAP = "model A\n  Se s(e = 1);\n  C spring(c = 1);\n  bond s -> spring;\n{}\nend A;\n"
+
+
+@pytest.mark.parametrize("item, needle, context", [
+    ("  parameter k = 1 < 2;", "<", "parameter `k`"),
+    ("  output x = spring.q > 0;", "> 0", "output `x`"),
+    ("  C c2(c = 1 < 2);\n  bond s -> c2;", "<", "attribute `c` of C `c2`"),
+    ("  output x = sin(t >= 1);", ">=", "argument of `sin`"),
+    ("  output x = 2 * (t == 1);", "==", "operand of `*`"),
+    ("  output x = if t > 1 then t > 2 else 0;", "> 2", "branch of `if`"),
+    ("  experiment(t_end = 1 != 2);", "!=", "experiment setting `t_end`"),
+    ("  input u = 1 <= 2;", "<=", "input `u`"),
+])
+def test_comparison_used_as_a_number_is_one_located_error(item, needle, context):
+    """`parameter k = 1 < 2` gave 1 and `C c(c = 1 < 2)` crashed with a TypeError."""
+    text = WRAP.format(item)
+    e = error_of(text)
+    assert e.message.startswith("a condition is used as a number") and context in e.message
+    assert (e.loc.line, e.loc.col) == (line_of(text, needle), col_of(text, needle))
+    assert "if C then A else B" in e.hint
+
+
+@pytest.mark.parametrize("item, needle, op", [
+    ("  output x = not 3;", "3", "not"),
+    ("  output x = if 2 then 1 else 0;", "2", "if"),
+    ("  output x = if t > 1 and spring.q then 1 else 0;", "spring.q", "and"),
+    ("  output x = if t or t > 1 then 1 else 0;", "t or", "or"),
+])
+def test_number_used_as_a_condition_is_one_located_error(item, needle, op):
+    text = WRAP.format(item)
+    e = error_of(text)
+    assert f"`{op}` needs a condition" in e.message and "is a number" in e.message
+    assert (e.loc.line, e.loc.col) == (line_of(text, needle), col_of(text, needle))
+    assert "x > 0" in e.hint
+
+
+def test_modifier_condition_is_located_in_the_parent():
+    text = ("model M\n  port a;\n  parameter k = 1;\n  C c(c = k);\n  bond a -> c;\nend M;\n"
+            "model T\n  Se s(e = 1);\n  M m(k = t > 0);\n  bond s -> m.a;\nend T;\n")
+    e = error_of(text)
+    assert "a condition is used as a number in modifier `k` of `m`" in e.message
+    assert (e.loc.line, e.loc.col) == (9, col_of(text, "> 0"))
+
+
+def test_conditions_where_conditions_belong_still_compile():
+    text = WRAP.format("  output x = if t > 1 and not (t > 2) or spring.q < 0 then -1 else 2 * t;")
+    comp = run(text, until="equations")
+    assert "x" in comp["flatten"].outputs
+
+
+# ---- laws and values that are not finite real numbers at compile time
+@pytest.mark.parametrize("element, what, needle", [
+    ("C spring(c = 1/0)", "attribute `c` of C `spring` is infinite", "c = "),
+    ("C spring(c = 1, q0 = log(0))", "attribute `q0` of C `spring` is infinite", "q0"),
+    ("C spring(e = 0^-1 * q)", "attribute `e` of C `spring` is infinite", "e = "),
+    ("C spring(c = sqrt(-1))", "attribute `c` of C `spring` is not a real number", "c = "),
+    ("C spring(c = asin(2))", "attribute `c` of C `spring` is not a real number", "c = "),
+    ("C spring(c = 10^400)", "attribute `c` of C `spring` is too large for a double", "c = "),
+    ("C spring(c = 0 * 1/0)", "attribute `c` of C `spring` is undefined (NaN)", "c = "),
+])
+def test_attribute_that_is_not_a_finite_real_number(element, what, needle):
+    """`c = 1/0` silently turned the spring law into e = 0; log(0), 0^-1 crashed codegen and
+    sqrt(-1) reached gcc."""
+    text = f"model A\n  Sf s(f = 1);\n  {element};\n  bond s -> spring;\n  output y = spring.e;\nend A;\n"
+    e = error_of(text)
+    assert e.message.startswith(what)
+    assert (e.loc.line, e.loc.col) == (3, col_of(text, needle))
+    assert "division by zero" in e.hint
+
+
+@pytest.mark.parametrize("item, what", [
+    ("  parameter k = log(0);", "parameter `k` is infinite"),
+    ("  output y = 1/0 + t;", "output `y` is infinite"),
+    ("  input u = sqrt(-4);", "the default of input `u` is not a real number"),
+    ("  experiment(t_end = 1/0);", "experiment setting `t_end` is infinite"),
+])
+def test_parameter_output_and_setting_that_are_not_finite(item, what):
+    e = error_of(WRAP.format(item))
+    assert e.message.startswith(what) and e.loc.line == 5
+
+
+def test_literal_too_large_for_a_double():
+    text = WRAP.format("  output y = 1e400 * t;")
+    e = error_of(text)
+    assert "the number `1e400` is too large for a double" in e.message
+    assert (e.loc.line, e.loc.col) == (5, col_of(text, "1e400"))
+
+
+def test_table_value_too_large_for_a_double():
+    text = WRAP.format("  table tb = [0, 1; 1, 1e400];\n  output y = interp(tb, t);")
+    e = error_of(text)
+    assert "table `tb` has a value that is not a finite number" in e.message and e.loc.line == 5
+
+
+@pytest.mark.parametrize("source, element, attribute", [
+    ("Sf s(f = 1)", "C spring(c = 0)", "c"), ("Se s(e = 1)", "I spring(m = 0)", "m"),
+    ("Se s(e = 1)", "R spring(r = 0)", "r"),
+])
+def test_law_that_divides_by_a_zero_attribute(source, element, attribute):
+    """`C spring(c = 0)` crashed codegen with PrintMethodNotImplementedError: ComplexInfinity."""
+    text = f"model A\n  {source};\n  1 n;\n  {element};\n  bond s -> n;\n  bond n -> spring;\n" \
+           f"  output y = spring.e + spring.f;\nend A;\n"
+    e = error_of(text)
+    kind = element.split()[0]
+    assert e.message == f"the law of {kind} `spring` divides by zero: its attribute `{attribute}` is 0"
+    assert (e.loc.line, e.loc.col) == (4, 3)
+
+
+def test_transformer_with_zero_modulus_that_divides():
+    text = ("model A\n  Se s(e = 1);\n  TF tf(r = 0);\n  R load(r = 1);\n  bond s -> tf;\n  bond tf -> load;\n"
+            "  output y = load.f;\nend A;\n")
+    e = error_of(text)
+    assert e.message == "the law of TF `tf` divides by zero: its attribute `r` is 0" and e.loc.line == 3
+
+
+# ---- files and parameters
+def test_invalid_utf8_names_the_file_and_position(tmp_path):
+    path = tmp_path / "latin1.bg"
+    path.write_bytes(b"model A\n  // caf\xe9 au lait\n  Se s(e = 1);\nend A;\n")
+    e = error_of(str(path), until="parse")
+    assert e.loc == Loc(str(path), 2, 9)
+    assert "is not valid UTF-8" in e.message and "0xe9" in e.message and "UTF-8" in e.hint
+    assert e.format().startswith(f"{path}:2:9: error: ")
+
+
+@pytest.mark.parametrize("text", ["", "// only a comment\n/* and a block */\n"])
+def test_file_without_a_model(tmp_path, text):
+    path = tmp_path / "empty.bg"
+    path.write_text(text)
+    e = error_of(str(path), until="elaborate")
+    assert e.format().startswith(f"{path}:1:1: error: the file defines no model")
+    assert "model NAME" in e.hint
+
+
+def test_parameter_defined_by_itself():
+    e = error_of(WRAP.format("  parameter k = 2 * k;"))
+    assert e.message == "parameter `k` is defined by itself: `k` -> `k` is a cycle" and e.loc.line == 5
+
+
+def test_parameters_in_a_cycle_are_named():
+    text = WRAP.format("  parameter a = 1 + b;\n  parameter c = 3;\n  parameter b = c * a;")
+    e = error_of(text)
+    assert e.message == "parameters `a` -> `b` -> `a` form a cycle" and e.loc.line == 5
+    assert "does not depend" in e.hint
+
+
+def test_cycle_through_an_instance_parameter():
+    text = ("model M\n  port p;\n  parameter k = 1;\n  C c(c = k);\n  bond p -> c;\nend M;\n"
+            "model T\n  parameter a = m.k;\n  Se s(e = 1);\n  M m(k = a);\n  bond s -> m.p;\nend T;\n")
+    e = error_of(text)
+    assert e.message == "parameters `a` -> `m.k` -> `a` form a cycle" and e.loc.line == 8
+
+
+def test_function_without_a_c_equivalent_is_a_located_error():
+    """sympy inverts `f = p*exp(p)` (derivative causality) with LambertW, which C lacks: it crashed
+    codegen with PrintMethodNotImplementedError."""
+    text = ("model A\n  Se s(e = 1);\n  1 v;\n  I m1(m = 1);\n  I m2(f = p*exp(p));\n  R r(r = 1);\n"
+            "  bond s -> v;\n  bond v -> m1;\n  bond v -> m2;\n  bond v -> r;\n  output y = m1.f;\nend A;\n")
+    e = error_of(text, until="codegen")
+    assert e.message.startswith("cannot generate C code for ") and "`LambertW(" in e.message
+    assert e.message.endswith("has no C equivalent") and e.loc.line in (4, 5, 8, 9)
+
+
+def test_junction_start_value_must_be_parametric():
+    """`1 v(x0 = t)` was not checked (it reached code generation)."""
+    text = "model A\n  Se s(e = 1);\n  1 v(x0 = t);\n  R r(r = 1);\n  bond s -> v;\n  bond v -> r;\n" \
+           "  output pos = v.x;\nend A;\n"
+    e = error_of(text)
+    assert e.message == "the start value of `v.x` depends on `t`, which is not a parameter" and e.loc.line == 3

@@ -6,6 +6,7 @@ inside it to the one bond outside it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import sympy as sp
@@ -13,8 +14,8 @@ import sympy as sp
 from .. import graph
 from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
 from ..symbols import G_STANDARD, T, Interp, sym
-from . import ast
-from .diagnostics import BgcError, Loc
+from . import ast, finite, typecheck
+from .diagnostics import BgcError, Loc, Note
 from .elaborate import Instance
 
 _FUNCS = {
@@ -49,6 +50,26 @@ class _Flattener:
         self.port_owner: dict[str, str] = {}   # "port:full" -> prefix of its instance
         self.port_loc: dict[str, Loc] = {}
         self._expanding: set[str] = set()
+        self._parametric: list[tuple[sp.Expr, Loc, str]] = []   # checked once every parameter is known
+
+    # ---- checks
+    def typecheck(self) -> None:
+        """Type-check each model definition of the instance tree once, before any sympy is built
+        (an element may read the output of an instance flattened later)."""
+        seen, todo = set(), [self.top]
+        while todo:
+            inst = todo.pop()
+            if id(inst.model) not in seen:
+                seen.add(id(inst.model))
+                typecheck.check_model(inst.model)
+            todo.extend(inst.children.values())
+
+    @staticmethod
+    def check_finite(value: sp.Expr, loc: Loc, what: str) -> None:
+        """A value that is infinite, NaN, complex or beyond a double is an error at `loc`."""
+        why = finite.problem(value)
+        if why:
+            raise BgcError(f"{what} is {why}", loc, hint=finite.HINT)
 
     # ---- expressions
     def expr(self, e, inst: Instance, local: dict | None = None) -> sp.Expr:
@@ -161,7 +182,8 @@ class _Flattener:
             self.param(p, inst)
         for i in m.inputs:
             if i.name not in inst.modifiers:
-                default = None if i.default is None else self.constant(i.default, inst, "an input default")
+                what = f"the default of input `{inst.prefix + i.name}`"
+                default = None if i.default is None else self.constant(i.default, inst, what)
                 self.g.inputs[inst.prefix + i.name] = FlatInput(inst.prefix + i.name, default, i.doc, i.loc)
         for p in m.ports:
             self.port_owner["port:" + inst.prefix + p.name] = inst.prefix
@@ -178,10 +200,13 @@ class _Flattener:
             self.instance(child)
         for o in m.outputs:
             full = inst.prefix + o.name
-            self.g.outputs[full] = FlatOutput(full, self.expr(o.expr, inst), o.doc, o.loc)
+            value = self.expr(o.expr, inst)
+            self.check_finite(value, o.loc, f"output `{full}`")
+            self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
 
     def constant(self, e, inst, what: str) -> float:
         v = self.expr(e, inst)
+        self.check_finite(v, e.loc, what)
         if not v.is_number:
             raise BgcError(f"{what} must be a constant number", e.loc)
         return float(v)
@@ -194,6 +219,10 @@ class _Flattener:
         if any(len(r) != 2 for r in t.rows) or len(t.rows) < 2:
             raise BgcError(f"table `{t.name}` must have two columns (x, y) and at least two rows", t.loc,
                            hint="write rows as `x, y` separated by ';'")
+        bad = next((n for n, r in enumerate(t.rows, 1) if not all(map(math.isfinite, r))), None)
+        if bad:
+            raise BgcError(f"table `{t.name}` has a value that is not a finite number (row {bad})", t.loc,
+                           hint="doubles end at about 1.8e308; rescale the table's units")
         xs, ys = [r[0] for r in t.rows], [r[1] for r in t.rows]
         if any(b <= a for a, b in zip(xs, xs[1:])):
             raise BgcError(f"the x column of table `{t.name}` must increase strictly", t.loc)
@@ -204,22 +233,44 @@ class _Flattener:
     def param(self, p: ast.Param, inst: Instance) -> None:
         full = inst.prefix + p.name
         if p.name in inst.modifiers:
+            loc = inst.modifiers[p.name].loc
             value = self.expr(inst.modifiers[p.name].expr, inst.parent)
         elif p.default is not None:
+            loc = p.loc
             value = self.expr(p.default, inst)
         else:
             where = f" of instance `{inst.name}`" if inst.name else ""
             raise BgcError(f"parameter `{p.name}`{where} has no value", inst.loc if inst.name else p.loc,
                            hint=f"give it a default (`parameter {p.name} = ...;`) or a modifier "
                                 f"(`{inst.model.name} {inst.name or 'x'}({p.name} = ...)`)")
+        self.check_finite(value, loc, f"parameter `{full}`")
         self.check_parametric(value, p.loc, f"parameter `{full}`")
         self.g.params[full] = FlatParam(full, value, p.doc, p.loc)
 
     def check_parametric(self, value, loc, what: str) -> None:
-        bad = [s for s in value.free_symbols if s.name not in self.g.params]
-        if bad:
-            raise BgcError(f"{what} depends on `{bad[0].name}`, which is not a parameter", loc,
-                           hint="parameters and start values may use only parameters and constants")
+        """Note that `value` may use only parameters; checked by `check_parameters` once all are
+        known, so that the order of declarations does not matter."""
+        self._parametric.append((value, loc, what))
+
+    def check_parameters(self) -> None:
+        """Each parametric value uses only parameters, and no parameter depends on itself."""
+        for value, loc, what in self._parametric:
+            bad = sorted(s.name for s in value.free_symbols if s.name not in self.g.params)
+            if bad:
+                raise BgcError(f"{what} depends on `{bad[0]}`, which is not a parameter", loc,
+                               hint="parameters and start values may use only parameters and constants")
+        cycle = _first_cycle({n: sorted(s.name for s in p.expr.free_symbols if s.name in self.g.params)
+                              for n, p in self.g.params.items()})
+        if cycle:
+            params = self.g.params
+            if len(cycle) == 1:
+                message = f"parameter `{cycle[0]}` is defined by itself: `{cycle[0]}` -> `{cycle[0]}` is a cycle"
+            else:
+                message = "parameters " + " -> ".join(f"`{n}`" for n in cycle + cycle[:1]) + " form a cycle"
+            hint = (f"give `{cycle[0]}` a value that does not use it" if len(cycle) == 1 else
+                    "give one of them a value that does not depend on the others")
+            raise BgcError(message, params[cycle[0]].loc,
+                           notes=[Note(params[n].loc, f"`{n}` is declared here") for n in cycle[1:]], hint=hint)
 
     def element(self, el: ast.Element, inst: Instance) -> None:
         kind, full = el.type_name, inst.prefix + el.name
@@ -234,6 +285,7 @@ class _Flattener:
             law_var = _LAW_LOCALS.get((kind, a.name))
             local = {law_var: sym(f"{full}.{law_var}")} if law_var else None
             attrs[a.name] = self.expr(a.expr, inst, local)
+            self.check_finite(attrs[a.name], a.loc, f"attribute `{a.name}` of {kind} `{el.name}`")
         required = _REQUIRED.get(kind, ())
         given = [r for r in required if r in attrs]
         if required and len(given) != 1:
@@ -333,14 +385,43 @@ class _Flattener:
                 raise BgcError(f"junction `{name}` has no bonds", el.loc)
         for j in g.displacements:
             x0 = g.elements[j].attrs.pop("x0", sp.Integer(0))
+            self.check_parametric(x0, g.elements[j].loc, f"the start value of `{j}.x`")
             g.params[f"{j}.x0"] = FlatParam(f"{j}.x0", x0, f"start value of {j}.x", g.elements[j].loc)
         for el in g.elements.values():
             el.attrs.pop("x0", None)
+        self.check_parameters()
         return g
+
+
+def _first_cycle(deps: dict[str, list[str]]) -> list[str] | None:
+    """The first cycle of a dependency graph (a depth-first search with an explicit stack), as its
+    members from the earliest-declared one; None when there is none."""
+    state: dict[str, int] = {}          # 1: on the current path, 2: done
+    for root in deps:
+        if root in state:
+            continue
+        path, pending = [root], [iter(deps[root])]
+        state[root] = 1
+        while path:
+            nxt = next(pending[-1], None)
+            if nxt is None:
+                state[path.pop()] = 2
+                pending.pop()
+            elif state.get(nxt) == 1:
+                cycle = path[path.index(nxt):]
+                order = {n: k for k, n in enumerate(deps)}
+                first = min(range(len(cycle)), key=lambda k: order[cycle[k]])
+                return cycle[first:] + cycle[:first]
+            elif nxt not in state:
+                state[nxt] = 1
+                path.append(nxt)
+                pending.append(iter(deps[nxt]))
+    return None
 
 
 def flatten(top: Instance) -> FlatGraph:
     f = _Flattener(top)
+    f.typecheck()
     f.instance(top)
     g = f.finish()
     exp = top.model.experiment

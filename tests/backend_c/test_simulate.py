@@ -484,3 +484,65 @@ end TwoRoots;
     assert model.rhs(0.0, [3.0])[0] == pytest.approx(-1.0)        # f = 1 is the root Newton finds from 0
     # der(q) = -f(q) with f^2 + f + 1 = q: d der(q)/dq = -1/(2f + 1) = -1/3 at f = 1 (the other root, -2, gives 1/3)
     assert model.jacobian(0.0, [3.0])[0, 0] == pytest.approx(-1.0 / 3.0, rel=1e-9)
+
+def test_whole_numbers_beyond_64_bits_and_fractions_are_exact_doubles():
+    """Whole numbers of 2^64 and above were printed as C integer literals and overflowed
+    (1e20 gave 7.77e18, 1e100 gave 0): every number is emitted as a double literal that round-trips."""
+    text = """model Big
+  parameter k = 1e20;
+  parameter third = 1/3;
+  Se big(e = 1e100);
+  Se pow2(e = 2^70);
+  Se frac(e = 1/3);
+  R r1(r = 1);
+  R r2(r = 1);
+  R r3(r = 2);
+  bond big -> r1;
+  bond pow2 -> r2;
+  bond frac -> r3;
+  output yk = k;
+  output ythird = third;
+  output ybig = r1.f;
+  output ypow = r2.f;
+  output yfrac = r3.f;
+  output ylin = 2^70 * (1 + t) + 1e20 * t;
+  output ypi = pi + 0 * t;
+end Big;
+"""
+    model = bgc.compile(text)
+    assert model.parameters["k"] == 1e20 and model.parameters["third"] == 1 / 3
+    r = model.simulate(t_end=1, dt=1)
+    assert list(r["yk"]) == [1e20, 1e20]
+    assert list(r["ythird"]) == [1 / 3, 1 / 3]
+    assert list(r["ybig"]) == [1e100, 1e100]
+    assert list(r["ypow"]) == [2.0 ** 70, 2.0 ** 70]
+    assert list(r["yfrac"]) == [1 / 6, 1 / 6]
+    assert r["ylin"][0] == 2.0 ** 70 and r["ylin"][1] == pytest.approx(2.0 ** 71 + 1e20, rel=1e-15)
+    assert list(r["ypi"]) == [math.pi, math.pi]
+
+
+def test_parameters_may_use_parameters_declared_later():
+    """Declaration order does not matter: a parameter may use one declared after it, also one of an
+    instance declared later in the model (they were rejected as 'not a parameter')."""
+    text = """model Spring
+  port a;
+  parameter k = 4;
+  C c(c = 1/k);
+  bond a -> c;
+end Spring;
+model Top
+  parameter a = 2*b;
+  parameter stiff = s.k * a;
+  parameter b = 3;
+  Sf push(f = a);
+  Spring s;
+  bond push -> s.a;
+  output y = a;
+  output z = stiff;
+end Top;
+"""
+    model = bgc.compile(text)
+    r = model.simulate(t_end=1, dt=1)
+    assert list(r["y"]) == [6.0, 6.0] and list(r["z"]) == [24.0, 24.0]
+    assert list(r["s.c.q"]) == pytest.approx([0.0, 6.0], rel=1e-9)
+    assert model.simulate(t_end=1, dt=1, params={"b": 5.0})["y"][-1] == 10.0
