@@ -382,7 +382,7 @@ def test_cse_temporaries_never_rename_a_parameter():
     pr = _Printer(names)
     body = _Body(pr, names, big=False, scratch=0)
     pr.names = body.names
-    body.targets(["dx[0]", "dx[1]"], [sp.sin(a * b) + 1, sp.sin(a * b) * 2], "cd")
+    body.targets(["dx[0]", "dx[1]"], [sp.sin(a * b) + 1, sp.sin(a * b) * 2], "cd", ["der(m.a)", "der(m.b)"])
     assert pr.doprint(k + a) == "p[0] + x[0]"
     assert body.segments[-1][1][0] == ["    const double v0 = sin(x[0]*x[1]);  /* cse#cd_0 */"]
 
