@@ -21,6 +21,7 @@ from functools import lru_cache
 from pathlib import Path
 
 from ..frontend.diagnostics import BgcError
+from ..resources import grammar_path
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
@@ -48,7 +49,7 @@ def compiler_fingerprint() -> str:
         if path.suffix in (".py", ".c", ".h", ".lark") and "__pycache__" not in path.parts:
             h.update(path.name.encode())
             h.update(path.read_bytes())
-    h.update((PACKAGE.parent / "grammar" / "bgc.lark").read_bytes() if (PACKAGE.parent / "grammar" / "bgc.lark").exists() else b"")
+    h.update(grammar_path().read_bytes())
     return h.hexdigest()[:16]
 
 

@@ -1,7 +1,7 @@
 """Find model definitions: the file's own models, imports, and the search path.
 
 Search path for `import pkg.Model;` / `import pkg.*;`: the importing file's folder,
-the repository's `libraries/`, then each folder of $BGC_PATH (':'-separated).
+bgc's `libraries/` (bgc/resources.py), then each folder of $BGC_PATH (':'-separated).
 A package `pkg` is a folder `pkg/` of .bg files or a file `pkg.bg`.
 """
 from __future__ import annotations
@@ -10,11 +10,11 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..resources import libraries_dir
 from . import ast
 from .diagnostics import BgcError
 from .parser import parse_file
 
-LIBRARIES_DIR = Path(__file__).resolve().parents[2] / "libraries"
 
 
 @dataclass
@@ -41,7 +41,7 @@ class Loader:
         self._files[str(Path(sf.path).resolve())] = sf
 
     def search_path(self, sf: ast.SourceFile) -> list[Path]:
-        dirs = [Path(sf.path).resolve().parent, LIBRARIES_DIR]
+        dirs = [Path(sf.path).resolve().parent, libraries_dir()]
         dirs += [Path(p) for p in os.environ.get("BGC_PATH", "").split(":") if p]
         return dirs
 

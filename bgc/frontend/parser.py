@@ -7,10 +7,10 @@ from pathlib import Path
 import lark
 from lark import Token, Transformer, v_args
 
+from ..resources import grammar_path
 from . import ast
 from .diagnostics import BgcError, Loc, register_source
 
-GRAMMAR_PATH = Path(__file__).resolve().parents[2] / "grammar" / "bgc.lark"
 
 _TOKEN_NAMES = {
     "SEMICOLON": "';'", "LPAR": "'('", "RPAR": "')'", "EQUAL": "'='", "NAME": "a name",
@@ -21,7 +21,7 @@ _TOKEN_NAMES = {
 
 @lru_cache(maxsize=1)
 def _parser() -> lark.Lark:
-    return lark.Lark(GRAMMAR_PATH.read_text(), parser="lalr", propagate_positions=True,
+    return lark.Lark(grammar_path().read_text(), parser="lalr", propagate_positions=True,
                      maybe_placeholders=True)
 
 
