@@ -1,0 +1,170 @@
+"""Small edits of a model's AST: what tools that change models (calibrate) do instead of editing text.
+
+Each function changes one `ModelDef` in place and returns the node it made.  New nodes carry the location
+`loc` given (by default `<edit>`), so that an error in an added fragment says that it was added.
+Expressions are given as AST nodes; `number`, `ref` and `call` build the common ones.
+"""
+from __future__ import annotations
+
+from . import ast
+from .diagnostics import BgcError, Loc
+
+EDIT = Loc("<edit>")
+
+
+def number(value: float, loc: Loc = EDIT) -> ast.Num:
+    return ast.Num(float(value), loc)
+
+
+def ref(name: str, loc: Loc = EDIT) -> ast.Ref:
+    return ast.Ref(tuple(name.split(".")), loc)
+
+
+def call(func: str, *args, loc: Loc = EDIT) -> ast.Call:
+    return ast.Call(func, list(args), loc)
+
+
+def find_model(sf: ast.SourceFile, name: str) -> ast.ModelDef:
+    for m in sf.models:
+        if m.name == name:
+            return m
+    raise BgcError(f"no model named `{name}` in {sf.path}", None,
+                   hint="models here: " + ", ".join(m.name for m in sf.models))
+
+
+def _declared(m: ast.ModelDef) -> set[str]:
+    return {d.name for group in (m.params, m.inputs, m.tables, m.ports, m.elements, m.outputs) for d in group}
+
+
+def _check_new(m: ast.ModelDef, name: str) -> None:
+    if name in _declared(m):
+        raise BgcError(f"`{name}` is already declared in model `{m.name}`", m.loc,
+                       hint="choose another name for the added declaration")
+
+
+def add_import(m: ast.ModelDef, path: str, wildcard: bool = True, loc: Loc = EDIT) -> ast.Import:
+    parts = tuple(path.split("."))
+    for imp in m.imports:
+        if imp.path == parts and imp.wildcard == wildcard:
+            return imp
+    imp = ast.Import(parts, wildcard, loc)
+    m.imports.append(imp)
+    return imp
+
+
+def add_param(m: ast.ModelDef, name: str, default, doc: str = "", loc: Loc = EDIT) -> ast.Param:
+    _check_new(m, name)
+    p = ast.Param(name, _expr(default, loc), doc, loc)
+    m.params.append(p)
+    return p
+
+
+def add_element(m: ast.ModelDef, type_name: str, name: str, args: dict | None = None, doc: str = "",
+                loc: Loc = EDIT) -> ast.Element:
+    """A primitive (`"C"`, `"0"`) or an instance of a model (`"effects.CoulombFriction"`)."""
+    _check_new(m, name)
+    el = ast.Element(type_name, name, [ast.Arg(k, _expr(v, loc), loc) for k, v in (args or {}).items()], doc, loc)
+    m.elements.append(el)
+    return el
+
+
+def add_bond(m: ast.ModelDef, src: str, dst: str, loc: Loc = EDIT) -> ast.Bond:
+    b = ast.Bond(ref(src, loc), ref(dst, loc), loc)
+    m.bonds.append(b)
+    return b
+
+
+def set_modifier(m: ast.ModelDef, element: str, name: str, value, loc: Loc = EDIT) -> ast.Arg:
+    """Give (or replace) `name = value` in the declaration of `element`."""
+    el = next((e for e in m.elements if e.name == element), None)
+    if el is None:
+        raise BgcError(f"model `{m.name}` has no element `{element}`", m.loc)
+    value = _expr(value, loc)
+    for a in el.args:
+        if a.name == name:
+            a.expr = value
+            return a
+    arg = ast.Arg(name, value, loc)
+    el.args.append(arg)
+    return arg
+
+
+def set_param_default(m: ast.ModelDef, name: str, value) -> ast.Param:
+    p = next((p for p in m.params if p.name == name), None)
+    if p is None:
+        raise BgcError(f"model `{m.name}` has no parameter `{name}`", m.loc)
+    p.default = _expr(value, p.loc)
+    return p
+
+
+def replace_uses(m: ast.ModelDef, name: str, replacement) -> int:
+    """Replace every use of the bare name `name` in the model's expressions by `replacement` (its
+    declaration stays).  Returns how many uses were replaced."""
+    replacement = _expr(replacement, EDIT)
+    count = 0
+    holders = [*m.params, *m.inputs, *m.outputs, *(a for e in m.elements for a in e.args)]
+    if m.experiment is not None:
+        holders += m.experiment.args
+    for h in holders:
+        attr = "default" if isinstance(h, (ast.Param, ast.Input)) else "expr"
+        new, n = _substitute(getattr(h, attr), name, replacement)
+        setattr(h, attr, new)
+        count += n
+    return count
+
+
+_CHILDREN = {ast.BinOp: ("left", "right"), ast.UnaryOp: ("operand",), ast.IfExpr: ("cond", "then", "orelse")}
+
+
+def _substitute(e, name: str, replacement):
+    """`e` with each Ref to `name` replaced by a fresh copy of `replacement` (in place; iterative)."""
+    def hit(node):
+        return isinstance(node, ast.Ref) and node.name == name
+
+    if e is None:
+        return None, 0
+    if hit(e):
+        return copy_tree(replacement), 1
+    count, stack = 0, [e]
+    while stack:
+        node = stack.pop()
+        if isinstance(node, ast.Call):
+            slots = [(node.args, i) for i in range(len(node.args))]
+        else:
+            slots = [(node, attr) for attr in _CHILDREN.get(type(node), ())]
+        for holder, key in slots:
+            child = holder[key] if isinstance(holder, list) else getattr(holder, key)
+            if hit(child):
+                child, count = copy_tree(replacement), count + 1
+                if isinstance(holder, list):
+                    holder[key] = child
+                else:
+                    setattr(holder, key, child)
+            else:
+                stack.append(child)
+    return e, count
+
+
+def copy_tree(e):
+    """A deep copy of an expression tree (locations shared: they are immutable)."""
+    if isinstance(e, ast.Num):
+        return ast.Num(e.value, e.loc)
+    if isinstance(e, ast.Ref):
+        return ast.Ref(e.parts, e.loc)
+    if isinstance(e, ast.Call):
+        return ast.Call(e.func, [copy_tree(a) for a in e.args], e.loc)
+    if isinstance(e, ast.BinOp):
+        return ast.BinOp(e.op, copy_tree(e.left), copy_tree(e.right), e.loc)
+    if isinstance(e, ast.UnaryOp):
+        return ast.UnaryOp(e.op, copy_tree(e.operand), e.loc)
+    if isinstance(e, ast.IfExpr):
+        return ast.IfExpr(copy_tree(e.cond), copy_tree(e.then), copy_tree(e.orelse), e.loc)
+    raise TypeError(f"not an expression: {e!r}")
+
+
+def _expr(value, loc: Loc):
+    if isinstance(value, (int, float)):
+        return number(value, loc)
+    if isinstance(value, str):
+        return ref(value, loc)
+    return value
