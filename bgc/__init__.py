@@ -3,6 +3,7 @@
     import bgc
     model = bgc.compile("examples/mass_spring_damper.bg")
     result = model.simulate(t_end=5, inputs={"F": 1.0})
+    model = bgc.compile(source="model A ... end A;")     # source text, explicitly
 """
 from __future__ import annotations
 
@@ -12,11 +13,13 @@ from .backend_c.runtime import Model, Result, SolverError  # noqa: E402
 from .frontend.diagnostics import BgcError  # noqa: E402
 
 
-def compile(path_or_source, model: str | None = None, out_dir=None) -> Model:
-    """Compile a .bg file (or source text) to a simulatable Model; cached by content."""
+def compile(path=None, *, source: str | None = None, model: str | None = None, out_dir=None) -> Model:
+    """Compile the .bg file `path` (or the text `source=`) to a simulatable Model; cached by content.
+
+    A positional argument is always a file path; source text is passed only as `source=`."""
     from .pipeline import run
 
-    comp = run(path_or_source, model=model, until="build", out_dir=out_dir)
+    comp = run(path, source=source, model=model, until="build", out_dir=out_dir)
     m = Model(comp.results["build"])
     m.cache_hit = comp.cache_hit
     m.timings = comp.timings

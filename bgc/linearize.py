@@ -93,11 +93,13 @@ def linearize(model, inputs: list[str], outputs: list[str], t: float | None = No
     return LinearModel(A, B, C, D, list(model.states), list(inputs), list(outputs), x0, u0, t0)
 
 
-def symbolic(path_or_source, inputs: list[str], outputs: list[str], model: str | None = None, max_states: int = 8):
-    """A, B, C, D as sympy matrices in the states, inputs and parameters (models up to max_states)."""
+def symbolic(path, inputs: list[str], outputs: list[str], model: str | None = None, max_states: int = 8, *,
+             source: str | None = None):
+    """A, B, C, D as sympy matrices in the states, inputs and parameters (models up to max_states);
+    of the .bg file `path`, or of the text `source=` (path None)."""
     from .pipeline import run
 
-    eq = run(path_or_source, model=model, until="equations")["equations"]
+    eq = run(path, source=source, model=model, until="equations")["equations"]
     if len(eq.states) > max_states:
         raise BgcError(f"the model has {len(eq.states)} states; symbolic linearisation is for up to {max_states}")
     rows = dict(eq.explicit(max_ops=10 ** 6))

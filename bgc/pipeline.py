@@ -11,6 +11,7 @@
 """
 from __future__ import annotations
 
+import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,17 +90,27 @@ class Compilation:
         return "\n".join(lines)
 
 
-def _is_source_text(path_or_source: str) -> bool:
-    return "\n" in path_or_source or path_or_source.lstrip().startswith("model ")
+def _parse(path, source):
+    """The parse pass: `path` is always a file name, `source` always text (exactly one of them)."""
+    if (path is None) == (source is None):
+        raise TypeError("pass either a .bg file path or source text as source=... (exactly one)")
+    if source is not None:
+        return parse_source(str(source))
+    if "\n" in str(path) and not os.path.exists(path):   # text where a path belongs: say how to pass text
+        first = str(path).splitlines()[0]
+        raise BgcError(f"cannot read model file `{first}...`: no such file",
+                       hint="a positional argument is a file path; pass source text as source=...")
+    return parse_file(path)
 
 
-def run(path_or_source, model: str | None = None, until: str = "build", out_dir=None,
-        use_cache: bool = True) -> Compilation:
-    """Run the passes up to and including `until`."""
+def run(path=None, *, source: str | None = None, model: str | None = None, until: str = "build",
+        out_dir=None, use_cache: bool = True) -> Compilation:
+    """Run the passes up to and including `until` on the file `path` or on the text `source`.
+
+    A positional argument is always a path (a file named `model x.bg` is a file, not text)."""
     if until not in PASSES:
         raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(PASSES))
-    text = str(path_or_source)
-    comp = Compilation("<string>" if _is_source_text(text) else text)
+    comp = Compilation("<string>" if source is not None else str(path))
     stop = PASSES.index(until)
     loader = Loader()
 
@@ -109,7 +120,7 @@ def run(path_or_source, model: str | None = None, until: str = "build", out_dir=
         comp.timings[name] = time.perf_counter() - t0
         return comp.results[name]
 
-    sf = step("parse", lambda: parse_source(text) if _is_source_text(text) else parse_file(text))
+    sf = step("parse", _parse, path, source)
     if stop < 1:
         return comp
     inst = step("elaborate", elaborate, sf, model, loader)

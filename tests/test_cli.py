@@ -139,3 +139,16 @@ def test_calibrate_command_fits_and_reports(tmp_path):
     bad = bgc("calibrate", EXAMPLES / "orifice_tank.bg", "--data", tmp_path / "d.csv", "--input", "Qin=nope",
               "--output", "level=h", "--fit", "A0")
     assert bad.returncode == 1 and "no column `nope`" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_a_path_beginning_with_model_or_with_a_space_is_a_path(tmp_path):
+    """Issue 8.13: `bgc check "model dir/m.bg"` reads that file (it was parsed as source text)."""
+    text = (EXAMPLES / "mass_spring_damper.bg").read_text()
+    for folder in ("model dir", "my models"):
+        (tmp_path / folder).mkdir()
+        write(tmp_path / folder, text, "m.bg")
+        r = bgc("check", f"{folder}/m.bg", cwd=tmp_path)
+        assert r.returncode == 0, r.stderr
+        assert "model MassSpringDamper: 3 states" in r.stdout
+    r = bgc("check", "model A", cwd=tmp_path)
+    assert r.returncode == 1 and r.stderr.startswith("model A: error: cannot read model file: No such file")

@@ -7,7 +7,7 @@ from bgc.pipeline import run
 
 def error_of(text, until="equations"):
     with pytest.raises(BgcError) as err:
-        run(text, until=until)
+        run(source=text, until=until)
     return err.value
 
 
@@ -48,7 +48,7 @@ def test_source_bonded_to_source():
 
 def test_one_way_law_forced_against_its_causality_is_solved_by_newton():
     text = "model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n"
-    comp = run(text, until="equations")
+    comp = run(source=text, until="equations")
     report = comp.report()
     assert comp["causality"].inverted == ["r"]
     assert "<string>:3:3: warning: R `r` is forced against its one-way law e = e(f)" in report
@@ -105,7 +105,7 @@ def test_unsolvable_algebraic_loop_names_its_elements():
 
 def test_nonlinear_loop_is_solved_by_newton():
     text = open("tests/fixtures/r_loop.bg").read().replace("R r2(r = R2)", "R r2(e = R2*f + 1e3*f^3)")
-    comp = run(text, until="equations")
+    comp = run(source=text, until="equations")
     assert "by Newton iteration in C" in comp.report()
 
 

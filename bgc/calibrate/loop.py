@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..frontend.diagnostics import BgcError
+from ..frontend.diagnostics import BgcError, Loc
 from .data import Dataset, load_data
 from .effects import Candidate, augment, candidates, probe_outputs
 from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
@@ -70,7 +70,7 @@ def _compile(text: str, model_name: str, model_path=None):
     """Compile model text; imports also search the original model's folder."""
     import bgc
 
-    return bgc.compile(_with_search_path(text, model_path), model=model_name)
+    return bgc.compile(source=_with_search_path(text, model_path), model=model_name)
 
 
 def _sse(fit: FitResult, problem: Problem) -> float:
@@ -79,13 +79,14 @@ def _sse(fit: FitResult, problem: Problem) -> float:
 
 def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
               validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
-              max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0) -> Calibration:
-    """Run the loop; returns a Calibration and, with report_dir, writes report.json/report.md/plots."""
+              max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
+              source: str | None = None) -> Calibration:
+    """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
+    Calibration and, with report_dir, writes report.json/report.md/plots."""
     from ..frontend.loader import select_model
     from ..frontend.parser import parse_source
 
-    text = Path(model_path).read_text() if Path(str(model_path)).exists() else str(model_path)
-    src_file = str(model_path) if Path(str(model_path)).exists() else "<string>"
+    text, src_file = _model_text(model_path, source)
     top = select_model(parse_source(text, src_file), model).name
     data = data if isinstance(data, Dataset) else load_data(data)
     base_model = _compile(text, top, model_path)
@@ -132,6 +133,18 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     return cal
 
 
+def _model_text(model_path, source) -> tuple[str, str]:
+    """The model's text and its file name for diagnostics: a path is always read, text comes as source."""
+    if (model_path is None) == (source is None):
+        raise TypeError("pass either a .bg file path or source text as source=... (exactly one)")
+    if source is not None:
+        return str(source), "<string>"
+    try:
+        return Path(model_path).read_text(), str(model_path)
+    except OSError as exc:
+        raise BgcError(f"cannot read model file: {exc.strerror}", Loc(str(model_path))) from None
+
+
 def _with_search_path(text: str, model_path) -> str:
     """Source text compiled from a string still finds the imports of the model's folder."""
     if Path(str(model_path)).exists():
@@ -166,7 +179,7 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
         probe = {n: r[n] for n in r.names if n.startswith("_probe_")}
     except Exception:   # a probe that fails to simulate gives no scales; the defaults apply
         probe = {}
-    flat = run(_with_search_path(stage.source, model_path), model=top, until="flatten")["flatten"]
+    flat = run(source=_with_search_path(stage.source, model_path), model=top, until="flatten")["flatten"]
     cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
                        float(data.time[-1] - data.time[0]), families)
     taken = {(c.effect, c.location) for c in stage.effects}
@@ -234,7 +247,7 @@ def _add_probes(text: str, top: str, model_path) -> str:
     from ..pipeline import run
     from .effects import model_span
 
-    flat = run(_with_search_path(text, model_path), model=top, until="flatten")["flatten"]
+    flat = run(source=_with_search_path(text, model_path), model=top, until="flatten")["flatten"]
     probes = probe_outputs(flat)
     start, header_end, end = model_span(text, top)
     lines = "".join(f"  output {k} = {v};\n" for k, v in probes.items())

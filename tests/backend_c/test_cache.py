@@ -12,13 +12,13 @@ TEXT = (EXAMPLES / "mass_spring_damper.bg").read_text()
 
 def test_second_compile_is_a_cache_hit(tmp_path, monkeypatch):
     monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path / "cache"))
-    first = bgc.compile(TEXT.replace("k = 200.0", "k = 201.0"))
+    first = bgc.compile(source=TEXT.replace("k = 200.0", "k = 201.0"))
     assert not first.cache_hit and "build" in first.timings
-    second = bgc.compile(TEXT.replace("k = 200.0", "k = 201.0"))
+    second = bgc.compile(source=TEXT.replace("k = 200.0", "k = 201.0"))
     assert second.cache_hit and second.folder == first.folder
     assert "causality" not in second.timings      # nothing after flattening ran again
     assert len([p for p in (tmp_path / "cache").iterdir() if not p.name.startswith(".")]) == 1
-    other = bgc.compile(TEXT.replace("k = 200.0", "k = 202.0"))
+    other = bgc.compile(source=TEXT.replace("k = 200.0", "k = 202.0"))
     assert not other.cache_hit and other.folder != first.folder
 
 

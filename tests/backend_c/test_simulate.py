@@ -96,7 +96,7 @@ def test_algebraic_loop_of_three_resistors_matches_analytic():
 
 def test_nonlinear_algebraic_loop_by_newton():
     text = (FIXTURES / "r_loop.bg").read_text().replace("R r2(r = R2)", "R r2(e = R2*f + 1e5*f^3)")
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     r = model.simulate(t_end=4, dt=0.05, rtol=1e-10, atol=1e-14)
     # at steady state no current flows into the capacitor: vc = e_p with (V - e_p)/R1 = i2, e_p = R2 i2 + 1e5 i2^3
     i2 = np.roots([1e5, 0, 300.0 + 100.0, -10.0])
@@ -146,7 +146,7 @@ def test_solver_failure_keeps_results_and_names_the_flag():
   output level = tank.e;
 end Drain;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     with pytest.raises(bgc.SolverError) as err:
         model.simulate(t_end=2.0, dt=0.1)
     e = err.value
@@ -200,8 +200,8 @@ def test_reversed_bonds_give_the_same_motion():
     text = (EXAMPLES / "mass_spring_damper.bg").read_text()
     flipped = text.replace("bond v -> mass;", "bond mass -> v;").replace(
         "bond v -> spring;", "bond spring -> v;").replace("bond v -> damper;", "bond damper -> v;")
-    a = bgc.compile(text).simulate(rtol=1e-10, atol=1e-14)
-    b = bgc.compile(flipped).simulate(rtol=1e-10, atol=1e-14)
+    a = bgc.compile(source=text).simulate(rtol=1e-10, atol=1e-14)
+    b = bgc.compile(source=flipped).simulate(rtol=1e-10, atol=1e-14)
     assert np.max(np.abs(a["pos"] - b["pos"])) < 1e-9 * np.max(np.abs(a["pos"]))
     # the element variables keep the element's own orientation: into the element is positive
     assert np.allclose(b["spring.q"], -a["spring.q"], atol=1e-12) and np.allclose(b["vel"], -a["vel"], atol=1e-10)
@@ -221,7 +221,7 @@ def test_derived_parameters_follow_their_base_unless_overridden():
   output x = s.q;
 end Derived;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     assert model.parameters["k2"] == 200.0
     r = model.simulate(t_end=5, params={"k": 50.0}, rtol=1e-10, atol=1e-14)
     assert r["x"][-1] == pytest.approx(1.0 / 100.0, rel=1e-6)   # k2 = 2*50
@@ -253,7 +253,7 @@ def test_law_using_a_junction_displacement():
   output x = rod.x;
 end Chamber;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     r = model.simulate(t_end=0.5, dt=0.01, rtol=1e-10, atol=1e-15)
     beta, V0, A, m, Q, b = 1e9, 1e-4, 1e-3, 10.0, 1e-5, 2000.0
 
@@ -270,7 +270,7 @@ end Chamber;
 
 
 def test_one_way_law_solved_for_its_input():
-    model = bgc.compile("model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n")
+    model = bgc.compile(source="model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n")
     f = model.simulate(t_end=1, dt=0.5)["f"]
     assert np.allclose(2 * f + f ** 3, 1.0, atol=1e-12) and f[0] == pytest.approx(0.4533976515, rel=1e-9)
 
@@ -282,7 +282,7 @@ def test_banded_chain_matches_radau():
     sys.path.insert(0, str(EXAMPLES.parent / "bench"))
     from bench_chain import chain_numpy, chain_source
 
-    model = bgc.compile(chain_source(20))
+    model = bgc.compile(source=chain_source(20))
     assert "jacobian: analytic" in model.report
     r = model.simulate(t_end=5.0, dt=0.05, rtol=1e-9, atol=1e-12)
     ref = solve_ivp(chain_numpy(20), (0, 5.0), np.zeros(40), method="Radau", t_eval=r.time, rtol=1e-10, atol=1e-13)

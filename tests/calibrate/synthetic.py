@@ -46,7 +46,7 @@ def input_signal(kind: str, t: np.ndarray, T: float) -> np.ndarray:
 
 def make_data(case: Case, kind: str, path: Path, seed: int, truth=True):
     """Write a CSV with columns time, cmd, and the measured outputs; return the noise sigma per output."""
-    model = bgc.compile(truth_text(case) if truth else (FIXTURES / case.base).read_text())
+    model = bgc.compile(source=truth_text(case) if truth else (FIXTURES / case.base).read_text())
     t = np.linspace(0.0, case.t_end, case.n)
     u = input_signal(kind, t, case.t_end)
     r = model.simulate(times=t, params={k: v for k, v in case.params.items() if k in model.parameters},

@@ -13,7 +13,7 @@ BASE = (FIXTURES / "valve_cylinder.bg").read_text()
 
 
 def test_candidate_places_follow_the_structure():
-    flat = run(BASE, until="flatten")["flatten"]
+    flat = run(source=BASE, until="flatten")["flatten"]
     t = np.linspace(0, 6, 50)
     cands = candidates(flat, {}, {"u": np.sin(t)}, 6.0)
     places = {(c.effect, c.location) for c in cands}
@@ -28,18 +28,18 @@ def test_candidate_places_follow_the_structure():
                                     "external_leakage", "internal_leakage", "entrained_air",
                                     "dead_band", "input_lag"])
 def test_fragment_is_neutral_without_the_effect(family):
-    flat = run(BASE, until="flatten")["flatten"]
+    flat = run(source=BASE, until="flatten")["flatten"]
     t = np.linspace(0, 2, 101)
     u = 0.6 * np.sin(2 * np.pi * t / 2)
     probe = {"_probe_cap_e": 1e6 * np.ones(3), "_probe_load_f": 0.01 * np.ones(3)}
     cand = next(c for c in candidates(flat, probe, {"u": u}, 2.0) if c.effect == family)
     text = augment(BASE, "ValveCylinder", [cand])
     assert f"// added by bgc calibrate: {family}" in text
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     neutral = {name: (0.0 if family != "input_lag" else 1e-6) for name in cand.param_names()[:1]}
     if family == "stribeck_friction":
         neutral.update({cand.param_names()[1]: 0.0})
     r = model.simulate(times=t, inputs={"u": (t, u)}, params=neutral, rtol=1e-10, atol=1e-14)
-    r0 = bgc.compile(BASE).simulate(times=t, inputs={"u": (t, u)}, rtol=1e-10, atol=1e-14)
+    r0 = bgc.compile(source=BASE).simulate(times=t, inputs={"u": (t, u)}, rtol=1e-10, atol=1e-14)
     tol = 1e-3 if family == "input_lag" else 1e-7            # a 1 us lag is not exactly none
     assert np.max(np.abs(r["x"] - r0["x"])) <= tol * np.ptp(r0["x"])

@@ -28,7 +28,7 @@ end PumpToTank;
 
 
 def test_library_models_reach_the_orifice_steady_state():
-    model = bgc.compile(CIRCUIT)
+    model = bgc.compile(source=CIRCUIT)
     assert list(model.states) == ["line.oil.q"]
     r = model.simulate(rtol=1e-10, atol=1e-16)
     Cd, A, rho, Q = 0.62, 2e-6, 860.0, 1e-4
@@ -39,9 +39,9 @@ def test_library_models_reach_the_orifice_steady_state():
 
 def test_single_import_and_missing_model():
     text = CIRCUIT.replace("import hydraulics.*;", "import hydraulics.Volume; import hydraulics.Tank;")
-    assert run(text, until="flatten")["flatten"].elements["restriction.law"].kind == "R"
+    assert run(source=text, until="flatten")["flatten"].elements["restriction.law"].kind == "R"
     with pytest.raises(BgcError) as err:
-        run(CIRCUIT.replace("import hydraulics.*;", "import hydraulics.Nope;"), until="flatten")
+        run(source=CIRCUIT.replace("import hydraulics.*;", "import hydraulics.Nope;"), until="flatten")
     assert "package `hydraulics` has no model `Nope`" in err.value.message and "Orifice" in err.value.hint
 
 
@@ -51,5 +51,5 @@ def test_bgc_path(tmp_path, monkeypatch):
         "model Spring\n  port a;\n  parameter k = 10;\n  C s(c = 1/k);\n  bond a -> s;\nend Spring;\n")
     monkeypatch.setenv("BGC_PATH", str(tmp_path))
     text = "model T\n  import mylib.*;\n  Se f(e = 2);\n  Spring sp(k = 4);\n  bond f -> sp.a;\nend T;\n"
-    flat = run(text, until="flatten")["flatten"]
+    flat = run(source=text, until="flatten")["flatten"]
     assert str(flat.params["sp.k"].expr) == "4" and flat.bonds[0].src == "f" and flat.bonds[0].dst == "sp.s"

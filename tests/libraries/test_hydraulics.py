@@ -24,7 +24,7 @@ def compile_circuit(body, outputs, t_end, extra=""):
   experiment(t_end = {t_end}, dt = {t_end / 200});
 end Circuit;
 """
-    return bgc.compile(text)
+    return bgc.compile(source=text)
 
 
 FEED = """

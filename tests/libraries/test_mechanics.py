@@ -90,7 +90,7 @@ def test_pendulum_matches_closed_form():
   experiment(t_end = 3, dt = 0.01);
 end Pendulum;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     assert len([s for s in model.states if s.endswith(".p")]) == 1
     r = model.simulate(rtol=1e-11, atol=1e-13)
     L, m = 2.0, 10.0
@@ -125,7 +125,7 @@ def test_lever_actuator_turns_force_into_torque():
   output reaction = frame.torque;
 end LeverTest;
 """
-    r = bgc.compile(text).simulate(t_end=1e-3, dt=1e-3, rtol=1e-12, atol=1e-14)
+    r = bgc.compile(source=text).simulate(t_end=1e-3, dt=1e-3, rtol=1e-12, atol=1e-14)
     a, b, psi = 1.0, 0.5, 1.2
     L = math.sqrt(a * a + b * b - 2 * a * b * math.cos(psi))
     arm = a * b * math.sin(psi) / L
