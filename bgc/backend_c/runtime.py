@@ -6,6 +6,7 @@ passed as arrays at run time: nothing is recompiled.
 from __future__ import annotations
 
 import csv
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -15,6 +16,49 @@ import numpy as np
 from .build import load_module
 
 _MSG_LEN = 1024
+MAX_RESULT_BYTES = 1 << 30      # the default cap on a run's results: time, states and outputs as doubles
+
+
+def _finite(name: str, value) -> float:
+    """`value` as a float; a ValueError naming `name` unless it is a finite number."""
+    x = float(value)
+    if not math.isfinite(x):
+        raise ValueError(f"{name} must be a finite number, got {x:g}")
+    return x
+
+
+def _first_non_finite(a: np.ndarray) -> int | None:
+    """The index of the first NaN or inf in `a`, or None."""
+    bad = np.flatnonzero(~np.isfinite(a))
+    return int(bad[0]) if bad.size else None
+
+
+def _size(nbytes: float) -> str:
+    """A byte count for people: 900 B, 16.4 KiB, 52.2 GiB."""
+    units = ["B", "KiB", "MiB", "GiB"]
+    while nbytes >= 1024 and len(units) > 1:
+        nbytes, units = nbytes / 1024, units[1:]
+    return f"{nbytes:.3g} {units[0]}"
+
+
+def _check_result_size(n: float, columns: int, limit: float, what: str) -> None:
+    """Refuse a run whose results would not fit in `limit` bytes, before anything is allocated."""
+    nbytes = n * columns * 8.0
+    if nbytes > limit:
+        raise ValueError(f"{what} asks for {n:.0f} samples of {columns} columns ({_size(nbytes)} of results); "
+                         f"the limit is {_size(limit)} (max_result_bytes): raise dt or shorten the run")
+
+
+def _check_input_series(name: str, t: np.ndarray, v: np.ndarray) -> None:
+    """An input's samples: finite times that do not decrease, finite values (ValueError naming the sample)."""
+    bad = _first_non_finite(t)
+    if bad is not None:
+        raise ValueError(f"input {name!r}: times[{bad}] is {t[bad]:g}; sample times must be finite")
+    bad = _first_non_finite(v)
+    if bad is not None:
+        raise ValueError(f"input {name!r}: values[{bad}] is {v[bad]:g}; input values must be finite")
+    if np.any(np.diff(t) < 0):
+        raise ValueError(f"input {name!r}: sample times must not decrease")
 
 
 class SolverError(RuntimeError):
@@ -104,9 +148,14 @@ class Model:
         index = {n: i for i, n in enumerate(self._param_names)}
         starts = dict(zip(self._state_names, self._state_starts))
         overrides = dict(params or {})
+        for name, value in (params or {}).items():
+            if not math.isfinite(float(value)):
+                raise ValueError(f"parameter {name!r} must be finite, got {float(value):g}")
         for name, value in (x0 or {}).items():
             if name not in starts:
                 raise KeyError(f"no state {name!r}; states: {', '.join(self._state_names)}")
+            if not math.isfinite(float(value)):
+                raise ValueError(f"start value of {name!r} must be finite, got {float(value):g}")
             overrides[starts[name]] = value
         for name, value in overrides.items():
             if name not in index:
@@ -124,12 +173,13 @@ class Model:
                 raise ValueError(f"input {name!r} has no value: pass inputs={{{name!r}: ...}}")
             if np.isscalar(value):
                 t_arr, v_arr = np.zeros(1), np.array([float(value)])
+                if not math.isfinite(v_arr[0]):
+                    raise ValueError(f"input {name!r} is {v_arr[0]:g}; input values must be finite")
             else:
                 t_arr, v_arr = (np.asarray(a, dtype=float).ravel() for a in value)
                 if t_arr.size == 0 or t_arr.size != v_arr.size:
                     raise ValueError(f"input {name!r}: times and values must be non-empty and of equal length")
-                if np.any(np.diff(t_arr) < 0):
-                    raise ValueError(f"input {name!r}: sample times must not decrease")
+                _check_input_series(name, t_arr, v_arr)
             lengths.append(t_arr.size)
             ts.append(t_arr)
             vs.append(v_arr)
@@ -143,27 +193,23 @@ class Model:
                  inputs: dict | None = None, x0: dict | None = None, rtol: float | None = None,
                  atol: float | None = None,
                  t_start: float | None = None, times=None, max_step: float = 0.0,
-                 max_steps: int = 1_000_000) -> Result:
+                 max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
 
-        rtol, atol default to the model's experiment(...) settings, else 1e-6 and 1e-9."""
-        rtol = float(self.experiment.get("rtol", 1e-6) if rtol is None else rtol)
-        atol = float(self.experiment.get("atol", 1e-9) if atol is None else atol)
-        if times is None:
-            t0 = float(self.experiment.get("t_start", 0.0) if t_start is None else t_start)
-            t1 = float(self.experiment.get("t_end", 1.0) if t_end is None else t_end)
-            h = float(self.experiment.get("dt", (t1 - t0) / 500) if dt is None else dt)
-            if not (h > 0 and t1 > t0):
-                raise ValueError("need t_end > t_start and dt > 0")
-            n = int(np.floor((t1 - t0) / h + 1e-9)) + 1
-            times = t0 + h * np.arange(n)
-            if times[-1] < t1 - 1e-12 * max(1.0, abs(t1)):
-                times = np.append(times, t1)
-        times = np.ascontiguousarray(times, dtype=float)
-        if times.size < 1 or np.any(np.diff(times) <= 0):
-            raise ValueError("output times must increase strictly")
-        p = self.parameter_values(params, x0)
+        rtol, atol default to the model's experiment(...) settings, else 1e-6 and 1e-9.  Allowed:
+        0 < rtol < 1, atol >= 0 (0 only while no state is zero: CVODE's error weights are 1/(rtol |x| + atol)),
+        max_step >= 0 (0: no limit), max_steps >= 1; every time, parameter,
+        start value and input sample finite.  A run whose results (time, states, outputs as doubles)
+        would exceed max_result_bytes is refused before it starts.  Bad arguments raise ValueError."""
+        rtol, atol = self._tolerances(rtol, atol)
+        max_step = float(max_step)
+        if not (math.isfinite(max_step) and max_step >= 0):
+            raise ValueError(f"max_step must be a finite number >= 0 (0: no limit), got {max_step:g}")
+        if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
+            raise ValueError(f"max_steps must be a whole number >= 1, got {max_steps!r}")
         ns, ny = len(self._state_names), len(self.outputs)
+        times = self._output_times(t_start, t_end, dt, times, 1 + ns + ny, max_result_bytes)
+        p = self.parameter_values(params, x0)
         x0_arr = np.zeros(max(ns, 1))
         self._lib.bgc_initial(self._ptr(p), self._ptr(x0_arr))
         in_len, in_t, in_v = self._input_arrays(inputs or {})
@@ -189,6 +235,39 @@ class Model:
                             self._ffi.string(msg).decode(errors="replace"))
             raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result, detail)
         return result
+
+    def _tolerances(self, rtol, atol) -> tuple[float, float]:
+        """rtol and atol (the experiment's, else 1e-6 and 1e-9), checked: 0 < rtol < 1, atol >= 0."""
+        rtol = float(self.experiment.get("rtol", 1e-6) if rtol is None else rtol)
+        atol = float(self.experiment.get("atol", 1e-9) if atol is None else atol)
+        if not 0 < rtol < 1:
+            raise ValueError(f"rtol must be a finite number with 0 < rtol < 1, got {rtol:g}")
+        if not (math.isfinite(atol) and atol >= 0):
+            raise ValueError(f"atol must be a finite number >= 0, got {atol:g}")
+        return rtol, atol
+
+    def _output_times(self, t_start, t_end, dt, times, columns: int, max_bytes: float) -> np.ndarray:
+        """The sample times: `times` as given, or t_start to t_end every dt (the experiment's defaults);
+        all finite and strictly increasing, and few enough for max_bytes of results."""
+        if times is None:
+            t0 = _finite("t_start", self.experiment.get("t_start", 0.0) if t_start is None else t_start)
+            t1 = _finite("t_end", self.experiment.get("t_end", 1.0) if t_end is None else t_end)
+            h = _finite("dt", self.experiment.get("dt", (t1 - t0) / 500) if dt is None else dt)
+            if not (h > 0 and t1 > t0):
+                raise ValueError("need t_end > t_start and dt > 0")
+            n = math.floor((t1 - t0) / h + 1e-9) + 1
+            _check_result_size(n, columns, max_bytes, f"t_start = {t0:g} to t_end = {t1:g} every dt = {h:g}")
+            times = t0 + h * np.arange(n)
+            if times[-1] < t1 - 1e-12 * max(1.0, abs(t1)):
+                times = np.append(times, t1)
+        times = np.ascontiguousarray(times, dtype=float).ravel()
+        _check_result_size(times.size, columns, max_bytes, "times")
+        bad = _first_non_finite(times)
+        if bad is not None:
+            raise ValueError(f"times[{bad}] is {times[bad]:g}; output times must be finite")
+        if times.size < 1 or np.any(np.diff(times) <= 0):
+            raise ValueError("output times must increase strictly")
+        return times
 
     def _point(self, t, x, params, inputs):
         """Arrays for evaluating the model at one point (inputs taken at time t)."""

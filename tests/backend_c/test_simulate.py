@@ -289,3 +289,55 @@ def test_banded_chain_matches_radau():
     for i, name in enumerate(model.states):
         assert np.max(np.abs(r[name] - ref.y[i])) < 1e-6 * (np.max(np.abs(ref.y)) + 1e-12), name
     assert np.max(np.abs(r["i19.p"])) > 1e-6          # the wave reaches the end of the chain
+
+
+def test_non_finite_input_samples_are_refused():
+    """Issue 8.6: a NaN or inf sample time or value ran with a garbage input; name the input and the sample."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(ValueError, match=r"^input 'F': times\[2\] is nan; sample times must be finite$"):
+        model.simulate(t_end=1, inputs={"F": ([0, 0.5, np.nan, 1], [0, 1, 1, 1])})
+    with pytest.raises(ValueError, match=r"^input 'F': times\[1\] is inf; sample times must be finite$"):
+        model.simulate(t_end=1, inputs={"F": ([0, np.inf], [0, 1])})
+    with pytest.raises(ValueError, match=r"^input 'F': values\[3\] is -inf; input values must be finite$"):
+        model.simulate(t_end=1, inputs={"F": ([0, 1, 2, 3], [0, 1, 1, -np.inf])})
+    with pytest.raises(ValueError, match=r"^input 'F' is nan; input values must be finite$"):
+        model.simulate(t_end=1, inputs={"F": float("nan")})
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"t_end": math.inf}, "t_end must be a finite number, got inf"),
+    ({"t_end": math.nan}, "t_end must be a finite number, got nan"),
+    ({"t_start": -math.inf}, "t_start must be a finite number, got -inf"),
+    ({"dt": math.nan}, "dt must be a finite number, got nan"),
+    ({"times": [0.0, math.nan, 1.0]}, "times[1] is nan; output times must be finite"),
+    ({"rtol": 1e10}, "rtol must be a finite number with 0 < rtol < 1, got 1e+10"),
+    ({"rtol": 0.0}, "rtol must be a finite number with 0 < rtol < 1, got 0"),
+    ({"rtol": math.nan}, "rtol must be a finite number with 0 < rtol < 1, got nan"),
+    ({"atol": math.inf}, "atol must be a finite number >= 0, got inf"),
+    ({"atol": -1e-9}, "atol must be a finite number >= 0, got -1e-09"),
+    ({"max_step": math.inf}, "max_step must be a finite number >= 0 (0: no limit), got inf"),
+    ({"max_step": -1.0}, "max_step must be a finite number >= 0 (0: no limit), got -1"),
+    ({"max_steps": 0}, "max_steps must be a whole number >= 1, got 0"),
+    ({"params": {"k": math.nan}}, "parameter 'k' must be finite, got nan"),
+    ({"x0": {"spring.q": math.inf}}, "start value of 'spring.q' must be finite, got inf"),
+])
+def test_non_finite_or_out_of_range_settings_are_refused(kwargs, message):
+    """Issue 8.6: `atol=inf`, `rtol=1e10`, a NaN parameter ... were accepted (or raised OverflowError)."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(ValueError) as err:
+        model.simulate(**kwargs)
+    assert str(err.value) == message
+
+
+def test_too_many_samples_are_refused_before_allocating():
+    """Issue 8.9: t_end=1e7, dt=0.01 tried to allocate 7.45 GiB of results; say how many samples were asked."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(ValueError) as err:
+        model.simulate(t_end=1e7, dt=0.01)
+    assert str(err.value) == ("t_start = 0 to t_end = 1e+07 every dt = 0.01 asks for 1000000001 samples "
+                              "of 7 columns (52.2 GiB of results); the limit is 1 GiB (max_result_bytes): "
+                              "raise dt or shorten the run")
+    with pytest.raises(ValueError, match=r"^times asks for 300 samples of 7 columns \(16.4 KiB of results\); "
+                                         r"the limit is 1 KiB \(max_result_bytes\)"):
+        model.simulate(times=np.linspace(0, 1, 300), max_result_bytes=1024)
+    assert model.simulate(t_end=1.0, dt=0.5).time.tolist() == [0.0, 0.5, 1.0]
