@@ -23,8 +23,8 @@ demo: setup
 	mkdir -p $(OUT)
 	$(BGC) check machines/excavator_hx60w.bg
 	$(BGC) simulate machines/excavator_hx60w.bg --input u_boom=machines/inputs/step_at_0.5s.csv \
-	    --out $(OUT)/excavator_boom_step.csv --plot $(OUT)/excavator_boom_step.png
-	$(BGC) simulate examples/quarter_car.bg --out $(OUT)/quarter_car.csv --plot $(OUT)/quarter_car.png
+	    --out $(OUT)/excavator_boom_step.csv --plot $(OUT)/excavator_boom_step.png --force
+	$(BGC) simulate examples/quarter_car.bg --out $(OUT)/quarter_car.csv --plot $(OUT)/quarter_car.png --force
 	@echo "wrote $(OUT)/excavator_boom_step.csv/.png and $(OUT)/quarter_car.csv/.png"
 
 test: setup

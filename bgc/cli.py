@@ -3,12 +3,14 @@ from __future__ import annotations
 
 import argparse
 import csv
+import math
+import os
 import sys
-from pathlib import Path
 
 import numpy as np
 
-from .frontend.diagnostics import BgcError
+from .frontend.diagnostics import BgcError, Loc
+from .output_paths import check_output_file
 
 
 def _run(args, until):
@@ -71,49 +73,114 @@ def _parse_assignment(text: str, what: str):
 
 
 def _read_input_csv(path: str, name: str):
+    """An input series from a CSV file with the header `time,value`: finite numbers, times not
+    decreasing; a bad row is an error at its line (FILE:LINE:COL)."""
     try:
         with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
+            return _input_samples(path, name, csv.reader(fh))
     except OSError as exc:
-        raise BgcError(f"cannot read input file for `{name}`: {exc.strerror}", None) from None
-    if not rows or [c.strip() for c in rows[0][:2]] != ["time", "value"]:
-        raise BgcError(f"{path}:1:1: input file for `{name}` must start with the header `time,value`")
+        raise BgcError(f"cannot read input file for `{name}`: {exc.strerror}", Loc(path)) from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise BgcError(f"cannot read input file for `{name}`: {exc}", Loc(path)) from None
+
+
+def _input_samples(path: str, name: str, reader):
+    what = f"input file for `{name}`"
+    header = next(reader, [])
+    if [c.strip() for c in header[:2]] != ["time", "value"]:
+        raise BgcError(f"{what} must start with the header `time,value`", Loc(path, 1, 1))
+    times, values, last = [], [], None
+    for row in reader:
+        if not any(c.strip() for c in row):
+            continue
+        line = reader.line_num
+        if len(row) < 2:
+            raise BgcError(f"{what}: a row must be two numbers `time,value`", Loc(path, line, 1))
+        t = _csv_number(what, "time", row[0], Loc(path, line, 1))
+        v = _csv_number(what, "value", row[1], Loc(path, line, len(row[0]) + 2))
+        if last is not None and t < times[-1]:
+            raise BgcError(f"{what}: the time {row[0].strip()} is before the time {last} of the row above",
+                           Loc(path, line, 1), hint="sample times must not decrease")
+        times.append(t)
+        values.append(v)
+        last = row[0].strip()
+    if not times:
+        raise BgcError(f"{what} has no samples", Loc(path))
+    return np.array(times), np.array(values)
+
+
+def _csv_number(what: str, column: str, cell: str, loc: Loc) -> float:
+    """One cell of an input CSV as a finite float."""
     try:
-        data = np.array([[float(r[0]), float(r[1])] for r in rows[1:] if r], dtype=float)
-    except (ValueError, IndexError):
-        raise BgcError(f"{path}: input file for `{name}` has a row that is not two numbers") from None
-    if data.size == 0:
-        raise BgcError(f"{path}: input file for `{name}` has no samples")
-    return data[:, 0], data[:, 1]
+        x = float(cell)
+    except ValueError:
+        raise BgcError(f"{what}: `{cell.strip()}` is not a number", loc) from None
+    if not math.isfinite(x):
+        raise BgcError(f"{what}: the {column} `{cell.strip()}` is not a finite number", loc)
+    return x
+
+
+def _numbers(items: list[str], what: str) -> dict[str, float]:
+    """`--param NAME=VALUE` options as numbers."""
+    out = {}
+    for text in items:
+        name, value = _parse_assignment(text, what)
+        try:
+            out[name] = float(value)
+        except ValueError:
+            raise BgcError(f"--{what} {name}: {value!r} is not a number") from None
+    return out
+
+
+def _simulate_inputs(items: list[str]) -> tuple[dict, list[str]]:
+    """`--input NAME=VALUE|FILE.csv` options: the inputs, and the files they were read from."""
+    inputs, files = {}, []
+    for text in items:
+        name, value = _parse_assignment(text, "input")
+        try:
+            inputs[name] = float(value)
+        except ValueError:
+            inputs[name] = _read_input_csv(value, name)
+            files.append(value)
+    return inputs, files
+
+
+def _check_names(model, params: dict, inputs: dict) -> None:
+    """The parameters and inputs named on the command line exist in the model; every input has a value."""
+    for name in params:
+        if name not in model.parameters:
+            raise BgcError(f"--param: the model has no parameter `{name}`",
+                           hint="parameters: " + ", ".join(model.parameters))
+    for name in inputs:
+        if name not in model.inputs:
+            raise BgcError(f"--input: the model has no input `{name}`",
+                           hint="inputs: " + (", ".join(model.inputs) or "none"))
+    missing = [n for n, d in model.inputs.items() if d is None and n not in inputs]
+    if missing:
+        raise BgcError(f"input `{missing[0]}` has no value", hint=f"pass --input {missing[0]}=VALUE or =FILE.csv")
+
+
+def _check_outputs(args, outputs: dict[str, str | None], inputs=()) -> None:
+    """Every output file of the command, checked before anything runs (see bgc.output_paths)."""
+    protected = [(args.file, "the model source")] + [(f, "an input of this run") for f in inputs]
+    named = {flag: path for flag, path in outputs.items() if path}
+    for flag, path in named.items():
+        check_output_file(flag, path, args.force, protected)
+    paths = list(named.items())
+    for i, (flag, path) in enumerate(paths):
+        for other, other_path in paths[i + 1:]:
+            if os.path.abspath(path) == os.path.abspath(other_path):
+                raise BgcError(f"{flag} and {other} name the same file {path}")
 
 
 def cmd_simulate(args) -> int:
     import bgc
 
+    params = _numbers(args.param, "param")
+    inputs, input_files = _simulate_inputs(args.input)
+    _check_outputs(args, {"--out": args.out, "--plot": args.plot}, input_files)
     model = bgc.compile(args.file, model=args.model)
-    params = {}
-    for text in args.param:
-        name, value = _parse_assignment(text, "param")
-        try:
-            params[name] = float(value)
-        except ValueError:
-            raise BgcError(f"--param {name}: {value!r} is not a number") from None
-        if name not in model.parameters:
-            raise BgcError(f"--param: the model has no parameter `{name}`",
-                           hint="parameters: " + ", ".join(model.parameters))
-    inputs = {}
-    for text in args.input:
-        name, value = _parse_assignment(text, "input")
-        if name not in model.inputs:
-            raise BgcError(f"--input: the model has no input `{name}`",
-                           hint="inputs: " + (", ".join(model.inputs) or "none"))
-        try:
-            inputs[name] = float(value)
-        except ValueError:
-            inputs[name] = _read_input_csv(value, name)
-    missing = [n for n, d in model.inputs.items() if d is None and n not in inputs]
-    if missing:
-        raise BgcError(f"input `{missing[0]}` has no value", hint=f"pass --input {missing[0]}=VALUE or =FILE.csv")
+    _check_names(model, params, inputs)
     try:
         result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,
                                 rtol=args.rtol, atol=args.atol)
@@ -153,7 +220,7 @@ def cmd_calibrate(args) -> int:
             raise BgcError(f"--effects: unknown effect `{unknown[0]}`", hint="effects: " + ", ".join(FAMILIES))
     cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"), outputs=_mapping(args.output, "output"),
                     fit=args.fit, validate=args.validate, diagnose=args.diagnose, report_dir=args.report,
-                    model=args.model, max_effects=args.max_effects, multistart=args.multistart, families=families)
+                    force=args.force, model=args.model, max_effects=args.max_effects, multistart=args.multistart, families=families)
     for m, before in cal.before.fit.errors.items():
         after = cal.after.fit.errors[m]
         print(f"{m}: RMSE {before['rmse']:.4g} -> {after['rmse']:.4g}, fit {before['fit']:.1f}% -> {after['fit']:.1f}%")
@@ -199,14 +266,9 @@ def cmd_linearize(args) -> int:
                     raise BgcError(f"--at state=NAME=VALUE,...: bad item {item!r}") from None
         else:
             raise BgcError(f"--at {args.at}: write --at t=T or --at state=NAME=VALUE,...")
-    values = {}
-    for text in args.input:
-        name, value = _parse_assignment(text, "input")
-        values[name] = float(value)
-    params = {}
-    for text in args.param:
-        name, value = _parse_assignment(text, "param")
-        params[name] = float(value)
+    values = _numbers(args.input, "input")
+    params = _numbers(args.param, "param")
+    _check_outputs(args, {"--bode": args.bode})
     model = bgc.compile(args.file, model=args.model)
     lin = linearize(model, inputs, outputs, t=t, x=x, input_values=values, params=params)
     print(lin.format())
@@ -243,6 +305,9 @@ def plot_result(result, path, names) -> None:
     plt.close(fig)
 
 
+FORCE_HELP = "overwrite existing output files (never a .bg model file or an input of the run)"
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .pipeline import PASSES
 
@@ -276,6 +341,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--input", action="append", default=[], metavar="NAME=VALUE|FILE.csv")
     s.add_argument("--out", help="output CSV (default: standard output)")
     s.add_argument("--plot", help="write a PNG plot of the outputs")
+    s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.set_defaults(func=cmd_simulate)
     lz = sub.add_parser("linearize", help="state-space matrices and transfer functions at an operating point")
     common(lz)
@@ -286,6 +352,7 @@ def build_parser() -> argparse.ArgumentParser:
     lz.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     lz.add_argument("--symbolic", action="store_true", help="also the symbolic matrices and transfer functions")
     lz.add_argument("--bode", help="write a Bode plot (PNG)")
+    lz.add_argument("--force", action="store_true", help=FORCE_HELP)
     lz.set_defaults(func=cmd_linearize)
     c = sub.add_parser("calibrate", help="fit parameters to measured data; optionally diagnose missing effects")
     common(c)
@@ -296,7 +363,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a parameter or start value (e.g. tank.q0) to estimate")
     c.add_argument("--validate", help="a second data set: report the error on it before and after")
     c.add_argument("--diagnose", action="store_true", help="find, add and fit missing effects")
-    c.add_argument("--report", help="write report.json, report.md and plots here")
+    c.add_argument("--report", help="write report.json, report.md and plots into this folder")
+    c.add_argument("--force", action="store_true", help="write into a --report folder that holds files already "
+                                                        "(never over the model source or the data)")
     c.add_argument("--max-effects", type=int, default=3)
     c.add_argument("--multistart", type=int, default=0, help="extra random starts for the first fit")
     c.add_argument("--effects", help="restrict the candidate families (comma-separated)")
@@ -305,6 +374,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
+    """Run one command: exit code 0, 1 for a user error (`bgc: error: ...`), 2 for a bug in bgc
+    (`bgc: internal error: ...`, like a compiler's internal compiler error; BGC_TRACEBACK=1 re-raises)."""
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
@@ -312,11 +383,21 @@ def main(argv=None) -> int:
         print(exc.format(), file=sys.stderr)
         return 1
     except (KeyError, ValueError) as exc:
-        print(f"bgc: error: {exc}", file=sys.stderr)
+        print(f"bgc: error: {exc.args[0] if len(exc.args) == 1 else exc}", file=sys.stderr)
         return 1
     except BrokenPipeError:          # `bgc equations M.bg | head`
         sys.stderr.close()
         return 0
+    except OSError as exc:           # the system refused a read or a write (disk full, permissions)
+        where = f": {exc.filename}" if exc.filename else ""
+        print(f"bgc: error: {exc.strerror or exc}{where}", file=sys.stderr)
+        return 1
+    except Exception as exc:
+        if os.environ.get("BGC_TRACEBACK"):
+            raise
+        print(f"bgc: internal error: {type(exc).__name__}: {exc}\n"
+              "this is a bug in bgc, please report it (BGC_TRACEBACK=1 shows where)", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

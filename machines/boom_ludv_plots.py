@@ -30,7 +30,7 @@ def main() -> None:
     for variant in ("ExcavatorBoomLudv", "ExcavatorBoomLudvSimplified"):
         csv = out / f"boom_ludv_{variant}.csv"
         subprocess.run([sys.executable, "-m", "bgc", "simulate", str(HERE / "excavator_boom_ludv.bg"), "--model", variant,
-                        "--input", f"I={HERE / 'inputs' / 'current_step_0.8A.csv'}", "--out", str(csv)], check=True, cwd=ROOT)
+                        "--input", f"I={HERE / 'inputs' / 'current_step_0.8A.csv'}", "--out", str(csv), "--force"], check=True, cwd=ROOT)
         data[variant] = pd.read_csv(csv)
     fig, axes = plt.subplots(3, 1, sharex=True, figsize=(8, 7))
     for variant, d in data.items():
@@ -51,7 +51,7 @@ def main() -> None:
     fig.savefig(out / "boom_ludv_step.png", dpi=100)
     plt.close(fig)
     subprocess.run([sys.executable, "-m", "bgc", "linearize", str(HERE / "boom_ludv_simplified.bg"), "--inputs", "xv",
-                    "--outputs", "y", "--bode", str(out / "boom_ludv_bode.png")], check=True, cwd=ROOT,
+                    "--outputs", "y", "--bode", str(out / "boom_ludv_bode.png"), "--force"], check=True, cwd=ROOT,
                    stdout=subprocess.DEVNULL)
     print("wrote", out / "boom_ludv_step.png", out / "boom_ludv_bode.png")
 

@@ -25,7 +25,7 @@ AREAS = {"boom": (8.659e-3, 5.341e-3), "arm": (6.362e-3, 3.534e-3), "bucket": (5
 def run_experiment(name: str, out: Path) -> Path:
     csv = out / f"excavator_{name}_step.csv"
     subprocess.run([sys.executable, "-m", "bgc", "simulate", str(MODEL), "--input",
-                    f"{EXPERIMENTS[name]}={STEP}", "--out", str(csv)], check=True, cwd=ROOT)
+                    f"{EXPERIMENTS[name]}={STEP}", "--out", str(csv), "--force"], check=True, cwd=ROOT)
     return csv
 
 

@@ -9,8 +9,8 @@ import pytest
 from .conftest import EXAMPLES, ROOT, write
 
 
-def bgc(*args, cwd=None):
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
+def bgc(*args, cwd=None, **env_vars):
+    env = dict(os.environ, PYTHONPATH=str(ROOT), **env_vars)
     return subprocess.run([sys.executable, "-m", "bgc", *map(str, args)], capture_output=True, text=True,
                           cwd=cwd, env=env, timeout=300)
 
@@ -152,3 +152,154 @@ def test_a_path_beginning_with_model_or_with_a_space_is_a_path(tmp_path):
         assert "model MassSpringDamper: 3 states" in r.stdout
     r = bgc("check", "model A", cwd=tmp_path)
     assert r.returncode == 1 and r.stderr.startswith("model A: error: cannot read model file: No such file")
+
+
+MSD = EXAMPLES / "mass_spring_damper.bg"
+
+
+def orifice_data(path):
+    """Level data of the orifice tank (A0 = 1.5e-4) for `bgc calibrate`."""
+    import pandas as pd
+
+    import bgc as bgc_api
+
+    t = np.linspace(0, 200, 201)
+    q = 3e-4 + 1e-4 * np.sin(2 * np.pi * t / 80)
+    r = bgc_api.compile(EXAMPLES / "orifice_tank.bg").simulate(times=t, inputs={"Qin": (t, q)}, params={"A0": 1.5e-4})
+    pd.DataFrame({"time": t, "pump": q, "h": r["level"]}).to_csv(path, index=False)
+    return path
+
+
+def test_simulate_never_writes_over_a_model_source(tmp_path):
+    """Issue 8.2: `simulate m.bg --out m.bg` replaced the model with CSV; not even --force does that."""
+    model = tmp_path / "m.bg"
+    model.write_text(MSD.read_text())
+    (tmp_path / "other.bg").write_text("model B\nend B;\n")
+    for flag, target, what in (("--out", "m.bg", "the model source"), ("--out", "./m.bg", "the model source"),
+                               ("--plot", "m.bg", "the model source"), ("--out", "other.bg", "a .bg model file")):
+        for force in ([], ["--force"]):
+            r = bgc("simulate", "m.bg", flag, target, *force, cwd=tmp_path)
+            assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr
+            assert r.stderr.startswith(f"bgc: error: {flag} {target}: refusing to write over {what}")
+    assert model.read_text() == MSD.read_text() and (tmp_path / "other.bg").read_text() == "model B\nend B;\n"
+    data = tmp_path / "f.csv"
+    data.write_text("time,value\n0,1\n1,1\n")
+    r = bgc("simulate", "m.bg", "--input", f"F={data}", "--out", data, "--force", cwd=tmp_path)
+    assert r.returncode == 1 and f"--out {data}: refusing to write over an input of this run" in r.stderr
+    assert data.read_text() == "time,value\n0,1\n1,1\n"
+
+
+def test_existing_results_are_overwritten_only_with_force(tmp_path):
+    """Issue 8.2: an existing --out, --plot or --bode file is kept unless --force says otherwise."""
+    out, png, bode = tmp_path / "o.csv", tmp_path / "o.png", tmp_path / "bode.png"
+    for f in (out, png, bode):
+        f.write_text("old")
+    r = bgc("simulate", MSD, "--t-end", "1", "--out", out)
+    assert r.returncode == 1 and r.stderr.splitlines() == [f"bgc: error: --out {out}: the file exists",
+                                                          "hint: pass --force to overwrite it"]
+    r = bgc("simulate", MSD, "--t-end", "1", "--out", tmp_path / "new.csv", "--plot", png)
+    assert r.returncode == 1 and f"--plot {png}: the file exists" in r.stderr
+    assert out.read_text() == "old" and png.read_text() == "old" and not (tmp_path / "new.csv").exists()
+    r = bgc("linearize", MSD, "--inputs", "F", "--outputs", "x", "--bode", bode)
+    assert r.returncode == 1 and f"--bode {bode}: the file exists" in r.stderr and bode.read_text() == "old"
+    r = bgc("simulate", MSD, "--t-end", "1", "--dt", "0.5", "--out", out, "--plot", png, "--force")
+    assert r.returncode == 0, r.stderr
+    assert out.read_text().splitlines()[0].startswith("time,") and len(out.read_text().splitlines()) == 4
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    r = bgc("simulate", MSD, "--out", out, "--plot", out, "--force")
+    assert r.returncode == 1 and "--out and --plot name the same file" in r.stderr
+    r = bgc("linearize", MSD, "--inputs", "F", "--outputs", "x", "--bode", bode, "--force")
+    assert r.returncode == 0 and bode.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_output_paths_are_checked_before_compiling(tmp_path):
+    """Issue 8.9: --out into a missing folder or at a folder failed with a traceback after the whole run."""
+    cache = tmp_path / "cache"
+    for target, message in ((tmp_path / "nope" / "o.csv", f"the folder {tmp_path / 'nope'} does not exist"),
+                            (tmp_path, "is a folder, not a file")):
+        r = bgc("simulate", MSD, "--out", target, BGC_CACHE_DIR=str(cache))
+        assert r.returncode == 1 and "Traceback" not in r.stderr
+        assert r.stderr.startswith(f"bgc: error: --out {target}: {message}"), r.stderr
+    assert not cache.exists() or not any(cache.iterdir())      # refused before compiling anything
+
+
+def test_calibrate_report_folder_is_checked_first_and_kept_without_force(tmp_path):
+    """Issue 8.2/8.9: --report FILE raised FileExistsError (after the fit); an existing report was replaced."""
+    data = orifice_data(tmp_path / "d.csv")
+    args = ["calibrate", EXAMPLES / "orifice_tank.bg", "--data", data, "--input", "Qin=pump",
+            "--output", "level=h", "--fit", "A0=1e-5:1e-3", "--report"]
+    r = bgc(*args, data)
+    assert r.returncode == 1 and r.stderr.startswith(f"bgc: error: report folder {data}: is a file, not a folder")
+    rep = tmp_path / "rep"
+    rep.mkdir()
+    (rep / "report.md").write_text("old")
+    r = bgc(*args, rep)
+    assert r.returncode == 1 and r.stderr.splitlines() == [
+        f"bgc: error: report folder {rep}: exists and is not empty", "hint: pass --force to overwrite it"]
+    assert (rep / "report.md").read_text() == "old"
+    r = bgc(*args, rep, "--force")
+    assert r.returncode == 0, r.stderr
+    assert (rep / "report.md").read_text().startswith("# Calibration of `OrificeTank`")
+    (tmp_path / "again").mkdir()                  # calibrating the calibrated model, its report over it
+    model = tmp_path / "again" / "OrificeTank_calibrated.bg"
+    model.write_text((EXAMPLES / "orifice_tank.bg").read_text())
+    r = bgc(*args[:1], model, *args[2:], tmp_path / "again", "--force")
+    assert r.returncode == 1 and r.stderr.startswith(
+        f"bgc: error: report folder {tmp_path / 'again'}: refusing to write over the model source {model}")
+
+
+def test_non_finite_cli_numbers_are_refused(tmp_path):
+    """Issue 8.6/8.9: `--atol inf`, `--rtol 1e10` ran; `--t-end inf` raised OverflowError."""
+    for flag, value, message in (("--atol", "inf", "atol must be a finite number >= 0, got inf"),
+                                 ("--rtol", "1e10", "rtol must be a finite number with 0 < rtol < 1, got 1e+10"),
+                                 ("--t-end", "inf", "t_end must be a finite number, got inf"),
+                                 ("--dt", "nan", "dt must be a finite number, got nan")):
+        r = bgc("simulate", MSD, flag, value)
+        assert r.returncode == 1 and r.stderr == f"bgc: error: {message}\n", (flag, r.stderr)
+    r = bgc("simulate", MSD, "--param", "k=nan")
+    assert r.returncode == 1 and r.stderr == "bgc: error: parameter 'k' must be finite, got nan\n"
+
+
+def test_too_many_samples_are_refused_with_the_count():
+    """Issue 8.9: `--t-end 1e7 --dt 0.01` tried to allocate 7.45 GiB and died."""
+    r = bgc("simulate", MSD, "--t-end", "1e7", "--dt", "0.01")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("bgc: error: t_start = 0 to t_end = 1e+07 every dt = 0.01 asks for 1000000001 "
+                               "samples of 7 columns (52.2 GiB of results)")
+
+
+@pytest.mark.parametrize("rows, row, message", [
+    ("0,0.0003\nnan,0.0003\n200,0\n", 3, "the time `nan` is not a finite number"),
+    ("0,0.0003\n100,inf\n200,0\n", 3, "the value `inf` is not a finite number"),
+    ("0,0.0003\n100,1\n50,0\n", 4, "the time 50 is before the time 100 of the row above"),
+    ("0,0.0003\n100\n", 3, "a row must be two numbers `time,value`"),
+    ("0,0.0003\nx,1\n", 3, "`x` is not a number"),
+])
+def test_bad_input_csv_rows_are_located(tmp_path, rows, row, message):
+    """Issue 8.6: a NaN sample time in an input CSV ran with exit code 0 and a garbage input."""
+    data = tmp_path / "q.csv"
+    data.write_text("time,value\n" + rows)
+    r = bgc("simulate", EXAMPLES / "orifice_tank.bg", "--input", f"Qin={data}")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"{data}:{row}:"), r.stderr
+    assert f": error: input file for `Qin`: {message}" in r.stderr.splitlines()[0]
+
+
+def test_unexpected_exceptions_are_internal_errors(monkeypatch, capsys):
+    """Issue 8.9: a bug shows `bgc: internal error: ...` and exit code 2, not a traceback."""
+    from bgc import cli
+
+    def broken(args):
+        raise ZeroDivisionError("division by zero")
+
+    monkeypatch.setattr(cli, "cmd_check", broken)
+    assert cli.main(["check", "m.bg"]) == 2
+    assert capsys.readouterr().err == ("bgc: internal error: ZeroDivisionError: division by zero\n"
+                                       "this is a bug in bgc, please report it (BGC_TRACEBACK=1 shows where)\n")
+
+    def user_error(args):
+        raise cli.BgcError("no model named `X`")
+
+    monkeypatch.setattr(cli, "cmd_check", user_error)
+    assert cli.main(["check", "m.bg"]) == 1
+    assert capsys.readouterr().err == "bgc: error: no model named `X`\n"

@@ -80,14 +80,20 @@ def _sse(fit: FitResult, problem: Problem) -> float:
 def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
               validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
               max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
-              source: str | None = None) -> Calibration:
+              source: str | None = None, force: bool = False) -> Calibration:
     """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
-    Calibration and, with report_dir, writes report.json/report.md/plots."""
+    Calibration and, with report_dir, writes report.json/report.md/plots there.  A report_dir that
+    holds files already is refused unless `force` (checked before anything is compiled); the model
+    and the data files are never written over."""
     from ..frontend.loader import select_model
     from ..frontend.parser import parse_source
 
     text, src_file = _model_text(model_path, source)
     top = select_model(parse_source(text, src_file), model).name
+    if report_dir is not None:
+        from .report import check_report_dir
+
+        check_report_dir(report_dir, force, top, outputs, _files_of_run(model_path, data, validate))
     data = data if isinstance(data, Dataset) else load_data(data)
     base_model = _compile(text, top, model_path)
     fit_params = [parse_fit(s, base_model) for s in fit]
@@ -131,6 +137,13 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
 
         write_report(cal, Path(report_dir), data, inputs, outputs, top, base_model)
     return cal
+
+
+def _files_of_run(model_path, data, validate) -> list[tuple]:
+    """The files a calibration reads (a report must not replace them), as (path, what) pairs."""
+    files = [(model_path, "the model source")] if model_path is not None else []
+    files += [(d, "the data") for d in (data, validate) if isinstance(d, (str, Path))]
+    return files
 
 
 def _model_text(model_path, source) -> tuple[str, str]:

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..output_paths import check_output_folder
+
 
 def _json_safe(x):
     if isinstance(x, dict):
@@ -41,6 +43,21 @@ def report_dict(cal) -> dict:
     })
 
 
+def _plot_name(output: str) -> str:
+    return f"fit_{output.replace('.', '_')}.png"
+
+
+def report_files(top: str, outputs) -> list[str]:
+    """The names a report writes into its folder (the calibrated model only after a diagnosis added effects)."""
+    return ["report.json", "report.md", f"{top}_calibrated.bg"] + [_plot_name(m) for m in outputs]
+
+
+def check_report_dir(folder, force: bool, top: str, outputs, protected) -> None:
+    """Before calibrating: the report folder is a folder, and it is not the home of a file of the run that
+    the report would replace (`protected`: (path, what) pairs); one that holds files needs `force`."""
+    check_output_folder("report folder", folder, force, report_files(top, outputs), protected)
+
+
 def write_report(cal, folder: Path, data, inputs, outputs, top: str, base_model) -> None:
     folder.mkdir(parents=True, exist_ok=True)
     rep = report_dict(cal)
@@ -71,7 +88,7 @@ def _plots(cal, folder: Path, data, outputs) -> None:
         for a in (a1, a2):
             a.grid(True, alpha=0.3)
         fig.tight_layout()
-        fig.savefig(folder / f"fit_{m.replace('.', '_')}.png", dpi=100)
+        fig.savefig(folder / _plot_name(m), dpi=100)
         plt.close(fig)
 
 
@@ -100,5 +117,5 @@ def _markdown(cal, rep: dict, top: str) -> str:
         where = ", ".join(f"{w['condition']} (x{w['ms_ratio']:.2f})" for w in a["concentrates_where"])
         out.append(f"- {m}: bias {a['bias']:.3g}, std {a['std']:.3g}, "
                    f"{'white' if a['whiteness']['white'] else 'not white'}; concentrates where {where}")
-    out += ["", "Plots: " + ", ".join(f"`fit_{m.replace('.', '_')}.png`" for m in rep["error_before"]), ""]
+    out += ["", "Plots: " + ", ".join(f"`{_plot_name(m)}`" for m in rep["error_before"]), ""]
     return "\n".join(out)

@@ -1,0 +1,82 @@
+"""Checks on the files a command will write, made before anything is compiled or simulated.
+
+Results never go over a model source or an input of the run (not even with --force), a folder is
+not a file, the folder of an output must exist, and an existing result is replaced only with --force.
+`protected` lists `(path, what)` pairs: the files of the run that must survive it.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from .frontend.diagnostics import BgcError
+
+FORCE_HINT = "pass --force to overwrite it"
+NEVER_HINT = "choose another name; --force never overwrites a model source or an input of the run"
+
+
+def _same_file(a, b) -> bool:
+    """Whether two paths name one file (through links and `./`), also when they do not exist yet."""
+    try:
+        return os.path.samefile(a, b)
+    except OSError:
+        return os.path.abspath(a) == os.path.abspath(b)
+
+
+def _protected(path, protected) -> str | None:
+    """What `path` is to the run if writing it would destroy a source or an input, else None."""
+    for source, what in protected:
+        if source is not None and _same_file(path, source):
+            return what
+    return None
+
+
+def _is_bg_file(path) -> bool:
+    return Path(path).suffix == ".bg" and Path(path).is_file()
+
+
+def _writable_folder(label: str, path, folder: Path) -> None:
+    """The folder a result goes into must exist and be writable."""
+    if not folder.exists():
+        raise BgcError(f"{label} {path}: the folder {folder} does not exist", hint=f"create it first: mkdir -p {folder}")
+    if not folder.is_dir():
+        raise BgcError(f"{label} {path}: {folder} is not a folder")
+    if not os.access(folder, os.W_OK):
+        raise BgcError(f"{label} {path}: the folder {folder} is not writable")
+
+
+def check_output_file(label: str, path, force: bool, protected=()) -> None:
+    """An output file (`--out`, `--plot`, `--bode`): refused if it is a source or an input of the run,
+    a folder, in a missing folder, or an existing file without `force`."""
+    what = _protected(path, protected) or ("a .bg model file" if _is_bg_file(path) else None)
+    if what:
+        raise BgcError(f"{label} {path}: refusing to write over {what}", hint=NEVER_HINT)
+    target = Path(path)
+    if target.is_dir():
+        raise BgcError(f"{label} {path}: is a folder, not a file", hint="name a file inside it")
+    _writable_folder(label, path, target.parent)
+    if target.exists() and not force:
+        raise BgcError(f"{label} {path}: the file exists", hint=FORCE_HINT)
+
+
+def check_output_folder(label: str, path, force: bool, names, protected=()) -> None:
+    """A folder of results (created if missing) that will receive the files `names`: refused if it is a
+    file, if one of those files is a source or an input of the run, or if it holds files and not `force`."""
+    folder = Path(path)
+    if folder.exists() and not folder.is_dir():
+        raise BgcError(f"{label} {path}: is a file, not a folder", hint="name a folder (it is created if missing)")
+    for name in names:
+        what = _protected(folder / name, protected)     # (an earlier report's own .bg is a result)
+        if what:
+            raise BgcError(f"{label} {path}: refusing to write over {what} {folder / name}", hint=NEVER_HINT)
+    if folder.is_dir():
+        if any(folder.iterdir()) and not force:
+            raise BgcError(f"{label} {path}: exists and is not empty", hint=FORCE_HINT)
+        if not os.access(folder, os.W_OK):
+            raise BgcError(f"{label} {path}: the folder is not writable")
+        return
+    ancestor = folder.parent
+    while not ancestor.exists() and ancestor != ancestor.parent:
+        ancestor = ancestor.parent
+    if not ancestor.is_dir() or not os.access(ancestor, os.W_OK):
+        raise BgcError(f"{label} {path}: cannot create it: {ancestor} is not a writable folder")
