@@ -55,7 +55,7 @@ def check_output_file(label: str, path, force: bool, protected=()) -> None:
     if target.is_dir():
         raise BgcError(f"{label} {path}: is a folder, not a file", hint="name a file inside it")
     _writable_folder(label, path, target.parent)
-    if target.exists() and not force:
+    if target.is_file() and not force:           # (a device or a pipe, /dev/null, is not a result)
         raise BgcError(f"{label} {path}: the file exists", hint=FORCE_HINT)
 
 

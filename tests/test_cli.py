@@ -206,6 +206,7 @@ def test_existing_results_are_overwritten_only_with_force(tmp_path):
     assert r.returncode == 0, r.stderr
     assert out.read_text().splitlines()[0].startswith("time,") and len(out.read_text().splitlines()) == 4
     assert png.read_bytes()[:4] == b"\x89PNG"
+    assert bgc("simulate", MSD, "--t-end", "1", "--out", os.devnull).returncode == 0   # not a result file
     r = bgc("simulate", MSD, "--out", out, "--plot", out, "--force")
     assert r.returncode == 1 and "--out and --plot name the same file" in r.stderr
     r = bgc("linearize", MSD, "--inputs", "F", "--outputs", "x", "--bode", bode, "--force")
