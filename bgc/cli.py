@@ -85,11 +85,12 @@ def _read_input_csv(path: str, name: str):
 
 
 def _input_samples(path: str, name: str, reader):
+    """The (times, values) arrays of a csv.reader over an input file; blank lines are skipped."""
     what = f"input file for `{name}`"
     header = next(reader, [])
     if [c.strip() for c in header[:2]] != ["time", "value"]:
         raise BgcError(f"{what} must start with the header `time,value`", Loc(path, 1, 1))
-    times, values, last = [], [], None
+    times, values, last_time = [], [], ""
     for row in reader:
         if not any(c.strip() for c in row):
             continue
@@ -98,12 +99,12 @@ def _input_samples(path: str, name: str, reader):
             raise BgcError(f"{what}: a row must be two numbers `time,value`", Loc(path, line, 1))
         t = _csv_number(what, "time", row[0], Loc(path, line, 1))
         v = _csv_number(what, "value", row[1], Loc(path, line, len(row[0]) + 2))
-        if last is not None and t < times[-1]:
-            raise BgcError(f"{what}: the time {row[0].strip()} is before the time {last} of the row above",
+        if times and t < times[-1]:
+            raise BgcError(f"{what}: the time {row[0].strip()} is before the time {last_time} of the row above",
                            Loc(path, line, 1), hint="sample times must not decrease")
         times.append(t)
         values.append(v)
-        last = row[0].strip()
+        last_time = row[0].strip()
     if not times:
         raise BgcError(f"{what} has no samples", Loc(path))
     return np.array(times), np.array(values)
@@ -220,7 +221,8 @@ def cmd_calibrate(args) -> int:
             raise BgcError(f"--effects: unknown effect `{unknown[0]}`", hint="effects: " + ", ".join(FAMILIES))
     cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"), outputs=_mapping(args.output, "output"),
                     fit=args.fit, validate=args.validate, diagnose=args.diagnose, report_dir=args.report,
-                    force=args.force, model=args.model, max_effects=args.max_effects, multistart=args.multistart, families=families)
+                    force=args.force, model=args.model, max_effects=args.max_effects, multistart=args.multistart,
+                    families=families)
     for m, before in cal.before.fit.errors.items():
         after = cal.after.fit.errors[m]
         print(f"{m}: RMSE {before['rmse']:.4g} -> {after['rmse']:.4g}, fit {before['fit']:.1f}% -> {after['fit']:.1f}%")

@@ -38,7 +38,8 @@ def _is_bg_file(path) -> bool:
 def _writable_folder(label: str, path, folder: Path) -> None:
     """The folder a result goes into must exist and be writable."""
     if not folder.exists():
-        raise BgcError(f"{label} {path}: the folder {folder} does not exist", hint=f"create it first: mkdir -p {folder}")
+        raise BgcError(f"{label} {path}: the folder {folder} does not exist",
+                       hint=f"create it first: mkdir -p {folder}")
     if not folder.is_dir():
         raise BgcError(f"{label} {path}: {folder} is not a folder")
     if not os.access(folder, os.W_OK):
