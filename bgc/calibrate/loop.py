@@ -7,7 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..frontend.diagnostics import BgcError
+from ..frontend.diagnostics import BgcError, Loc
 from .data import Dataset, load_data
 from .effects import Candidate, augment, candidates, probe_outputs
 from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
@@ -70,7 +70,7 @@ def _compile(text: str, model_name: str, model_path=None):
     """Compile model text; imports also search the original model's folder."""
     import bgc
 
-    return bgc.compile(_with_search_path(text, model_path), model=model_name)
+    return bgc.compile(source=_with_search_path(text, model_path), model=model_name)
 
 
 def _sse(fit: FitResult, problem: Problem) -> float:
@@ -79,14 +79,21 @@ def _sse(fit: FitResult, problem: Problem) -> float:
 
 def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
               validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
-              max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0) -> Calibration:
-    """Run the loop; returns a Calibration and, with report_dir, writes report.json/report.md/plots."""
+              max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
+              source: str | None = None, force: bool = False) -> Calibration:
+    """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
+    Calibration and, with report_dir, writes report.json/report.md/plots there.  A report_dir that
+    holds files already is refused unless `force` (checked before anything is compiled); the model
+    and the data files are never written over."""
     from ..frontend.loader import select_model
     from ..frontend.parser import parse_source
 
-    text = Path(model_path).read_text() if Path(str(model_path)).exists() else str(model_path)
-    src_file = str(model_path) if Path(str(model_path)).exists() else "<string>"
+    text, src_file = _model_text(model_path, source)
     top = select_model(parse_source(text, src_file), model).name
+    if report_dir is not None:
+        from .report import check_report_dir
+
+        check_report_dir(report_dir, force, top, outputs, _files_of_run(model_path, data, validate))
     data = data if isinstance(data, Dataset) else load_data(data)
     base_model = _compile(text, top, model_path)
     fit_params = [parse_fit(s, base_model) for s in fit]
@@ -132,6 +139,25 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     return cal
 
 
+def _files_of_run(model_path, data, validate) -> list[tuple]:
+    """The files a calibration reads (a report must not replace them), as (path, what) pairs."""
+    files = [(model_path, "the model source")] if model_path is not None else []
+    files += [(d, "the data") for d in (data, validate) if isinstance(d, (str, Path))]
+    return files
+
+
+def _model_text(model_path, source) -> tuple[str, str]:
+    """The model's text and its file name for diagnostics: a path is always read, text comes as source."""
+    if (model_path is None) == (source is None):
+        raise TypeError("pass either a .bg file path or source text as source=... (exactly one)")
+    if source is not None:
+        return str(source), "<string>"
+    try:
+        return Path(model_path).read_text(), str(model_path)
+    except OSError as exc:
+        raise BgcError(f"cannot read model file: {exc.strerror}", Loc(str(model_path))) from None
+
+
 def _with_search_path(text: str, model_path) -> str:
     """Source text compiled from a string still finds the imports of the model's folder."""
     if Path(str(model_path)).exists():
@@ -166,7 +192,7 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
         probe = {n: r[n] for n in r.names if n.startswith("_probe_")}
     except Exception:   # a probe that fails to simulate gives no scales; the defaults apply
         probe = {}
-    flat = run(_with_search_path(stage.source, model_path), model=top, until="flatten")["flatten"]
+    flat = run(source=_with_search_path(stage.source, model_path), model=top, until="flatten")["flatten"]
     cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
                        float(data.time[-1] - data.time[0]), families)
     taken = {(c.effect, c.location) for c in stage.effects}
@@ -234,7 +260,7 @@ def _add_probes(text: str, top: str, model_path) -> str:
     from ..pipeline import run
     from .effects import model_span
 
-    flat = run(_with_search_path(text, model_path), model=top, until="flatten")["flatten"]
+    flat = run(source=_with_search_path(text, model_path), model=top, until="flatten")["flatten"]
     probes = probe_outputs(flat)
     start, header_end, end = model_span(text, top)
     lines = "".join(f"  output {k} = {v};\n" for k, v in probes.items())

@@ -98,7 +98,7 @@ def test_algebraic_loop_of_three_resistors_matches_analytic():
 
 def test_nonlinear_algebraic_loop_by_newton():
     text = (FIXTURES / "r_loop.bg").read_text().replace("R r2(r = R2)", "R r2(e = R2*f + 1e5*f^3)")
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     r = model.simulate(t_end=4, dt=0.05, rtol=1e-10, atol=1e-14)
     # at steady state no current flows into the capacitor: vc = e_p with (V - e_p)/R1 = i2, e_p = R2 i2 + 1e5 i2^3
     i2 = np.roots([1e5, 0, 300.0 + 100.0, -10.0])
@@ -148,7 +148,7 @@ def test_solver_failure_keeps_results_and_names_the_flag():
   output level = tank.e;
 end Drain;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     with pytest.raises(bgc.SolverError) as err:
         model.simulate(t_end=2.0, dt=0.1)
     e = err.value
@@ -202,8 +202,8 @@ def test_reversed_bonds_give_the_same_motion():
     text = (EXAMPLES / "mass_spring_damper.bg").read_text()
     flipped = text.replace("bond v -> mass;", "bond mass -> v;").replace(
         "bond v -> spring;", "bond spring -> v;").replace("bond v -> damper;", "bond damper -> v;")
-    a = bgc.compile(text).simulate(rtol=1e-10, atol=1e-14)
-    b = bgc.compile(flipped).simulate(rtol=1e-10, atol=1e-14)
+    a = bgc.compile(source=text).simulate(rtol=1e-10, atol=1e-14)
+    b = bgc.compile(source=flipped).simulate(rtol=1e-10, atol=1e-14)
     assert np.max(np.abs(a["pos"] - b["pos"])) < 1e-9 * np.max(np.abs(a["pos"]))
     # the element variables keep the element's own orientation: into the element is positive
     assert np.allclose(b["spring.q"], -a["spring.q"], atol=1e-12) and np.allclose(b["vel"], -a["vel"], atol=1e-10)
@@ -223,7 +223,7 @@ def test_derived_parameters_follow_their_base_unless_overridden():
   output x = s.q;
 end Derived;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     assert model.parameters["k2"] == 200.0
     r = model.simulate(t_end=5, params={"k": 50.0}, rtol=1e-10, atol=1e-14)
     assert r["x"][-1] == pytest.approx(1.0 / 100.0, rel=1e-6)   # k2 = 2*50
@@ -255,7 +255,7 @@ def test_law_using_a_junction_displacement():
   output x = rod.x;
 end Chamber;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     r = model.simulate(t_end=0.5, dt=0.01, rtol=1e-10, atol=1e-15)
     beta, V0, A, m, Q, b = 1e9, 1e-4, 1e-3, 10.0, 1e-5, 2000.0
 
@@ -272,7 +272,7 @@ end Chamber;
 
 
 def test_one_way_law_solved_for_its_input():
-    model = bgc.compile("model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n")
+    model = bgc.compile(source="model A\n  Se a(e = 1);\n  R r(e = 2*f + f^3);\n  bond a -> r;\n  output f = r.f;\nend A;\n")
     f = model.simulate(t_end=1, dt=0.5)["f"]
     assert np.allclose(2 * f + f ** 3, 1.0, atol=1e-12) and f[0] == pytest.approx(0.4533976515, rel=1e-9)
 
@@ -284,7 +284,7 @@ def test_banded_chain_matches_radau():
     sys.path.insert(0, str(EXAMPLES.parent / "bench"))
     from bench_chain import chain_numpy, chain_source
 
-    model = bgc.compile(chain_source(20))
+    model = bgc.compile(source=chain_source(20))
     assert "jacobian: analytic" in model.report
     r = model.simulate(t_end=5.0, dt=0.05, rtol=1e-9, atol=1e-12)
     ref = solve_ivp(chain_numpy(20), (0, 5.0), np.zeros(40), method="Radau", t_eval=r.time, rtol=1e-10, atol=1e-13)
@@ -546,3 +546,54 @@ end Top;
     assert list(r["y"]) == [6.0, 6.0] and list(r["z"]) == [24.0, 24.0]
     assert list(r["s.c.q"]) == pytest.approx([0.0, 6.0], rel=1e-9)
     assert model.simulate(t_end=1, dt=1, params={"b": 5.0})["y"][-1] == 10.0
+
+def test_non_finite_input_samples_are_refused():
+    """Issue 8.6: a NaN or inf sample time or value ran with a garbage input; name the input and the sample."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(ValueError, match=r"^input 'F': times\[2\] is nan; sample times must be finite$"):
+        model.simulate(t_end=1, inputs={"F": ([0, 0.5, np.nan, 1], [0, 1, 1, 1])})
+    with pytest.raises(ValueError, match=r"^input 'F': times\[1\] is inf; sample times must be finite$"):
+        model.simulate(t_end=1, inputs={"F": ([0, np.inf], [0, 1])})
+    with pytest.raises(ValueError, match=r"^input 'F': values\[3\] is -inf; input values must be finite$"):
+        model.simulate(t_end=1, inputs={"F": ([0, 1, 2, 3], [0, 1, 1, -np.inf])})
+    with pytest.raises(ValueError, match=r"^input 'F' is nan; input values must be finite$"):
+        model.simulate(t_end=1, inputs={"F": float("nan")})
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"t_end": math.inf}, "t_end must be a finite number, got inf"),
+    ({"t_end": math.nan}, "t_end must be a finite number, got nan"),
+    ({"t_start": -math.inf}, "t_start must be a finite number, got -inf"),
+    ({"dt": math.nan}, "dt must be a finite number, got nan"),
+    ({"times": [0.0, math.nan, 1.0]}, "times[1] is nan; output times must be finite"),
+    ({"rtol": 1e10}, "rtol must be a finite number with 0 < rtol < 1, got 1e+10"),
+    ({"rtol": 0.0}, "rtol must be a finite number with 0 < rtol < 1, got 0"),
+    ({"rtol": math.nan}, "rtol must be a finite number with 0 < rtol < 1, got nan"),
+    ({"atol": math.inf}, "atol must be a finite number >= 0, got inf"),
+    ({"atol": -1e-9}, "atol must be a finite number >= 0, got -1e-09"),
+    ({"max_step": math.inf}, "max_step must be a finite number >= 0 (0: no limit), got inf"),
+    ({"max_step": -1.0}, "max_step must be a finite number >= 0 (0: no limit), got -1"),
+    ({"max_steps": 0}, "max_steps must be a whole number >= 1, got 0"),
+    ({"params": {"k": math.nan}}, "parameter 'k' must be finite, got nan"),
+    ({"x0": {"spring.q": math.inf}}, "start value of 'spring.q' must be finite, got inf"),
+])
+def test_non_finite_or_out_of_range_settings_are_refused(kwargs, message):
+    """Issue 8.6: `atol=inf`, `rtol=1e10`, a NaN parameter ... were accepted (or raised OverflowError)."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(ValueError) as err:
+        model.simulate(**kwargs)
+    assert str(err.value) == message
+
+
+def test_too_many_samples_are_refused_before_allocating():
+    """Issue 8.9: t_end=1e7, dt=0.01 tried to allocate 7.45 GiB of results; say how many samples were asked."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(ValueError) as err:
+        model.simulate(t_end=1e7, dt=0.01)
+    assert str(err.value) == ("t_start = 0 to t_end = 1e+07 every dt = 0.01 asks for 1000000001 samples "
+                              "of 7 columns (52.2 GiB of results); the limit is 1 GiB (max_result_bytes): "
+                              "raise dt or shorten the run")
+    with pytest.raises(ValueError, match=r"^times asks for 300 samples of 7 columns \(16.4 KiB of results\); "
+                                         r"the limit is 1 KiB \(max_result_bytes\)"):
+        model.simulate(times=np.linspace(0, 1, 300), max_result_bytes=1024)
+    assert model.simulate(t_end=1.0, dt=0.5).time.tolist() == [0.0, 0.5, 1.0]
