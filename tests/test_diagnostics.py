@@ -5,9 +5,10 @@ from bgc.frontend.diagnostics import BgcError, Loc
 from bgc.pipeline import run
 
 
-def error_of(text, until="equations"):
+def error_of(text=None, until="equations", path=None):
+    """The error of model text (or of the file `path`)."""
     with pytest.raises(BgcError) as err:
-        run(source=text, until=until)
+        run(path, until=until) if path else run(source=text, until=until)
     return err.value
 
 
@@ -235,7 +236,7 @@ def test_modifier_condition_is_located_in_the_parent():
 
 def test_conditions_where_conditions_belong_still_compile():
     text = WRAP.format("  output x = if t > 1 and not (t > 2) or spring.q < 0 then -1 else 2 * t;")
-    comp = run(text, until="equations")
+    comp = run(source=text, until="equations")
     assert "x" in comp["flatten"].outputs
 
 
@@ -308,7 +309,7 @@ def test_transformer_with_zero_modulus_that_divides():
 def test_invalid_utf8_names_the_file_and_position(tmp_path):
     path = tmp_path / "latin1.bg"
     path.write_bytes(b"model A\n  // caf\xe9 au lait\n  Se s(e = 1);\nend A;\n")
-    e = error_of(str(path), until="parse")
+    e = error_of(path=path, until="parse")
     assert e.loc == Loc(str(path), 2, 9)
     assert "is not valid UTF-8" in e.message and "0xe9" in e.message and "UTF-8" in e.hint
     assert e.format().startswith(f"{path}:2:9: error: ")
@@ -318,7 +319,7 @@ def test_invalid_utf8_names_the_file_and_position(tmp_path):
 def test_file_without_a_model(tmp_path, text):
     path = tmp_path / "empty.bg"
     path.write_text(text)
-    e = error_of(str(path), until="elaborate")
+    e = error_of(path=path, until="elaborate")
     assert e.format().startswith(f"{path}:1:1: error: the file defines no model")
     assert "model NAME" in e.hint
 

@@ -86,13 +86,13 @@ def test_compile_to_a_relative_folder(tmp_path):
     assert r.returncode == 0, r.stderr
     assert r.stdout.strip() == f"compiled: {tmp_path / 'out' / 'build'}"
     result = bgc.Model(tmp_path / "out" / "build").simulate(t_end=1)
-    assert list(result["x"]) == list(bgc.compile(TEXT).simulate(t_end=1)["x"])
+    assert list(result["x"]) == list(bgc.compile(source=TEXT).simulate(t_end=1)["x"])
 
 
 def test_relative_cache_dir(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     monkeypatch.setenv("BGC_CACHE_DIR", "rel/cache")
-    model = bgc.compile(TEXT.replace("k = 200.0", "k = 204.0"))
+    model = bgc.compile(source=TEXT.replace("k = 200.0", "k = 204.0"))
     assert model.folder.parent == tmp_path / "rel" / "cache" and not model.cache_hit
     assert model.parameters["k"] == 204.0 and model.folder.exists()
 
@@ -235,7 +235,7 @@ def test_orphaned_build_folders_and_locks_are_removed(tmp_path, monkeypatch):
         os.utime(cache / name, (old, old))
     with open(cache / ".held.lock") as held:
         fcntl.flock(held, fcntl.LOCK_EX)                         # a build still running in another process
-        bgc.compile(TEXT.replace("k = 200.0", "k = 205.0"))
+        bgc.compile(source=TEXT.replace("k = 200.0", "k = 205.0"))
     left = sorted(p.name for p in cache.iterdir() if p.name.startswith("."))
     assert left == [".held.lock", ".held.tmp5678", ".young.tmp9abc"]
 

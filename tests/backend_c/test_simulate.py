@@ -298,7 +298,7 @@ def _same_run(template: str, clashing: str, innocent: str, t_end: float = 2.0) -
     """Simulate the model with a name that once clashed and with an innocent one."""
     runs = []
     for name in (clashing, innocent):
-        r = bgc.compile(template.replace("NAME", name)).simulate(t_end=t_end, dt=0.1, rtol=1e-10, atol=1e-12)
+        r = bgc.compile(source=template.replace("NAME", name)).simulate(t_end=t_end, dt=0.1, rtol=1e-10, atol=1e-12)
         runs.append({n: r[n] for n in r.names if n.startswith("out_")})
     return runs
 
@@ -406,7 +406,7 @@ def test_too_much_work_names_the_state_with_the_largest_weighted_error():
   bond fast -> spring;
 end TwoCircuits;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     with pytest.raises(bgc.SolverError) as err:
         model.simulate(t_end=1.0, dt=0.5, max_steps=30)
     e = err.value
@@ -435,7 +435,7 @@ end Rig;
 
 def test_newton_failure_names_the_block_and_its_elements():
     text = RIG
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     with pytest.raises(bgc.SolverError) as err:
         model.simulate(t_end=1.0, dt=0.1)
     e = err.value                 # e = f^2 + 1 has no root once the supply falls below 1 (t > 0.25)
@@ -455,7 +455,7 @@ def test_newton_failure_code_passes_through_the_chunk_functions_of_a_big_model(t
     monkeypatch.setattr(emit, "_BIG_MODEL", 0)          # every model is "big": split into chunks
     monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path))  # keep this build out of the shared cache
     steady = "  Se steady(e = 3);\n  R good(e = f^3 + f);\n  bond steady -> good;\n  output g = good.f;\n"
-    model = bgc.compile(RIG.replace("  Se supply", steady + "  Se supply"))
+    model = bgc.compile(source=RIG.replace("  Se supply", steady + "  Se supply"))
     assert "bgc_eval_part0" in (model.folder / "model.c").read_text()
     assert [b["elements"] for b in model.meta["newton_blocks"]] == [["good"], ["valve.law"]]
     with pytest.raises(bgc.SolverError) as err:
@@ -479,7 +479,7 @@ def test_jacobian_newton_block_starts_from_its_own_last_solution():
   bond drain -> tank;
 end TwoRoots;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     assert [b["elements"] for b in model.meta["newton_blocks"]] == [["good"], ["valve"]]
     assert model.rhs(0.0, [3.0])[0] == pytest.approx(-1.0)        # f = 1 is the root Newton finds from 0
     # der(q) = -f(q) with f^2 + f + 1 = q: d der(q)/dq = -1/(2f + 1) = -1/3 at f = 1 (the other root, -2, gives 1/3)
@@ -509,7 +509,7 @@ def test_whole_numbers_beyond_64_bits_and_fractions_are_exact_doubles():
   output ypi = pi + 0 * t;
 end Big;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     assert model.parameters["k"] == 1e20 and model.parameters["third"] == 1 / 3
     r = model.simulate(t_end=1, dt=1)
     assert list(r["yk"]) == [1e20, 1e20]
@@ -541,7 +541,7 @@ model Top
   output z = stiff;
 end Top;
 """
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     r = model.simulate(t_end=1, dt=1)
     assert list(r["y"]) == [6.0, 6.0] and list(r["z"]) == [24.0, 24.0]
     assert list(r["s.c.q"]) == pytest.approx([0.0, 6.0], rel=1e-9)

@@ -65,9 +65,9 @@ def test_model_named_like_the_one_it_instantiates_from_a_package(tmp_path, monke
     monkeypatch.setenv("BGC_PATH", str(tmp_path))
     text = ("model Valve\n  Se src(e = 2);\n  inner.Valve v(r = 4);\n  bond src -> v.a;\n"
             "  output f = v.law.f;\nend Valve;\n")
-    flat = run(text, until="flatten")["flatten"]
+    flat = run(source=text, until="flatten")["flatten"]
     assert flat.elements["v.law"].kind == "R" and str(flat.params["v.r"].expr) == "4"
-    assert bgc.compile(text).simulate(t_end=0.1, dt=0.05)["f"][-1] == pytest.approx(0.5)
+    assert bgc.compile(source=text).simulate(t_end=0.1, dt=0.05)["f"][-1] == pytest.approx(0.5)
 
 
 def test_real_recursion_names_the_chain():
@@ -75,6 +75,6 @@ def test_real_recursion_names_the_chain():
             "model B\n  port a;\n  A inner;\n  bond a -> inner.a;\nend B;\n"
             "model Top\n  Se s(e = 1);\n  A x;\n  bond s -> x.a;\nend Top;\n")
     with pytest.raises(BgcError) as err:
-        run(text, until="elaborate")
+        run(source=text, until="elaborate")
     assert err.value.message == "model `A` instantiates itself (via Top -> A -> B)"
     assert err.value.loc.line == 8      # `A inner;` in B

@@ -87,7 +87,7 @@ def test_edits_add_a_damper_and_replace_an_input():
     text = format_source(tree)
     assert "R damper(r = b);" in text and "bond v -> damper;" in text
     assert "Se force(e = max(F, 0.5));" in text and "input F = 0;" in text and "I mass(m = 1);" in text
-    model = bgc.compile(text)
+    model = bgc.compile(source=text)
     r = model.simulate(t_end=1.0, dt=0.5, inputs={"F": 0.0}, rtol=1e-10, atol=1e-12)
     # m = 1, b = 4, force 0.5: v(t) = F/b (1 - exp(-b t / m))
     import math
