@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .diagnostics import Loc
+from .diagnostics import BgcError, Loc
 
 
 # ---- expressions -------------------------------------------------------------
@@ -162,20 +162,109 @@ class SourceFile:
 
 
 def format_expr(e) -> str:
-    """Source-like text of an expression (for dumps and messages)."""
+    """Source-like text of an expression (for dumps and messages); iterative, so that a
+    10 000-term sum (a left-deep chain of BinOps) prints without recursion."""
+    out: list[str] = []
+    todo: list = [e]
+    while todo:
+        item = todo.pop()
+        if isinstance(item, _Text):
+            out.append(item)
+        else:
+            todo.extend(reversed(_format_pieces(item)))
+    return "".join(out)
+
+
+class _Text(str):
+    """A finished piece of `format_expr` output (a node is never one)."""
+
+
+def _format_pieces(e) -> list:
+    """The text pieces and sub-expressions that `e` prints as, left to right."""
+    T = _Text
     if isinstance(e, Num):
-        return repr(e.value)
+        return [T(repr(e.value))]
     if isinstance(e, Ref):
-        return e.name
+        return [T(e.name)]
     if isinstance(e, Call):
-        return f"{e.func}({', '.join(format_expr(a) for a in e.args)})"
+        pieces: list = [T(f"{e.func}(")]
+        for k, a in enumerate(e.args):
+            pieces += [T(", ")] * (k > 0) + [a]
+        return pieces + [T(")")]
     if isinstance(e, BinOp):
-        return f"({format_expr(e.left)} {e.op} {format_expr(e.right)})"
+        return [T("("), e.left, T(f" {e.op} "), e.right, T(")")]
     if isinstance(e, UnaryOp):
-        return f"({e.op} {format_expr(e.operand)})" if e.op == "not" else f"(-{format_expr(e.operand)})"
+        return [T("(not "), e.operand, T(")")] if e.op == "not" else [T("(-"), e.operand, T(")")]
     if isinstance(e, IfExpr):
-        return f"(if {format_expr(e.cond)} then {format_expr(e.then)} else {format_expr(e.orelse)})"
-    return str(e)
+        return [T("(if "), e.cond, T(" then "), e.then, T(" else "), e.orelse, T(")")]
+    return [T(str(e))]
+
+
+# ---- nesting limit -----------------------------------------------------------------
+#: The deepest expression nesting accepted (parentheses around an operator, unary minus,
+#: `^`, `if`, function calls).  The later passes (sympy, the Jacobian, the C printer) recurse
+#: over expression trees; this limit keeps them well inside Python's recursion limit.
+#: A chain of operators at one level (`a + b - c + ...`, `a * b / c`, `p and q and r`)
+#: counts as one level however long it is.
+MAX_NESTING = 200
+
+#: operators that chain at one level: a left operand of the same group does not nest
+_CHAINS = {"+": "sum", "-": "sum", "*": "product", "/": "product", "and": "and", "or": "or"}
+
+
+def children(e) -> list:
+    """The sub-expressions of an expression node, in source order."""
+    if isinstance(e, BinOp):
+        return [e.left, e.right]
+    if isinstance(e, UnaryOp):
+        return [e.operand]
+    if isinstance(e, IfExpr):
+        return [e.cond, e.then, e.orelse]
+    if isinstance(e, Call):
+        return list(e.args)
+    return []
+
+
+def too_deep(e, limit: int = MAX_NESTING):
+    """The first node of `e` nested deeper than `limit` levels, or None (iterative)."""
+    todo = [(e, 1)]
+    while todo:
+        node, level = todo.pop()
+        if not isinstance(node, (BinOp, UnaryOp, IfExpr, Call)):
+            continue
+        if level > limit:
+            return node
+        chain = _CHAINS.get(node.op) if isinstance(node, BinOp) else None
+        for k, child in enumerate(children(node)):
+            same_chain = (k == 0 and chain is not None and isinstance(child, BinOp)
+                          and _CHAINS.get(child.op) == chain)
+            todo.append((child, level if same_chain else level + 1))
+    return None
+
+
+def expressions(sf: SourceFile):
+    """Every expression written in a source file."""
+    for m in sf.models:
+        for d in m.params + m.inputs:
+            if d.default is not None:
+                yield d.default
+        for o in m.outputs:
+            yield o.expr
+        for el in m.elements:
+            for a in el.args:
+                yield a.expr
+        if m.experiment:
+            for a in m.experiment.args:
+                yield a.expr
+
+
+def check_nesting(sf: SourceFile, limit: int = MAX_NESTING) -> None:
+    """Reject an expression nested deeper than `limit` levels, at the construct that crosses it."""
+    for e in expressions(sf):
+        node = too_deep(e, limit)
+        if node is not None:
+            raise BgcError(f"expression nested deeper than {limit} levels", node.loc,
+                           hint="split it into intermediate parameters or outputs")
 
 
 def format_source_file(sf: SourceFile) -> str:

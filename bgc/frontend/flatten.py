@@ -29,6 +29,34 @@ _REQUIRED = {"Se": ("e",), "Sf": ("f",), "I": ("m", "f"), "C": ("c", "e"), "R": 
 _LAW_LOCALS = {("I", "f"): "p", ("C", "e"): "q", ("R", "f"): "e", ("R", "e"): "f"}
 
 
+_GROUPS = {"+": "+-", "-": "+-", "*": "*/", "/": "*/", "and": "and", "or": "or"}
+
+
+def _chain(node: ast.BinOp) -> list[ast.BinOp]:
+    """The BinOps of a left-deep chain of one operator group, innermost first:
+    `a - b + c` -> [(a - b), ((a - b) + c)]."""
+    group = _GROUPS.get(node.op)
+    links = [node]
+    while group and isinstance(links[-1].left, ast.BinOp) and _GROUPS.get(links[-1].left.op) == group:
+        links.append(links[-1].left)
+    return links[::-1]
+
+
+def _operands(node) -> list:
+    """The operands a node is combined from; a chain's operands are all its terms."""
+    if isinstance(node, ast.BinOp):
+        links = _chain(node)
+        return [links[0].left] + [b.right for b in links]
+    return ast.children(node)
+
+
+def _chain_ops(node: ast.BinOp) -> list[str]:
+    """The operator in front of each operand of a chain ('+' or '*' for the first)."""
+    links = _chain(node)
+    first = "+" if links[0].op in "+-" else "*"
+    return [first] + [b.op for b in links]
+
+
 @dataclass
 class _RawBond:
     src: str
@@ -61,33 +89,64 @@ class _Flattener:
                            hint="comparisons give true/false: use them in `if C then A else B`") from None
 
     def _expr(self, e, inst, local):
-        if isinstance(e, ast.Num):
-            return sp.Float(e.value) if not float(e.value).is_integer() else sp.Integer(int(e.value))
-        if isinstance(e, ast.Ref):
-            return self.resolve(e.parts, e.loc, inst, local)
-        if isinstance(e, ast.UnaryOp):
-            v = self._expr(e.operand, inst, local)
-            return sp.Not(v) if e.op == "not" else -v
-        if isinstance(e, ast.BinOp):
-            a, b = self._expr(e.left, inst, local), self._expr(e.right, inst, local)
-            if e.op in _COMPARE:
-                return _COMPARE[e.op](a, b)
-            if e.op in ("and", "or"):
-                return (sp.And if e.op == "and" else sp.Or)(a, b)
-            for v in (a, b):
-                if isinstance(v, (sp.logic.boolalg.Boolean, sp.core.relational.Relational)) and not isinstance(v, sp.Expr):
-                    raise BgcError(f"a condition is used as a number in `{ast.format_expr(e)}`", e.loc,
-                                   hint="write `if C then 1 else 0`")
-            return {"+": lambda: a + b, "-": lambda: a - b, "*": lambda: a * b,
-                    "/": lambda: a / b, "^": lambda: a ** b}[e.op]()
-        if isinstance(e, ast.IfExpr):
-            cond = self._expr(e.cond, inst, local)
-            return sp.Piecewise((self._expr(e.then, inst, local), cond), (self._expr(e.orelse, inst, local), True))
-        if isinstance(e, ast.Call):
-            return self.call(e, inst, local)
-        raise BgcError(f"unsupported expression {e!r}")
+        """AST expression -> sympy, iteratively (an explicit stack of pending nodes): a chain of
+        one operator group (`a + b - c ...`) becomes one n-ary Add/Mul/And/Or."""
+        todo: list = [(e, None)]       # (node, None) to expand; (node, operands) to combine
+        values: list = []
+        while todo:
+            node, operands = todo.pop()
+            if operands is not None:
+                args = values[len(values) - len(operands):]
+                del values[len(values) - len(operands):]
+                values.append(self._combine(node, operands, args, inst))
+            elif isinstance(node, ast.Num):
+                values.append(sp.Float(node.value) if not float(node.value).is_integer()
+                              else sp.Integer(int(node.value)))
+            elif isinstance(node, ast.Ref):
+                values.append(self.resolve(node.parts, node.loc, inst, local))
+            elif isinstance(node, ast.Call) and node.func == "interp":
+                self.check_call(node)
+                table = self.table_ref(node.args[0], inst)
+                todo.append((node, [table, node.args[1]]))
+                todo.append((node.args[1], None))
+            else:
+                if isinstance(node, ast.Call):
+                    self.check_call(node)
+                elif not isinstance(node, (ast.BinOp, ast.UnaryOp, ast.IfExpr)):
+                    raise BgcError(f"unsupported expression {node!r}")
+                kids = _operands(node)
+                todo.append((node, kids))
+                todo.extend((k, None) for k in reversed(kids))
+        (value,) = values
+        return value
 
-    def call(self, e: ast.Call, inst: Instance, local):
+    def _combine(self, node, operands: list, args: list, inst):
+        """The sympy value of `node` from the values of its operands."""
+        if isinstance(node, ast.UnaryOp):
+            return sp.Not(args[0]) if node.op == "not" else -args[0]
+        if isinstance(node, ast.IfExpr):
+            return sp.Piecewise((args[1], args[0]), (args[2], True))
+        if isinstance(node, ast.Call):
+            if node.func == "interp":
+                return Interp(sp.Integer(operands[0].index), args[0])
+            return _FUNCS[node.func](*args)
+        if node.op in _COMPARE:
+            return _COMPARE[node.op](*args)
+        if node.op in ("and", "or"):
+            return (sp.And if node.op == "and" else sp.Or)(*args)
+        for v in args:
+            if isinstance(v, (sp.logic.boolalg.Boolean, sp.core.relational.Relational)) and not isinstance(v, sp.Expr):
+                raise BgcError(f"a condition is used as a number in `{ast.format_expr(node)}`", node.loc,
+                               hint="write `if C then 1 else 0`")
+        if node.op == "^":
+            return args[0] ** args[1]
+        ops = _chain_ops(node)
+        if ops[0] in "+-":
+            return sp.Add(*[v if op == "+" else -v for op, v in zip(ops, args)])
+        return sp.Mul(*[v if op == "*" else 1 / v for op, v in zip(ops, args)])
+
+    def check_call(self, e: ast.Call) -> None:
+        """A known function with the right number of arguments."""
         lo, hi = _ARITY.get(e.func, (1, 1))
         if e.func not in _FUNCS and e.func != "interp":
             raise BgcError(f"unknown function `{e.func}`", e.loc,
@@ -95,10 +154,6 @@ class _Flattener:
         if not lo <= len(e.args) <= hi:
             raise BgcError(f"`{e.func}` takes {lo if lo == hi else f'{lo} or more'} argument(s), "
                            f"got {len(e.args)}", e.loc)
-        if e.func == "interp":
-            table = self.table_ref(e.args[0], inst)
-            return Interp(sp.Integer(table.index), self._expr(e.args[1], inst, local))
-        return _FUNCS[e.func](*[self._expr(a, inst, local) for a in e.args])
 
     def table_ref(self, e, inst: Instance) -> FlatTable:
         if isinstance(e, ast.Ref):

@@ -5,7 +5,7 @@ from functools import lru_cache
 from pathlib import Path
 
 import lark
-from lark import Token, Transformer, v_args
+from lark import Token, Transformer_NonRecursive, v_args
 
 from . import ast
 from .diagnostics import BgcError, Loc, register_source
@@ -53,11 +53,13 @@ def parse_source(text: str, path: str = "<string>") -> ast.SourceFile:
         hint = ("expected " + ", ".join(expected[:6])) if expected else None
         raise BgcError(f"unexpected {tok.value!r}", Loc(path, tok.line, tok.column), hint=hint) from None
     try:
-        return _ToAst(path).transform(tree)
+        sf = _ToAst(path).transform(tree)
     except lark.exceptions.VisitError as exc:
         if isinstance(exc.orig_exc, BgcError):
             raise exc.orig_exc from None
         raise
+    ast.check_nesting(sf)
+    return sf
 
 
 def _doc(tok) -> str:
@@ -65,8 +67,9 @@ def _doc(tok) -> str:
 
 
 @v_args(meta=True)
-class _ToAst(Transformer):
-    """lark tree -> ast dataclasses, every node with its Loc."""
+class _ToAst(Transformer_NonRecursive):
+    """lark tree -> ast dataclasses, every node with its Loc.  Non-recursive: generated models
+    nest expressions and chain sums far deeper than Python's recursion limit."""
 
     def __init__(self, path: str):
         super().__init__()
