@@ -51,6 +51,13 @@ class _Assigner:
         self.effort_by: dict[int, str | None] = {b.id: None for b in g.bonds}
         self.bonds_at = {n: g.bonds_of(n) for n in g.elements}
         self.reason: dict[int, str] = {}
+        self.todo: list[str] = []        # nodes to constrain, the next one last (depth first)
+        self.dirty: set[str] = set()     # nodes with a bond assigned since they were constrained
+
+    def impose(self, bond: FlatBond, setter: str, why: str) -> None:
+        """Assign one bond and propagate everything it forces."""
+        self.assign(bond, setter, why)
+        self.settle()
 
     def assign(self, bond: FlatBond, setter: str, why: str) -> None:
         current = self.effort_by[bond.id]
@@ -60,6 +67,16 @@ class _Assigner:
             self.propagate_from(bond)
         elif current != setter:
             self.conflict_on_bond(bond, setter, why)
+
+    def settle(self) -> None:
+        """Constrain the nodes whose bonds changed until nothing more is forced: a worklist, not
+        recursion, so that a junction of thousands of bonds or a long chain propagates; a node
+        is constrained again only after one of its bonds changed."""
+        while self.todo:
+            node = self.todo.pop()
+            if node in self.dirty:
+                self.dirty.discard(node)
+                self.constrain(node)
 
     def conflict_on_bond(self, bond: FlatBond, setter: str, why: str) -> None:
         for j in (bond.src, bond.dst):
@@ -92,8 +109,10 @@ class _Assigner:
             hint=f"a {kind}-junction has one common {what}: only one element may set it")
 
     def propagate_from(self, bond: FlatBond) -> None:
-        for node in (bond.src, bond.dst):
-            self.constrain(node)
+        """Queue both ends of a newly assigned bond (the source end is constrained first)."""
+        for node in (bond.dst, bond.src):
+            self.dirty.add(node)
+            self.todo.append(node)
 
     def constrain(self, node: str) -> None:
         el = self.g.elements[node]
@@ -153,9 +172,9 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
     for el in elements:
         (bond,) = a.bonds_at[el.name] if el.kind in ("Se", "Sf", "I", "C", "R") else (None,)
         if el.kind == "Se":
-            a.assign(bond, el.name, f"source `{el.name}` sets the effort")
+            a.impose(bond, el.name, f"source `{el.name}` sets the effort")
         elif el.kind == "Sf":
-            a.assign(bond, bond.other(el.name), f"source `{el.name}` sets the flow")
+            a.impose(bond, bond.other(el.name), f"source `{el.name}` sets the flow")
     # 1b. one-way laws take their causality unless the sources already decided otherwise
     #     (then the law is solved for its input by Newton iteration: an implicit algebraic loop)
     inverted = []
@@ -164,7 +183,7 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
             (bond,) = a.bonds_at[el.name]
             want = bond.other(el.name) if el.law() == "f" else el.name
             if a.effort_by[bond.id] is None:
-                a.assign(bond, want, f"`{el.name}` has a one-way law " +
+                a.impose(bond, want, f"`{el.name}` has a one-way law " +
                          ("f = f(e) and needs e as input" if el.law() == "f" else "e = e(f) and sets the effort"))
             elif a.effort_by[bond.id] != want:
                 inverted.append(el.name)
@@ -175,7 +194,7 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
             (bond,) = a.bonds_at[el.name]
             want = el.name if el.kind == "C" else bond.other(el.name)
             if a.effort_by[bond.id] is None:
-                a.assign(bond, want, f"`{el.name}` takes integral causality")
+                a.impose(bond, want, f"`{el.name}` takes integral causality")
             elif a.effort_by[bond.id] != want:
                 derivative.append(el.name)
     # 3. remaining R: arbitrary causality marks an algebraic loop
@@ -185,11 +204,11 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
             (bond,) = a.bonds_at[el.name]
             if a.effort_by[bond.id] is None:
                 arbitrary.append(el.name)
-                a.assign(bond, el.name, f"`{el.name}` was given arbitrary causality")
+                a.impose(bond, el.name, f"`{el.name}` was given arbitrary causality")
     # 4. junction-only bonds left over (a loop of junctions): pick one end
     for bond in g.bonds:
         if a.effort_by[bond.id] is None:
-            a.assign(bond, bond.src, "arbitrary choice")
+            a.impose(bond, bond.src, "arbitrary choice")
     for name in derivative:
         el = g.elements[name]
         diags.warning(f"{el.kind} `{name}` is forced into derivative causality; "

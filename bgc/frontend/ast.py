@@ -206,7 +206,7 @@ def _format_pieces(e) -> list:
 #: over expression trees; this limit keeps them well inside Python's recursion limit.
 #: A chain of operators at one level (`a + b - c + ...`, `a * b / c`, `p and q and r`)
 #: counts as one level however long it is.
-MAX_NESTING = 200
+MAX_NESTING = 100
 
 #: operators that chain at one level: a left operand of the same group does not nest
 _CHAINS = {"+": "sum", "-": "sum", "*": "product", "/": "product", "and": "and", "or": "or"}
@@ -225,7 +225,7 @@ def children(e) -> list:
     return []
 
 
-def too_deep(e, limit: int = MAX_NESTING):
+def too_deep(e, limit: int):
     """The first node of `e` nested deeper than `limit` levels, or None (iterative)."""
     todo = [(e, 1)]
     while todo:
@@ -258,8 +258,10 @@ def expressions(sf: SourceFile):
                 yield a.expr
 
 
-def check_nesting(sf: SourceFile, limit: int = MAX_NESTING) -> None:
-    """Reject an expression nested deeper than `limit` levels, at the construct that crosses it."""
+def check_nesting(sf: SourceFile, limit: int | None = None) -> None:
+    """Reject an expression nested deeper than `limit` (default MAX_NESTING) levels, at the
+    construct that crosses it."""
+    limit = limit or MAX_NESTING
     for e in expressions(sf):
         node = too_deep(e, limit)
         if node is not None:

@@ -106,8 +106,8 @@ class _Flattener:
                 values.append(self.resolve(node.parts, node.loc, inst, local))
             elif isinstance(node, ast.Call) and node.func == "interp":
                 self.check_call(node)
-                table = self.table_ref(node.args[0], inst)
-                todo.append((node, [table, node.args[1]]))
+                self.table_ref(node.args[0], inst)          # a bad table is reported first
+                todo.append((node, [node.args[1]]))
                 todo.append((node.args[1], None))
             else:
                 if isinstance(node, ast.Call):
@@ -128,7 +128,7 @@ class _Flattener:
             return sp.Piecewise((args[1], args[0]), (args[2], True))
         if isinstance(node, ast.Call):
             if node.func == "interp":
-                return Interp(sp.Integer(operands[0].index), args[0])
+                return Interp(sp.Integer(self.table_ref(node.args[0], inst).index), args[0])
             return _FUNCS[node.func](*args)
         if node.op in _COMPARE:
             return _COMPARE[node.op](*args)
