@@ -214,7 +214,7 @@ class _Builder:
         for b in bonds:
             if b is not strong:
                 self.define(common(b), common(strong), el.name)
-        total = sum(sigma[b.id] * summed(b) for b in bonds if b is not strong)
+        total = sp.Add(*[sigma[b.id] * summed(b) for b in bonds if b is not strong])   # n-ary: sum() is quadratic
         self.define(summed(strong), -sigma[strong.id] * total, el.name)
         var = "e" if common_is_effort else "f"
         self.define(sym(f"{el.name}.{var}"), common(strong), el.name)
@@ -453,7 +453,8 @@ def derive_equations(cg: CausalGraph) -> Equations:
             raise BgcError(f"{el.kind} `{name}` is in derivative causality driven by input "
                            f"`{sorted(used_inputs, key=str)[0]}`; its time derivative is unknown", el.loc,
                            hint="add a compliance or resistance between the source and the storage element")
-        rate = derivative(zx, T) + sum(derivative(zx, x) * der_syms[x.name] for x in sorted(zx.free_symbols & state_syms, key=str))
+        rate = derivative(zx, T) + sp.Add(*[derivative(zx, x) * der_syms[x.name]
+                                            for x in sorted(zx.free_symbols & state_syms, key=str)])
         defs[D] = rate
         b.owner[D] = [name]
         eliminated.append(name)

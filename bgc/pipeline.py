@@ -11,7 +11,9 @@
 """
 from __future__ import annotations
 
+import gc
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -89,6 +91,20 @@ class Compilation:
         return "\n".join(lines)
 
 
+@contextmanager
+def _gc_paused():
+    """Pause Python's cyclic garbage collector during a pass: the passes allocate millions of
+    small acyclic objects (tokens, AST nodes, sympy terms), and the collections their growing
+    heap triggers took 40-60% of `bgc check` on large models (refcounting still frees them)."""
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
+
+
 def _is_source_text(path_or_source: str) -> bool:
     return "\n" in path_or_source or path_or_source.lstrip().startswith("model ")
 
@@ -105,7 +121,8 @@ def run(path_or_source, model: str | None = None, until: str = "build", out_dir=
 
     def step(name, fn, *args):
         t0 = time.perf_counter()
-        comp.results[name] = fn(*args)
+        with _gc_paused():
+            comp.results[name] = fn(*args)
         comp.timings[name] = time.perf_counter() - t0
         return comp.results[name]
 
