@@ -2,7 +2,7 @@
 
 Stage k: a 1-junction `j{k}` carrying the series resistor `r{k}` and a 0-junction `n{k}`
 carrying the capacitor `c{k}`; an effort source drives stage 0.  Four bonds per stage
-plus the source's, one state (the charge `c{k}.q`) per stage.
+(the first one from the source), one state (the charge `c{k}.q`) per stage.
 
     python bench/ladder.py BONDS > ladder.bg
 """
@@ -15,11 +15,11 @@ BONDS_PER_STAGE = 4
 
 def stages_for(bonds: int) -> int:
     """The number of stages whose ladder has about `bonds` bonds."""
-    return max(1, (bonds - 1) // BONDS_PER_STAGE)
+    return max(1, bonds // BONDS_PER_STAGE)
 
 
 def ladder_source(stages: int, name: str = "Ladder") -> str:
-    """The .bg text of an RC ladder of `stages` stages (4 * stages + 1 bonds, `stages` states)."""
+    """The .bg text of an RC ladder of `stages` stages (4 * stages bonds, `stages` states)."""
     lines = [f"model {name}", "  parameter r = 1.0;", "  parameter c = 1.0;", "  Se src(e = 1.0);"]
     prev = "src"
     for k in range(stages):

@@ -1,0 +1,139 @@
+"""Machine-sized models: long sums, large junctions, deep nesting and long ladders go through
+the whole pipeline without a RecursionError; nesting beyond the stated limit is a located error."""
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+import sympy as sp
+
+import bgc
+from bgc.frontend.ast import MAX_NESTING
+from bgc.pipeline import run
+
+from .conftest import ROOT, write
+
+sys.path.insert(0, str(ROOT / "bench"))
+from ladder import ladder_source  # noqa: E402
+
+LIMIT = MAX_NESTING
+
+
+def with_output(expr: str, name: str = "M") -> str:
+    """A minimal model (one C, no flow) whose output `y` is `expr`."""
+    return (f"model {name}\n  parameter a = 0.5;\n  C c(c = 1);\n  0 n;\n  bond n -> c;\n"
+            f"  output y = {expr};\nend {name};\n")
+
+
+def test_sum_of_10000_terms_checks_and_simulates():
+    # a flow source charges c: q = t, and y = 1*q + 2*q + ... + n*q = n(n+1)/2 * t
+    # (like terms, so that gcc is quick; 10 000 distinct terms compile too, in about 90 s of gcc)
+    n = 10_000
+    terms = " + ".join(f"{k}*c.q" for k in range(1, n + 1))
+    source = f"model S\n  Sf s(f = 1);\n  0 n;\n  C c(c = 1);\n  bond s -> n -> c;\n  output y = {terms};\nend S;\n"
+    r = bgc.compile(source).simulate(t_end=1.0, dt=0.25)
+    assert np.allclose(r["y"], n * (n + 1) / 2 * r.time, rtol=1e-12, atol=1e-6)
+
+
+def test_product_and_difference_chains_are_n_ary():
+    # a - b - c ... and a / b / c ... at one level: one Add / one Mul, the values exact
+    n = 3000
+    flat = run(with_output(" - ".join(["a"] * n) + " + " + " / ".join(["2"] * 40)), until="flatten")["flatten"]
+    y = flat.outputs["y"].expr
+    assert y == sp.Integer(-(n - 2)) * sp.Symbol("a", real=True) + sp.Rational(1, 2 ** 38)
+
+
+def test_junction_of_5000_bonds_checks_and_simulates():
+    # a 1-junction: effort source, a mass, and N dampers in series: m dv/dt = E - N r v
+    n, E, m, r_ = 5000, 2.0, 3.0, 1e-3
+    lines = ["model J", f"  Se s(e = {E});", "  1 j;", f"  I mass(m = {m});", "  bond s -> j -> mass;"]
+    for k in range(n):
+        lines += [f"  R r{k}(r = {r_});", f"  bond j -> r{k};"]
+    source = "\n".join(lines + ["  output v = mass.f;", "end J;"]) + "\n"
+    comp = run(source, until="equations")
+    assert len(comp["flatten"].bonds) == n + 2 and [s.name for s in comp["equations"].states] == ["mass.p"]
+    res = bgc.compile(source).simulate(t_end=1.0, dt=0.25)
+    k = n * r_ / m
+    assert np.allclose(res["v"], E / (n * r_) * (1 - np.exp(-k * res.time)), rtol=1e-5, atol=1e-9)
+
+
+def test_ladder_of_10000_bonds_checks():
+    comp = run(ladder_source(2499), until="equations")
+    assert len(comp["flatten"].bonds) == 9996
+    assert len(comp["equations"].states) == 2499 and comp["equations"].loops == []
+
+
+# ---- deep nesting: each kind at the limit works, one level more is a located error ----------
+def parens(n):        # 1 + (1 + (1 + ... )): each parenthesis nests a sum
+    return "1 + (" * (n - 1) + "1 + 1" + ")" * (n - 1), n + 1, "+"
+
+
+def minus(n):
+    return "-" * n + "a", (-1) ** n * 0.5, "-"
+
+
+def power(n):         # a^1^1^...: right-associative, each ^ one level
+    return "a" + "^1" * n, 0.5, "^"
+
+
+def if_chain(n):
+    return "if t < -1 then 0 else " * n + "a", 0.5, "if"
+
+
+def calls(n):
+    value = 0.5
+    for _ in range(n):
+        value = math.sin(value)
+    return "sin(" * n + "a" + ")" * n, value, "sin"
+
+
+KINDS = [parens, minus, power, if_chain, calls]
+
+
+@pytest.mark.parametrize("kind", KINDS, ids=lambda k: k.__name__)
+def test_nesting_at_the_limit_simulates(kind):
+    expr, value, _ = kind(LIMIT)
+    r = bgc.compile(with_output(expr)).simulate(t_end=0.1, dt=0.1)
+    assert r["y"] == pytest.approx([value, value], rel=1e-12)
+
+
+@pytest.mark.parametrize("kind", KINDS, ids=lambda k: k.__name__)
+def test_nesting_over_the_limit_is_a_located_error(kind):
+    expr, _, token = kind(LIMIT + 1)
+    source = with_output(expr)
+    with pytest.raises(bgc.BgcError) as exc:
+        run(source, until="parse")
+    e = exc.value
+    assert e.message == f"expression nested deeper than {LIMIT} levels"
+    assert "split it into intermediate parameters or outputs" in e.hint
+    # the caret is on the construct that crosses the limit: the (LIMIT + 1)-th level
+    # (a power `x^y` is located at its base x, just before the `^`)
+    line = source.splitlines()[e.loc.line - 1]
+    assert e.loc.line == 6 and line.startswith("  output y = ")
+    starts = [i + 1 for i in range(len(line)) if line.startswith(token, i)]
+    assert len(starts) == LIMIT + 1
+    assert e.loc.col == starts[LIMIT] - (1 if token == "^" else 0)
+
+
+def test_long_chains_do_not_count_as_nesting():
+    # 5000 terms of products and sums at two levels, plus parentheses that nest nothing
+    expr = " + ".join(["2*a*a"] * 5000) + " + " + "(" * 500 + "a" + ")" * 500
+    flat = run(with_output(expr), until="flatten")["flatten"]
+    assert str(flat.outputs["y"].expr) == "10000*a**2 + a"
+
+
+def test_cli_check_of_huge_and_too_deep_models(tmp_path):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    big = write(tmp_path, with_output(" + ".join(f"c.q^{k}" for k in range(1, 10_001))), "big.bg")
+    r = subprocess.run([sys.executable, "-m", "bgc", "check", "--dump", "parse", big],
+                       capture_output=True, text=True, env=env, timeout=300)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
+    assert "model M: 1 states" in r.stdout and "c.q ^ 10000.0)" in r.stdout
+    deep = write(tmp_path, with_output("-" * (LIMIT + 1) + "a"), "deep.bg")
+    r = subprocess.run([sys.executable, "-m", "bgc", "check", deep], capture_output=True, text=True,
+                       env=env, timeout=300)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert f"deep.bg:6:{13 + LIMIT}: error: expression nested deeper than {LIMIT} levels" in r.stderr
+    assert "hint: split it into intermediate parameters or outputs" in r.stderr
