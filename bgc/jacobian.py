@@ -46,6 +46,7 @@ class Jacobian:
 
 
 _MAX_SYMBOLIC_SIZE = 2   # unknowns; larger blocks get their Jacobian columns by a solve in C
+_TERMWISE_MIN = 16       # terms; a longer sum is differentiated term by term (smaller ones stay factored)
 
 
 def jacobian(eq: Equations) -> Jacobian:
@@ -61,24 +62,29 @@ def jacobian(eq: Equations) -> Jacobian:
         return d
 
     def chain(expr, skip=()):
-        total: dict[int, sp.Expr] = {}
-        for s in sorted(expr.free_symbols, key=lambda s: s.name):
-            if s in skip:
-                continue
-            if s in index:
-                parts = {index[s]: sp.S.One}
-            elif s in grad:
-                parts = grad[s]
-            else:
-                continue
-            if not parts:
-                continue
-            ds = derivative(expr, s)
-            if ds == 0:
-                continue
-            for j, g in parts.items():
-                total[j] = total.get(j, sp.S.Zero) + ds * g
-        return total
+        """{state index: d expr/d x_j} by the chain rule through the gradients known so far.  A long
+        sum (a junction of thousands of bonds) is differentiated term by term, each term once;
+        the contributions are added n-ary at the end (repeated `+` of sympy terms is quadratic)."""
+        terms = expr.args if expr.is_Add and len(expr.args) > _TERMWISE_MIN else (expr,)
+        contributions: dict[int, list[sp.Expr]] = {}
+        for term in terms:
+            for s in sorted(term.free_symbols, key=lambda s: s.name):
+                if s in skip:
+                    continue
+                if s in index:
+                    parts = {index[s]: sp.S.One}
+                elif s in grad:
+                    parts = grad[s]
+                else:
+                    continue
+                if not parts:
+                    continue
+                ds = derivative(term, s)
+                if ds == 0:
+                    continue
+                for j, g in parts.items():
+                    contributions.setdefault(j, []).append(ds * g)
+        return {j: sp.Add(*c) for j, c in contributions.items()}
 
     for b in eq.blocks:
         if isinstance(b, Assign):
