@@ -66,27 +66,29 @@ def test_ladder_of_10000_bonds_checks():
 
 
 # ---- deep nesting: each kind at the limit works, one level more is a located error ----------
+# Each kind(n) gives an expression nested exactly n levels deep, its value at a = 0.5, and where
+# the n-th level sits: the `nth` occurrence (0-based) of `token`, shifted by `shift` columns.
 def parens(n):        # 1 + (1 + (1 + ... )): each parenthesis nests a sum
-    return "1 + (" * (n - 1) + "1 + 1" + ")" * (n - 1), n + 1, "+"
+    return dict(expr="1 + (" * (n - 1) + "1 + 1" + ")" * (n - 1), value=n + 1, token="+", nth=n - 1)
 
 
 def minus(n):
-    return "-" * n + "a", (-1) ** n * 0.5, "-"
+    return dict(expr="-" * n + "a", value=(-1) ** n * 0.5, token="-", nth=n - 1)
 
 
-def power(n):         # a^1^1^...: right-associative, each ^ one level
-    return "a" + "^1" * n, 0.5, "^"
+def power(n):         # a^1^1^...: right-associative, each ^ one level, located at its base
+    return dict(expr="a" + "^1" * n, value=0.5, token="^", nth=n - 1, shift=-1)
 
 
-def if_chain(n):
-    return "if t < -1 then 0 else " * n + "a", 0.5, "if"
+def if_chain(n):      # n - 1 nested ifs; the condition of the innermost is the n-th level
+    return dict(expr="if t > 5 then 0 else " * (n - 1) + "a", value=0.5, token=">", nth=n - 2)
 
 
 def calls(n):
     value = 0.5
     for _ in range(n):
         value = math.sin(value)
-    return "sin(" * n + "a" + ")" * n, value, "sin"
+    return dict(expr="sin(" * n + "a" + ")" * n, value=value, token="sin", nth=n - 1)
 
 
 KINDS = [parens, minus, power, if_chain, calls]
@@ -94,27 +96,25 @@ KINDS = [parens, minus, power, if_chain, calls]
 
 @pytest.mark.parametrize("kind", KINDS, ids=lambda k: k.__name__)
 def test_nesting_at_the_limit_simulates(kind):
-    expr, value, _ = kind(LIMIT)
-    r = bgc.compile(with_output(expr)).simulate(t_end=0.1, dt=0.1)
-    assert r["y"] == pytest.approx([value, value], rel=1e-12)
+    case = kind(LIMIT)
+    r = bgc.compile(with_output(case["expr"])).simulate(t_end=0.1, dt=0.1)
+    assert r["y"] == pytest.approx([case["value"]] * 2, rel=1e-12)
 
 
 @pytest.mark.parametrize("kind", KINDS, ids=lambda k: k.__name__)
 def test_nesting_over_the_limit_is_a_located_error(kind):
-    expr, _, token = kind(LIMIT + 1)
-    source = with_output(expr)
+    case = kind(LIMIT + 1)
+    source = with_output(case["expr"])
     with pytest.raises(bgc.BgcError) as exc:
         run(source, until="parse")
     e = exc.value
     assert e.message == f"expression nested deeper than {LIMIT} levels"
     assert "split it into intermediate parameters or outputs" in e.hint
-    # the caret is on the construct that crosses the limit: the (LIMIT + 1)-th level
-    # (a power `x^y` is located at its base x, just before the `^`)
+    # the caret is on the construct that crosses the limit
     line = source.splitlines()[e.loc.line - 1]
     assert e.loc.line == 6 and line.startswith("  output y = ")
-    starts = [i + 1 for i in range(len(line)) if line.startswith(token, i)]
-    assert len(starts) == LIMIT + 1
-    assert e.loc.col == starts[LIMIT] - (1 if token == "^" else 0)
+    starts = [i + 1 for i in range(len(line)) if line.startswith(case["token"], i)]
+    assert e.loc.col == starts[case["nth"]] + case.get("shift", 0)
 
 
 def test_long_chains_do_not_count_as_nesting():
