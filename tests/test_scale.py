@@ -137,3 +137,14 @@ def test_cli_check_of_huge_and_too_deep_models(tmp_path):
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert f"deep.bg:6:{13 + LIMIT}: error: expression nested deeper than {LIMIT} levels" in r.stderr
     assert "hint: split it into intermediate parameters or outputs" in r.stderr
+
+
+def test_chain_of_2000_outputs_flattens_each_once():
+    # o_k = o_{k-1} + k*q: each output uses the one before; y = o_n = n(n+1)/2 * q + a
+    n = 2000
+    lines = ["model O", "  parameter a = 0.5;", "  Sf s(f = 1);", "  0 n;", "  C c(c = 1);",
+             "  bond s -> n -> c;", "  output o0 = a;"]
+    lines += [f"  output o{k} = o{k - 1} + {k}*c.q;" for k in range(1, n + 1)]
+    flat = run("\n".join(lines + ["end O;"]) + "\n", until="flatten")["flatten"]
+    q, a = sp.Symbol("c.q", real=True), sp.Symbol("a", real=True)
+    assert flat.outputs[f"o{n}"].expr == n * (n + 1) // 2 * q + a

@@ -77,6 +77,7 @@ class _Flattener:
         self.port_owner: dict[str, str] = {}   # "port:full" -> prefix of its instance
         self.port_loc: dict[str, Loc] = {}
         self._expanding: set[str] = set()
+        self._output_values: dict[str, sp.Expr] = {}   # each output is flattened once
 
     # ---- expressions
     def expr(self, e, inst: Instance, local: dict | None = None) -> sp.Expr:
@@ -192,12 +193,7 @@ class _Flattener:
         if kind == "table":
             raise BgcError(f"table `{head}` used as a value", loc, hint=f"write interp({head}, x)")
         if kind == "output":
-            if full in self._expanding:
-                raise BgcError(f"output `{head}` is defined in terms of itself", loc)
-            self._expanding.add(full)
-            value = self.expr(node.expr, inst)
-            self._expanding.discard(full)
-            return value
+            return self.output_value(full, head, node, inst, loc)
         allowed = graph.VARIABLES.get(node.type_name, ()) if kind == "element" else ("e", "f")
         if len(parts) != 2 or parts[1] not in allowed:
             what = f"{node.type_name} element" if kind == "element" else "port"
@@ -206,6 +202,19 @@ class _Flattener:
         if kind == "element" and parts[1] == "x" and full not in self.g.displacements:
             self.g.displacements.append(full)
         return sym(f"{full}.{parts[1]}")
+
+    def output_value(self, full: str, head: str, node: ast.Output, inst: Instance, loc: Loc) -> sp.Expr:
+        """The flattened expression of an output, computed once: a chain of outputs each using the
+        one declared before it costs no recursion and no re-expansion (it was quadratic)."""
+        if full in self._output_values:
+            return self._output_values[full]
+        if full in self._expanding:
+            raise BgcError(f"output `{head}` is defined in terms of itself", loc)
+        self._expanding.add(full)
+        value = self.expr(node.expr, inst)
+        self._expanding.discard(full)
+        self._output_values[full] = value
+        return value
 
     # ---- declarations
     def instance(self, inst: Instance) -> None:
@@ -233,7 +242,8 @@ class _Flattener:
             self.instance(child)
         for o in m.outputs:
             full = inst.prefix + o.name
-            self.g.outputs[full] = FlatOutput(full, self.expr(o.expr, inst), o.doc, o.loc)
+            value = self.output_value(full, o.name, o, inst, o.loc)
+            self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
 
     def constant(self, e, inst, what: str) -> float:
         v = self.expr(e, inst)
