@@ -130,12 +130,14 @@ def test_cli_check_of_huge_and_too_deep_models(tmp_path):
     r = subprocess.run([sys.executable, "-m", "bgc", "check", "--dump", "parse", big],
                        capture_output=True, text=True, env=env, timeout=300)
     assert r.returncode == 0 and "Traceback" not in r.stderr, r.stderr
-    assert "model M: 1 states" in r.stdout and "c.q ^ 10000.0)" in r.stdout
+    # the dump runs every pass of `check` and prints the 10 000-term chain
+    assert "  output y = " + "(" * 9999 + "(c.q ^ 1.0) + (c.q ^ 2.0)) + (c.q ^ 3.0))" in r.stdout
+    assert r.stdout.rstrip().endswith("+ (c.q ^ 10000.0))\nend M")
     deep = write(tmp_path, with_output("-" * (LIMIT + 1) + "a"), "deep.bg")
     r = subprocess.run([sys.executable, "-m", "bgc", "check", deep], capture_output=True, text=True,
                        env=env, timeout=300)
     assert r.returncode == 1 and "Traceback" not in r.stderr
-    assert f"deep.bg:6:{13 + LIMIT}: error: expression nested deeper than {LIMIT} levels" in r.stderr
+    assert f"deep.bg:6:{14 + LIMIT}: error: expression nested deeper than {LIMIT} levels" in r.stderr
     assert "hint: split it into intermediate parameters or outputs" in r.stderr
 
 
