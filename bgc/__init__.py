@@ -7,10 +7,9 @@
 """
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
-from .backend_c.runtime import Model, Result, SolverError  # noqa: E402
-from .frontend.diagnostics import BgcError  # noqa: E402
+from .backend_c.runtime import Model, Result, SolverError
+from .frontend.diagnostics import BgcError
+from .version import __version__
 
 
 def compile(path=None, *, source: str | None = None, model: str | None = None, out_dir=None) -> Model:

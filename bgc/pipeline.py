@@ -15,7 +15,6 @@ import os
 import time
 from dataclasses import dataclass, field
 
-from . import __version__
 from .backend_c.build import build_library, cache_key, cached, output_folder
 from .backend_c.emit import emit_c
 from .causality import assign_causality
@@ -26,6 +25,7 @@ from .frontend.flatten import flatten
 from .frontend.loader import Loader
 from .frontend.parser import parse_file, parse_source
 from .jacobian import jacobian
+from .version import __version__
 
 PASSES = ["parse", "elaborate", "flatten", "causality", "equations", "jacobian", "codegen", "build"]
 

@@ -41,6 +41,7 @@ from pathlib import Path
 
 from ..frontend.diagnostics import BgcError
 from ..resources import grammar_path
+from ..version import __version__
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
@@ -382,8 +383,6 @@ def _build_locked(cmodel, key: str, meta: dict, final: Path, owned: bool) -> Pat
 
 def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
     import cffi
-
-    from .. import __version__
 
     (folder / "model.c").write_text(cmodel.source)
     shutil.copy(HERE / "driver.c", folder / "driver.c")
