@@ -19,7 +19,7 @@ from sympy.solvers.solveset import NonlinearError
 from .causality import CausalGraph
 from .frontend import finite
 from .frontend.diagnostics import BgcError, Diagnostics, Note
-from .graph import STATE_OF, FlatGraph
+from .graph import STATE_OF, FlatGraph, FlatTable
 from .symbols import T, derivative, sym
 
 
@@ -58,10 +58,21 @@ class Loop:
 
 
 @dataclass
+class Parameter:
+    name: str
+    default: sp.Expr   # in parameters that come before it
+    doc: str = ""
+
+
+@dataclass
 class Equations:
+    """The sorted system, and everything code generation needs besides it: the parameters in the order
+    their defaults can be evaluated, the inputs with their defaults, the tables.  `graph` stays for the
+    diagnostics that locate a variable (`locate`); code generation reads nothing else from it."""
+
     graph: FlatGraph
     states: list[State]
-    params: list[str]
+    params: list[Parameter]         # each after the parameters its default reads
     inputs: list[str]
     blocks: list  # Assign | NewtonBlock, in evaluation order
     derivatives: list[sp.Expr]      # d state_i / dt, in terms of the blocks' variables
@@ -69,13 +80,24 @@ class Equations:
     loops: list[Loop] = field(default_factory=list)
     eliminated: list[str] = field(default_factory=list)   # storage removed by derivative causality
     diagnostics: Diagnostics = field(default_factory=Diagnostics)
+    input_defaults: list = field(default_factory=list)    # per input: a float, or None (no default)
+    tables: list[FlatTable] = field(default_factory=list) # by index 0, 1, ... (aliases of a table once)
+
+    @property
+    def name(self) -> str:
+        return self.graph.name
 
     def state_symbols(self) -> list[sp.Symbol]:
         return [sym(s.name) for s in self.states]
 
+    def locate(self, subject):
+        """Where a variable comes from (parameter, output, element or bond) and its name for a message,
+        or None when it is none of those (a temporary of common subexpressions)."""
+        return _locate(self.graph, subject)
+
     def format(self) -> str:
         """The sorted equations (the `equations` dump)."""
-        out = [f"equations of {self.graph.name}: {len(self.states)} states"]
+        out = [f"equations of {self.name}: {len(self.states)} states"]
         for b in self.blocks:
             if isinstance(b, Assign):
                 out.append(f"  {b.var} = {b.expr}")
@@ -98,6 +120,52 @@ class Equations:
             env[b.var] = e
         rows = [(f"der({s.name})", d.xreplace(env)) for s, d in zip(self.states, self.derivatives)]
         return rows + [(n, e.xreplace(env)) for n, e in self.outputs]
+
+
+def _locate(g: FlatGraph, subject):
+    name = getattr(subject, "name", subject)
+    if not isinstance(name, str):
+        return None
+    if name.startswith("der(") and name.endswith(")"):
+        name = name[4:-1]
+    if name in g.params:
+        return g.params[name].loc, f"parameter `{name}`"
+    if name in g.outputs:
+        return g.outputs[name].loc, f"output `{name}`"
+    head = name.rsplit(".", 1)[0]
+    if head in g.elements:
+        return g.elements[head].loc, f"{g.elements[head].kind} `{head}`"
+    bond = next((b for b in g.bonds if b.name == head), None)
+    if bond is not None:
+        return bond.loc, f"the bond `{bond.src} -> {bond.dst}`"
+    return None
+
+
+def _ordered_parameters(g: FlatGraph) -> list[Parameter]:
+    """The parameters so that each comes after those its default uses (the order of `p[]` in C)."""
+    deps = {n: sorted(s.name for s in p.expr.free_symbols) for n, p in g.params.items()}
+    done, order = set(), []
+
+    def visit(n, stack=()):
+        if n in done:
+            return
+        if n in stack:
+            raise ValueError(f"parameter {n} is defined in terms of itself")
+        for d in deps[n]:
+            visit(d, stack + (n,))
+        done.add(n)
+        order.append(n)
+
+    for n in g.params:
+        visit(n)
+    return [Parameter(n, g.params[n].expr, g.params[n].doc) for n in order]
+
+
+def _tables(g: FlatGraph) -> list[FlatTable]:
+    """The tables by index (names that alias one table share its index)."""
+    tables = sorted({t.index: t for t in g.tables.values()}.values(), key=lambda t: t.index)
+    assert [t.index for t in tables] == list(range(len(tables))), "table indices must be dense"
+    return tables
 
 
 # ---- building the defining equations -------------------------------------------------
@@ -476,9 +544,10 @@ def derive_equations(cg: CausalGraph) -> Equations:
         eliminated.append(name)
     roots = [der_syms[s.name] for s in states] + [o.expr for o in g.outputs.values()]
     blocks, loops = _sort(defs, b.owner, g, [sp.Tuple(*roots)] if roots else [], eliminated)
-    eq = Equations(g, states, list(g.params), list(g.inputs), blocks,
+    eq = Equations(g, states, _ordered_parameters(g), list(g.inputs), blocks,
                    [der_syms[s.name] for s in states],
-                   [(o.name, o.expr) for o in g.outputs.values()], loops, eliminated, Diagnostics())
+                   [(o.name, o.expr) for o in g.outputs.values()], loops, eliminated, Diagnostics(),
+                   input_defaults=[i.default for i in g.inputs.values()], tables=_tables(g))
     for name in eliminated:
         eq.diagnostics.note(f"`{name}` in derivative causality: its state was eliminated symbolically",
                             g.elements[name].loc)

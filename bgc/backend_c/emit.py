@@ -1,7 +1,8 @@
 """Codegen: Equations -> C source of one model (`CModel`).
 
 The generated file knows nothing of the parser: it sees states, parameters,
-inputs, tables and sorted assignments.  Parameters are a runtime array
+inputs, tables and sorted assignments, all read from `Equations` (never from the
+flat graph).  Parameters are a runtime array
 (`p[i]`), so changing one never recompiles.  Common subexpressions are
 eliminated with sympy's `cse` where that is valid (inside an assignment, and
 across the final derivatives, outputs and Jacobian entries).
@@ -16,8 +17,7 @@ from sympy.printing.c import C99CodePrinter
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from ..equations import Assign, Equations, NewtonBlock
-from ..frontend.diagnostics import BgcError, Loc
-from ..graph import FlatGraph
+from ..frontend.diagnostics import BgcError
 from ..jacobian import Jacobian
 from ..symbols import T
 
@@ -58,10 +58,10 @@ class _Printer(C99CodePrinter):
     would be C integer division.  What C cannot represent is a located BgcError, never a
     PrintMethodNotImplementedError or text that reaches gcc."""
 
-    def __init__(self, names: dict, graph: FlatGraph | None = None):
+    def __init__(self, names: dict, eq: Equations | None = None):
         super().__init__()
         self.names = names
-        self.graph = graph
+        self.eq = eq          # locates a variable for an error (Equations.locate)
         self.subject = None   # the variable whose statement is printed: it locates an error
 
     def doprint(self, expr, assign_to=None):
@@ -76,8 +76,8 @@ class _Printer(C99CodePrinter):
         text = str(exc.expr)
         text = text if len(text) <= 60 else type(exc.expr).__name__
         candidates = [self.subject] + sorted(getattr(exc.expr, "free_symbols", ()), key=str)
-        loc, what = next((found for found in (_locate(self.graph, c) for c in candidates) if found),
-                         (None, f"model `{self.graph.name}`" if self.graph else "the model"))
+        found = (self.eq.locate(c) for c in candidates) if self.eq else ()
+        loc, what = next((f for f in found if f), (None, f"model `{self.eq.name}`" if self.eq else "the model"))
         return BgcError(f"cannot generate C code for {what}: `{text}` {exc.why}", loc,
                         hint="rewrite the law with the functions of docs/language.md and finite constants")
 
@@ -131,48 +131,6 @@ class _Printer(C99CodePrinter):
 
     def _print_BooleanFalse(self, e):
         return "0"
-
-
-def _locate(g: FlatGraph | None, subject) -> tuple[Loc, str] | None:
-    """Where a variable comes from (parameter, output, element or bond), and its name for a
-    message; None when it is not one of those (a temporary of common subexpressions)."""
-    name = getattr(subject, "name", subject)
-    if g is None or not isinstance(name, str):
-        return None
-    if name.startswith("der(") and name.endswith(")"):
-        name = name[4:-1]
-    if name in g.params:
-        return g.params[name].loc, f"parameter `{name}`"
-    if name in g.outputs:
-        return g.outputs[name].loc, f"output `{name}`"
-    head = name.rsplit(".", 1)[0]
-    if head in g.elements:
-        return g.elements[head].loc, f"{g.elements[head].kind} `{head}`"
-    bond = next((b for b in g.bonds if b.name == head), None)
-    if bond is not None:
-        return bond.loc, f"the bond `{bond.src} -> {bond.dst}`"
-    return None
-
-
-def _param_order(g: FlatGraph) -> list[str]:
-    """Parameters so that each comes after those its default uses."""
-    names = list(g.params)
-    deps = {n: sorted(s.name for s in g.params[n].expr.free_symbols) for n in names}
-    done, order = set(), []
-
-    def visit(n, stack=()):
-        if n in done:
-            return
-        if n in stack:
-            raise ValueError(f"parameter {n} is defined in terms of itself")
-        for d in deps[n]:
-            visit(d, stack + (n,))
-        done.add(n)
-        order.append(n)
-
-    for n in names:
-        visit(n)
-    return order
 
 
 class _Body:
@@ -475,12 +433,11 @@ static int bgc_solve(int n, double *J, double *r) {
 """
 
 
-def _tables(g: FlatGraph) -> str:
-    tabs = sorted({t.index: t for t in g.tables.values()}.values(), key=lambda t: t.index)
+def _tables(tabs: list) -> str:
+    """The C arrays of the tables (`Equations.tables`, by index)."""
     if not tabs:
         return ("#define BGC_N_TABLES 0\nstatic const double *bgc_tx[1] = {0};\n"
                 "static const double *bgc_ty[1] = {0};\nstatic const int bgc_tn[1] = {0};")
-    assert [t.index for t in tabs] == list(range(len(tabs))), "table indices must be dense"
     lines = [f"#define BGC_N_TABLES {len(tabs)}"]
     for t in tabs:
         lines.append(f"static const double bgc_t{t.index}x[] = {{{', '.join(repr(float(v)) for v in t.xs)}}};  /* {t.name} */")
@@ -492,8 +449,7 @@ def _tables(g: FlatGraph) -> str:
 
 
 def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
-    g = eq.graph
-    params = _param_order(g)
+    params = [p.name for p in eq.params]
     base: dict = {T: "t"}
     for i, s in enumerate(eq.states):
         base[sp.Symbol(s.name, real=True)] = f"x[{i}]"
@@ -501,14 +457,14 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
         base[sp.Symbol(n, real=True)] = f"p[{i}]"
     for i, n in enumerate(eq.inputs):
         base[sp.Symbol(n, real=True)] = f"u[{i}]"
-    pr = _Printer(dict(base), g)
-    src = [_PRELUDE % {"version": version, "model": g.name, "tables": _tables(g)}]
+    pr = _Printer(dict(base), eq)
+    src = [_PRELUDE % {"version": version, "model": eq.name, "tables": _tables(eq.tables)}]
     counts = {"states": len(eq.states), "params": len(params), "inputs": len(eq.inputs), "outputs": len(eq.outputs)}
     # param_eval and initial
     body = []
-    for i, n in enumerate(params):
-        pr.subject = n
-        body.append(f"    if (!fixed[{i}]) p[{i}] = {pr.doprint(g.params[n].expr)};  /* {n} */")
+    for i, p in enumerate(eq.params):
+        pr.subject = p.name
+        body.append(f"    if (!fixed[{i}]) p[{i}] = {pr.doprint(p.default)};  /* {p.name} */")
     src.append("void bgc_param_eval(double *p, const int *fixed) {\n" + "\n".join(body) + "\n}")
     init = [f"    x[{i}] = p[{params.index(s.start)}];  /* {s.name} */" for i, s in enumerate(eq.states)]
     src.append("void bgc_initial(const double *p, double *x) {\n    (void)p; (void)x;\n" + "\n".join(init) + "\n}")
@@ -551,6 +507,6 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
         lower = upper = max(n - 1, 0)
     src.append(f"void bgc_bandwidth(int *lower, int *upper) {{ *lower = {lower}; *upper = {upper}; }}")
     return CModel("\n\n".join(src) + "\n", [s.name for s in eq.states], [s.start for s in eq.states], params,
-                  [g.params[p].doc for p in params], list(eq.inputs),
-                  [g.inputs[i].default for i in eq.inputs], [n for n, _ in eq.outputs], n_work, jac.analytic,
+                  [p.doc for p in eq.params], list(eq.inputs),
+                  list(eq.input_defaults), [n for n, _ in eq.outputs], n_work, jac.analytic,
                   {"newton_blocks": block_info})
