@@ -19,7 +19,7 @@ def compile(path=None, *, source: str | None = None, model: str | None = None, o
     from .pipeline import run
 
     comp = run(path, source=source, model=model, until="build", out_dir=out_dir)
-    m = Model(comp.results["build"])
+    m = Model(comp.results["build"], experiment=comp.experiment)   # a cache entry may be another's
     m.cache_hit = comp.cache_hit
     m.timings = comp.timings
     return m

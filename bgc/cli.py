@@ -20,12 +20,9 @@ def _run(args, until):
 
 
 def cmd_check(args) -> int:
-    from .pipeline import PASSES
+    from .pipeline import later
 
-    until = "equations"
-    if args.dump and PASSES.index(args.dump) > PASSES.index(until):
-        until = args.dump
-    comp = _run(args, until)
+    comp = _run(args, later("equations", args.dump))
     if args.dump:
         print(comp.dump(args.dump))
     else:
@@ -311,7 +308,7 @@ FORCE_HELP = "overwrite existing output files (never a .bg model file or an inpu
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .pipeline import PASSES
+    from .pipeline import NAMES
 
     p = argparse.ArgumentParser(prog="bgc", description="Compile and simulate bond graph models (.bg).")
     sub = p.add_subparsers(dest="command", required=True)
@@ -322,7 +319,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     c = sub.add_parser("check", help="parse, check causality and equations; print a summary")
     common(c)
-    c.add_argument("--dump", choices=PASSES, help="print the form after this pass")
+    c.add_argument("--dump", choices=NAMES, help="print the form after this pass")
     c.add_argument("--timings", action="store_true", help="print the time each pass took")
     c.set_defaults(func=cmd_check)
     e = sub.add_parser("equations", help="print the explicit first-order system")

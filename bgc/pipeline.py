@@ -1,4 +1,4 @@
-"""The compiler as a declared list of passes, each from one plain data structure to the next:
+"""The compiler as one table of passes (`PASSES`), each from one plain data structure to the next:
 
     parse      source text      -> SourceFile (AST)
     elaborate  SourceFile       -> Instance tree (imports and instances resolved)
@@ -8,15 +8,22 @@
     jacobian   Equations        -> Jacobian
     codegen    Equations+Jac    -> CModel (C source)
     build      CModel           -> library folder (cached)
+
+One runner (`run`) goes down the table: it stops after `until`, times every pass (`--timings`),
+keeps every result for `--dump`, checks each result with the pass's verifier when asked
+(`verify=True` or `BGC_VERIFY=1`: the tests), and after flattening looks the model up in the cache.
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
+from typing import Any, Callable
 
 from .backend_c.build import build_library, cache_key, cached, output_folder
 from .backend_c.emit import emit_c
+from .backend_c.record import BuildRecord
 from .causality import assign_causality
 from .equations import derive_equations
 from .frontend.diagnostics import BgcError
@@ -25,68 +32,76 @@ from .frontend.flatten import flatten
 from .frontend.loader import Loader
 from .frontend.parser import parse_file, parse_source
 from .jacobian import jacobian
+from .verify import verify_causal, verify_equations, verify_flat
 from .version import __version__
-
-PASSES = ["parse", "elaborate", "flatten", "causality", "equations", "jacobian", "codegen", "build"]
 
 
 @dataclass
 class Compilation:
-    """What the passes produced so far, with their timings (seconds)."""
+    """What the passes produced so far (by pass name), with their timings (seconds); `inputs` are the
+    arguments of `run` that passes take (path, source, model, loader, out_dir) and the cache key."""
 
     path: str
     results: dict = field(default_factory=dict)
     timings: dict = field(default_factory=dict)
     cache_hit: bool = False
+    inputs: dict = field(default_factory=dict)
 
     def __getitem__(self, name):
         return self.results[name]
 
+    def value(self, name: str):
+        """What a pass takes by this name: an earlier pass's result, or an input of the run."""
+        return self.results[name] if name in self.results else self.inputs[name]
+
+    @property
+    def experiment(self) -> dict:
+        """The run-time settings of the model compiled now (not part of the cache key)."""
+        return self.results["flatten"].experiment
+
     def dump(self, name: str) -> str:
-        value = self.results[name]
-        if name == "parse":
-            from .frontend.ast import format_source_file
-            return format_source_file(value)
-        if name == "build":
-            return str(value)
-        return value.format()
+        return PASS[name].dump(self.results[name])
 
     def report(self) -> str:
         """The `bgc check` summary: states, causality, loops, eliminated storage."""
-        eq, cg = self.results["equations"], self.results["causality"]
-        g = cg.graph
-        kinds = {}
-        for el in g.elements.values():
-            kind = f"{el.kind}-junction" if el.kind in ("0", "1") else el.kind
-            kinds[kind] = kinds.get(kind, 0) + 1
-        lines = [f"model {g.name}: {len(eq.states)} states, {len(g.bonds)} bonds, "
-                 + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())),
-                 "states: " + (", ".join(s.name for s in eq.states) or "none")]
-        integral = [n for n, e in g.elements.items() if e.kind in ("I", "C") and n not in cg.derivative]
-        lines.append(f"causality: {len(integral)} storage in integral causality, "
-                     f"{len(cg.derivative)} in derivative causality"
-                     + (f" ({', '.join(cg.derivative)})" if cg.derivative else ""))
-        if not eq.loops:
-            lines.append("algebraic loops: none")
-        for lp in eq.loops:
-            what = ", ".join(lp.r_elements or lp.elements)
-            if lp.derivative_causality and not lp.r_elements:
-                how = {"linear": "symbolically", "linear-numeric": "as a linear system (mass matrix) in C",
-                       "newton": "by Newton iteration in C"}[lp.method]
-                lines.append(f"dependent storage eliminated: {', '.join(lp.derivative_causality)} "
-                             f"(solved {how} for {', '.join(lp.tears)})")
-            else:
-                how = {"linear": "symbolically (linear)", "linear-numeric": "as a linear system in C",
-                       "newton": "by Newton iteration in C"}[lp.method]
-                lines.append(f"algebraic loop solved {how}: {what} (tear: {', '.join(lp.tears)})")
-        for k, m, loc in cg.diagnostics.items + eq.diagnostics.items:
-            if k == "warning":
-                lines.append(f"{loc}: warning: {m}")
-        if not self.results.get("jacobian", None) or self.results["jacobian"].analytic:
-            lines.append("jacobian: analytic")
+        return summary(self.results["causality"], self.results["equations"], self.results.get("jacobian"))
+
+
+def summary(cg, eq, jac=None) -> str:
+    """The `bgc check` summary of a causal graph, its equations and (if built) its Jacobian."""
+    g = cg.graph
+    kinds = {}
+    for el in g.elements.values():
+        kind = f"{el.kind}-junction" if el.kind in ("0", "1") else el.kind
+        kinds[kind] = kinds.get(kind, 0) + 1
+    lines = [f"model {g.name}: {len(eq.states)} states, {len(g.bonds)} bonds, "
+             + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())),
+             "states: " + (", ".join(s.name for s in eq.states) or "none")]
+    integral = [n for n, e in g.elements.items() if e.kind in ("I", "C") and n not in cg.derivative]
+    lines.append(f"causality: {len(integral)} storage in integral causality, "
+                 f"{len(cg.derivative)} in derivative causality"
+                 + (f" ({', '.join(cg.derivative)})" if cg.derivative else ""))
+    if not eq.loops:
+        lines.append("algebraic loops: none")
+    for lp in eq.loops:
+        what = ", ".join(lp.r_elements or lp.elements)
+        if lp.derivative_causality and not lp.r_elements:
+            how = {"linear": "symbolically", "linear-numeric": "as a linear system (mass matrix) in C",
+                   "newton": "by Newton iteration in C"}[lp.method]
+            lines.append(f"dependent storage eliminated: {', '.join(lp.derivative_causality)} "
+                         f"(solved {how} for {', '.join(lp.tears)})")
         else:
-            lines.append("jacobian: difference quotients (Newton block too large for the analytic form)")
-        return "\n".join(lines)
+            how = {"linear": "symbolically (linear)", "linear-numeric": "as a linear system in C",
+                   "newton": "by Newton iteration in C"}[lp.method]
+            lines.append(f"algebraic loop solved {how}: {what} (tear: {', '.join(lp.tears)})")
+    for k, m, loc in cg.diagnostics.items + eq.diagnostics.items:
+        if k == "warning":
+            lines.append(f"{loc}: warning: {m}")
+    if not jac or jac.analytic:
+        lines.append("jacobian: analytic")
+    else:
+        lines.append("jacobian: difference quotients (Newton block too large for the analytic form)")
+    return "\n".join(lines)
 
 
 def _parse(path, source):
@@ -102,57 +117,94 @@ def _parse(path, source):
     return parse_file(path)
 
 
+def _format_source(sf) -> str:
+    from .frontend.ast import format_source_file
+
+    return format_source_file(sf)
+
+
+def _build(cm, flat, cg, eq, jac, key: str, out_dir) -> "os.PathLike":
+    """The build pass: the C model compiled into its library folder, with its build record."""
+    record = BuildRecord.of_model(cm, flat.name, flat.experiment, summary(cg, eq, jac))
+    return build_library(cm, key, record, out_dir)
+
+
+def cache_key_of(flat) -> str:
+    """The cache key of a flat graph: its canonical text without the run-time settings of
+    experiment(...), which the library does not depend on (changing a tolerance never rebuilds)."""
+    return cache_key(dataclasses.replace(flat, experiment={}).format())
+
+
+@dataclass(frozen=True)
+class Pass:
+    """One pass: its function, called with what it `takes` (earlier results or run inputs, by name),
+    the type of the form it `gives`, how that form is dumped, and the verifier of its invariants."""
+
+    name: str
+    run: Callable[..., Any]
+    takes: tuple[str, ...]
+    gives: str
+    dump: Callable[[Any], str] = lambda value: value.format()
+    verify: Callable[[Any], None] | None = None
+
+
+PASSES: tuple[Pass, ...] = (
+    Pass("parse", _parse, ("path", "source"), "SourceFile", _format_source),
+    Pass("elaborate", elaborate, ("parse", "model", "loader"), "Instance"),
+    Pass("flatten", flatten, ("elaborate",), "FlatGraph", verify=verify_flat),
+    Pass("causality", assign_causality, ("flatten",), "CausalGraph", verify=verify_causal),
+    Pass("equations", derive_equations, ("causality",), "Equations", verify=verify_equations),
+    Pass("jacobian", jacobian, ("equations",), "Jacobian"),
+    Pass("codegen", lambda eq, jac: emit_c(eq, jac, __version__), ("equations", "jacobian"), "CModel"),
+    Pass("build", _build, ("codegen", "flatten", "causality", "equations", "jacobian", "key", "out_dir"),
+         "Path", str),
+)
+PASS = {p.name: p for p in PASSES}
+NAMES = tuple(PASS)
+
+
+def later(a: str, b: str | None) -> str:
+    """The later of two passes in the table (`b` may be None)."""
+    return b if b is not None and NAMES.index(b) > NAMES.index(a) else a
+
+
+def verifying() -> bool:
+    """Whether the IR verifiers run by default: BGC_VERIFY set to anything but '' or '0'."""
+    return os.environ.get("BGC_VERIFY", "") not in ("", "0")
+
+
 def run(path=None, *, source: str | None = None, model: str | None = None, until: str = "build",
-        out_dir=None, use_cache: bool = True) -> Compilation:
+        out_dir=None, use_cache: bool = True, verify: bool | None = None) -> Compilation:
     """Run the passes up to and including `until` on the file `path` or on the text `source`.
 
-    A positional argument is always a path (a file named `model x.bg` is a file, not text)."""
-    if until not in PASSES:
-        raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(PASSES))
+    A positional argument is always a path (a file named `model x.bg` is a file, not text).
+    `verify`: check each intermediate form between passes (default: `verifying()`)."""
+    if until not in PASS:
+        raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(NAMES))
     if until == "build" and out_dir is not None:
         out_dir = output_folder(out_dir)       # absolute, and refused before any work if unusable
-    comp = Compilation("<string>" if source is not None else str(path))
-    stop = PASSES.index(until)
-    loader = Loader()
-
-    def step(name, fn, *args):
-        t0 = time.perf_counter()
-        comp.results[name] = fn(*args)
-        comp.timings[name] = time.perf_counter() - t0
-        return comp.results[name]
-
-    sf = step("parse", _parse, path, source)
-    if stop < 1:
-        return comp
-    inst = step("elaborate", elaborate, sf, model, loader)
-    if stop < 2:
-        return comp
-    flat = step("flatten", flatten, inst)
-    if stop < 3:
-        return comp
-    key = cache_key(flat.format())
-    hit = cached(key) if until == "build" and use_cache and out_dir is None else None
-    if hit:
-        comp.cache_hit = True
-        comp.results["build"] = hit
-        comp.timings["build"] = 0.0
-        return comp
-    cg = step("causality", assign_causality, flat)
-    if stop < 4:
-        return comp
-    eq = step("equations", derive_equations, cg)
-    if stop < 5:
-        return comp
-    jac = step("jacobian", jacobian, eq)
-    if stop < 6:
-        return comp
-    cm = step("codegen", emit_c, eq, jac, __version__)
-    if stop < 7:
-        return comp
-    meta = {"name": flat.name, "states": cm.states, "state_starts": cm.state_starts, "params": cm.params,
-            "param_docs": cm.param_docs, "inputs": cm.inputs, "input_defaults": cm.input_defaults,
-            "outputs": cm.outputs, "experiment": flat.experiment, "report": comp.report(),
-            "analytic_jacobian": cm.analytic_jacobian, "newton_blocks": cm.info["newton_blocks"],
-            "version": __version__}
-    step("build", build_library, cm, key, meta, out_dir)
+    comp = Compilation("<string>" if source is not None else str(path),
+                       inputs={"path": path, "source": source, "model": model, "loader": Loader(),
+                               "out_dir": out_dir})
+    verify = verifying() if verify is None else verify
+    for p in PASSES[:NAMES.index(until) + 1]:
+        _run_pass(comp, p, verify)
+        if p.name == "flatten":
+            comp.inputs["key"] = cache_key_of(comp["flatten"])
+            hit = cached(comp.inputs["key"]) if until == "build" and use_cache and out_dir is None else None
+            if hit:
+                comp.cache_hit = True
+                comp.results["build"] = hit
+                comp.timings["build"] = 0.0
+                return comp
     return comp
+
+
+def _run_pass(comp: Compilation, p: Pass, verify: bool) -> None:
+    """Run one pass on what it takes, timed; verify its result when asked."""
+    args = [comp.value(name) for name in p.takes]
+    t0 = time.perf_counter()
+    comp.results[p.name] = p.run(*args)
+    comp.timings[p.name] = time.perf_counter() - t0
+    if verify and p.verify is not None:
+        p.verify(comp.results[p.name])

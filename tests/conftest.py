@@ -11,6 +11,8 @@ EXAMPLES = ROOT / "examples"
 # Compiled models are cached between runs in the repository's build folder
 # (a test that needs a cold cache sets its own).
 os.environ.setdefault("BGC_CACHE_DIR", str(ROOT / "build" / "cache"))
+# Every intermediate form is checked by its verifier between passes (bgc/verify.py).
+os.environ.setdefault("BGC_VERIFY", "1")
 sys.path.insert(0, str(ROOT))
 
 

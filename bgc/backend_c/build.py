@@ -6,9 +6,9 @@ bgc invalidates old entries.  A build goes to a private temporary folder and is
 renamed into place, under a file lock: two processes compiling one model at
 once neither corrupt the cache nor build twice.
 
-Every build folder holds a `meta.json` whose `bgc` key lists the files bgc
-wrote and the sha256 of the library and of `model.c`.  A folder is checked
-against it before its library is loaded (a truncated or overwritten library
+Every build folder holds a `meta.json`: its build record (`record.py`), whose
+`bgc` marker lists the files bgc wrote and the sha256 of the library and of
+`model.c`.  A folder is checked against it before its library is loaded (a truncated or overwritten library
 would crash the process on dlopen): a bad cache entry is rebuilt, a bad `-o`
 folder is a `BgcError`.  The same list is the marker that lets `-o DIR` replace
 a previous build: bgc never deletes a folder or a file it did not write.
@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import atexit
 import contextlib
+import dataclasses
 import errno
 import fcntl
 import hashlib
@@ -42,13 +43,12 @@ from pathlib import Path
 from ..frontend.diagnostics import BgcError
 from ..resources import grammar_path
 from ..version import __version__
+from .record import BuildRecord, RecordError, written_files
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
 LIBRARIES = ["sundials_cvode", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
              "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
-FORMAT = 1                       # of the `bgc` record in meta.json
-CHECKED = ("library", "model.c")  # the files whose sha256 the record holds
 ORPHAN_AGE_S = 3600              # a temporary folder or lock older than this, and not locked, is left over
 _COMPILING = threading.Lock()     # cffi changes directory and we redirect fds 1 and 2: one build at a time
 OUT_DIR_HINT = "choose a new or empty folder (bgc replaces only a folder that holds a previous bgc build)"
@@ -143,61 +143,55 @@ def _read_meta(folder: Path) -> dict | None:
     return meta if isinstance(meta, dict) else None
 
 
-def _bgc_record(meta: dict | None) -> dict | None:
-    """The `bgc` record (files written, checksums) of a build's meta, or None if it has none."""
-    record = meta.get("bgc") if meta else None
-    ok = (isinstance(record, dict) and isinstance(record.get("files"), list)
-          and isinstance(record.get("sha256"), dict))
-    return record if ok else None
-
-
-REQUIRED = {"module": str, "library": str, "key": str, "name": str, "states": list, "state_starts": list,
-            "params": list, "inputs": list, "input_defaults": list, "outputs": list}
+def read_record(folder: Path) -> BuildRecord:
+    """The build record of a folder's meta.json; a RecordError saying what is wrong when there is none."""
+    meta = _read_meta(folder)
+    if meta is None:
+        raise RecordError("meta.json is missing or is not a JSON object")
+    return BuildRecord.from_json(meta)
 
 
 def _entry_problem(folder: Path, key: str | None = None) -> str | None:
     """What is wrong with a build folder (checked before its library is loaded), or None."""
-    meta = _read_meta(folder)
-    if meta is None:
-        return "meta.json is missing or is not a JSON object"
-    bad = [k for k, kind in REQUIRED.items() if not isinstance(meta.get(k), kind)]
-    record = _bgc_record(meta)
-    if bad or record is None:
-        return "meta.json lacks " + ", ".join(f"`{k}`" for k in bad + ([] if record else ["bgc"]))
-    if key is not None and meta["key"] != key:
-        return f"meta.json is for key {meta['key']}, not {key}"
-    if meta["module"] != f"_bgc_{meta['key']}" or Path(meta["library"]).name != meta["library"]:
+    try:
+        record = read_record(folder)
+    except RecordError as exc:
+        return str(exc)
+    if key is not None and record.key != key:
+        return f"meta.json is for key {record.key}, not {key}"
+    if record.module != f"_bgc_{record.key}" or Path(record.library).name != record.library:
         return "meta.json names a module or library that bgc did not write"
-    for name in (meta["library"], "model.c"):
+    for name in (record.library, "model.c"):
         try:
             digest = _sha256(folder / name)
         except OSError:
             return f"{name} is missing"
-        if digest != record["sha256"].get(name):
+        if digest != record.sha256.get(name):
             return f"the checksum of {name} does not match the one written at build time"
     return None
 
 
 def load_module(folder: Path):
-    """Import a build folder's library (after checking it against its meta.json); return it and the meta."""
+    """Import a build folder's library (after checking it against its meta.json); return it and the
+    folder's BuildRecord."""
     folder = Path(folder)
     problem = _entry_problem(folder)
     if problem:
         raise BgcError(f"{folder} is not a usable bgc build: {problem}", None,
                        hint="compile the model again (bgc compile MODEL.bg -o FOLDER)")
-    meta = _read_meta(folder)
-    name = meta["module"]
+    record = read_record(folder)
+    name = record.module
     if name in sys.modules:
-        return sys.modules[name], meta
+        return sys.modules[name], record
     try:
-        spec = importlib.util.spec_from_file_location(name, folder / meta["library"])
+        spec = importlib.util.spec_from_file_location(name, folder / record.library)
         mod = importlib.util.module_from_spec(spec)
         spec.loader.exec_module(mod)
     except ImportError as exc:
         raise BgcError(f"cannot load the compiled model in {folder}: {exc}", None,
                        hint="is libsundials-dev installed? (apt-get install libsundials-dev)") from None
     sys.modules[name] = mod
-    return mod, meta
+    return mod, record
 
 
 # --- the output folder of `-o DIR` ---------------------------------------------------------------------
@@ -222,8 +216,8 @@ def _foreign_files(path: Path) -> None:
         return
     if not path.is_dir():
         raise BgcError(f"cannot build into {path}: it is a file, not a folder", None, hint=OUT_DIR_HINT)
-    record = _bgc_record(_read_meta(path))
-    ours = set(record["files"]) | {"meta.json"} if record else set()
+    files = written_files(_read_meta(path))
+    ours = set(files) | {"meta.json"} if files is not None else set()
     foreign = sorted(p.name for p in path.iterdir() if p.name not in ours or not p.is_file() or p.is_symlink())
     if foreign:
         shown = ", ".join(foreign[:5]) + (f" and {len(foreign) - 5} more" if len(foreign) > 5 else "")
@@ -291,7 +285,7 @@ def _swap_in(tmp: Path, final: Path, owned: bool = False) -> None:
     except OSError as exc:
         if exc.errno not in (errno.ENOTEMPTY, errno.EEXIST):
             raise
-    record = _bgc_record(_read_meta(final)) or {"files": []}
+    files = written_files(_read_meta(final)) or []
     aside = _new_folder(final.parent, f".{final.name}.old")
     os.rename(final, aside)
     try:
@@ -302,7 +296,7 @@ def _swap_in(tmp: Path, final: Path, owned: bool = False) -> None:
     if owned:
         shutil.rmtree(aside, ignore_errors=True)
         return
-    for name in record["files"] + ["meta.json"]:
+    for name in files + ["meta.json"]:
         with contextlib.suppress(FileNotFoundError, IsADirectoryError):
             (aside / name).unlink()
     try:
@@ -339,8 +333,9 @@ def remove_orphans(root: Path, age_s: float = ORPHAN_AGE_S) -> None:
 
 # --- building --------------------------------------------------------------------------------------------
 
-def build_library(cmodel, key: str, meta: dict, out_dir: Path | None = None) -> Path:
-    """Compile the C model with the driver into a Python extension; return its folder.
+def build_library(cmodel, key: str, record: BuildRecord, out_dir: Path | None = None) -> Path:
+    """Compile the C model with the driver into a Python extension; return its folder.  `record` is
+    the model's side of the build record; the build adds the files and checksums and writes it.
 
     Without `out_dir` the folder is the cache entry for `key` (reused when valid, rebuilt when not).
     With it, see `output_folder`: bgc refuses a folder that holds anything it did not write."""
@@ -353,14 +348,14 @@ def build_library(cmodel, key: str, meta: dict, out_dir: Path | None = None) -> 
             return final
         remove_orphans(root)
     try:
-        return _build_locked(cmodel, key, meta, final, owned=out_dir is None)
+        return _build_locked(cmodel, key, record, final, owned=out_dir is None)
     except OSError as exc:
         raise BgcError(f"cannot build into {final}: {exc.strerror or exc}", None,
                        hint=OUT_DIR_HINT if out_dir is not None else
                        "check the disk and the cache folder (BGC_CACHE_DIR)") from None
 
 
-def _build_locked(cmodel, key: str, meta: dict, final: Path, owned: bool) -> Path:
+def _build_locked(cmodel, key: str, record: BuildRecord, final: Path, owned: bool) -> Path:
     """Build into a temporary folder beside `final` and swap it in, under `final`'s lock file.
 
     `owned`: `final` is a cache entry (reused if another process built it meanwhile, and replaced
@@ -373,7 +368,7 @@ def _build_locked(cmodel, key: str, meta: dict, final: Path, owned: bool) -> Pat
             _foreign_files(final)
         tmp = _new_folder(final.parent, f".{final.name}.tmp")
         try:
-            _compile(cmodel, key, meta, tmp)
+            _compile(cmodel, key, record, tmp)
             _swap_in(tmp, final, owned)
         finally:
             if tmp.exists():
@@ -381,7 +376,7 @@ def _build_locked(cmodel, key: str, meta: dict, final: Path, owned: bool) -> Pat
     return final
 
 
-def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
+def _compile(cmodel, key: str, record: BuildRecord, folder: Path) -> None:
     import cffi
 
     (folder / "model.c").write_text(cmodel.source)
@@ -407,9 +402,9 @@ def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
     library = Path(lib_path).name
     files = sorted(p.name for p in folder.iterdir())
     sums = {name: _sha256(folder / name) for name in (library, "model.c")}
-    meta = dict(meta, module=module, library=library, key=key,
-                bgc={"format": FORMAT, "version": __version__, "files": files, "sha256": sums})
-    (folder / "meta.json").write_text(json.dumps(meta, indent=1))
+    record = dataclasses.replace(record, module=module, library=library, key=key, files=files, sha256=sums,
+                                 version=__version__)
+    (folder / "meta.json").write_text(json.dumps(record.to_json(), indent=1))
 
 
 def _remove_objects(folder: Path) -> None:

@@ -113,27 +113,36 @@ class Result:
 class Model:
     """A compiled bond graph model.
 
-    `parameters`, `inputs` (name -> default or None), `states` (name -> start
-    value), `outputs` (names).  Simulate with `simulate()`.
+    `parameters`, `parameter_docs`, `inputs` (name -> default or None), `states` (name -> start
+    value), `outputs` (names), `experiment` (the run-time settings of experiment(...)).  Simulate
+    with `simulate()`.  `experiment` is that of the build folder unless given: the settings are not
+    part of the cache key, so a cached library serves models that differ only in them.
     """
 
-    def __init__(self, folder: str | Path):
+    def __init__(self, folder: str | Path, experiment: dict | None = None):
         self.folder = Path(folder)
-        mod, self.meta = load_module(self.folder)
+        mod, self.record = load_module(self.folder)
         self._ffi, self._lib = mod.ffi, mod.lib
-        self.name = self.meta["name"]
-        self._param_names = self.meta["params"]
+        self.name = self.record.name
+        self._param_names = list(self.record.params)
         defaults = np.zeros(len(self._param_names))
         fixed = np.zeros(len(self._param_names), dtype=np.intc)
         self._lib.bgc_param_eval(self._ptr(defaults), self._iptr(fixed))
         self.parameters = dict(zip(self._param_names, defaults.tolist()))
-        self.inputs = dict(zip(self.meta["inputs"], self.meta["input_defaults"]))
-        self.outputs = list(self.meta["outputs"])
-        self._state_names = list(self.meta["states"])
-        self._state_starts = list(self.meta["state_starts"])
+        self.parameter_docs = dict(zip(self._param_names, self.record.param_docs))
+        self._input_names = list(self.record.inputs)
+        self.inputs = dict(zip(self._input_names, self.record.input_defaults))
+        self.outputs = list(self.record.outputs)
+        self._state_names = list(self.record.states)
+        self._state_starts = list(self.record.state_starts)
         self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
-        self.experiment = dict(self.meta.get("experiment", {}))
-        self.report = self.meta.get("report", "")
+        self.experiment = dict(self.record.experiment if experiment is None else experiment)
+        self.report = self.record.report
+
+    @property
+    def meta(self) -> dict:
+        """The build record as written to meta.json (a copy)."""
+        return self.record.to_json()
 
     def _ptr(self, a: np.ndarray):
         return self._ffi.cast("double *", self._ffi.from_buffer(a))
@@ -167,7 +176,7 @@ class Model:
 
     def _input_arrays(self, inputs: dict):
         lengths, ts, vs = [], [], []
-        for name in self.meta["inputs"]:
+        for name in self._input_names:
             value = inputs.get(name, self.inputs[name])
             if value is None:
                 raise ValueError(f"input {name!r} has no value: pass inputs={{{name!r}: ...}}")
@@ -183,9 +192,9 @@ class Model:
             lengths.append(t_arr.size)
             ts.append(t_arr)
             vs.append(v_arr)
-        unknown = set(inputs) - set(self.meta["inputs"])
+        unknown = set(inputs) - set(self._input_names)
         if unknown:
-            raise KeyError(f"no input {sorted(unknown)[0]!r}; inputs: {', '.join(self.meta['inputs']) or 'none'}")
+            raise KeyError(f"no input {sorted(unknown)[0]!r}; inputs: {', '.join(self._input_names) or 'none'}")
         cat = lambda xs: np.ascontiguousarray(np.concatenate(xs) if xs else np.zeros(1))
         return np.array(lengths or [0], dtype=np.intc), cat(ts), cat(vs)
 
@@ -244,15 +253,15 @@ class Model:
 
     def _block_failure(self, code: int, t: str) -> str:
         """What failed, from the code a generated function returned (1 + the Newton block's number)."""
-        blocks = self.meta.get("newton_blocks", [])
+        blocks = self.record.newton_blocks
         if not 1 <= code <= len(blocks):
             return f"the model equations failed (code {code}) at t = {t}"
         b = blocks[code - 1]
-        elements = b["elements"]
+        elements = b.elements
         where = f" ({'element' if len(elements) == 1 else 'elements'} {', '.join(elements)})" if elements else ""
-        what = "the linear solve for" if b["linear"] else "the Newton block for"
-        verdict = "found a singular matrix" if b["linear"] else "did not converge"
-        return f"{what} {', '.join(b['unknowns'])}{where} {verdict} at t = {t}"
+        what = "the linear solve for" if b.linear else "the Newton block for"
+        verdict = "found a singular matrix" if b.linear else "did not converge"
+        return f"{what} {', '.join(b.unknowns)}{where} {verdict} at t = {t}"
 
     def _tolerances(self, rtol, atol) -> tuple[float, float]:
         """rtol and atol (the experiment's, else 1e-6 and 1e-9), checked: 0 < rtol < 1, atol >= 0."""
@@ -293,8 +302,8 @@ class Model:
         xs = np.ascontiguousarray(x, dtype=float)
         if xs.shape != (len(self._state_names),):
             raise ValueError(f"x must have {len(self._state_names)} entries (states: {', '.join(self._state_names)})")
-        u = np.zeros(max(len(self.meta["inputs"]), 1))
-        for k, name in enumerate(self.meta["inputs"]):
+        u = np.zeros(max(len(self._input_names), 1))
+        for k, name in enumerate(self._input_names):
             value = (inputs or {}).get(name, self.inputs[name])
             if value is None:
                 raise ValueError(f"input {name!r} has no value")

@@ -13,6 +13,7 @@ from pathlib import Path
 import pytest
 
 import bgc
+from bgc.backend_c.record import BuildRecord
 
 from ..conftest import EXAMPLES, ROOT
 
@@ -29,6 +30,24 @@ def test_second_compile_is_a_cache_hit(tmp_path, monkeypatch):
     assert len([p for p in (tmp_path / "cache").iterdir() if not p.name.startswith(".")]) == 1
     other = bgc.compile(source=TEXT.replace("k = 200.0", "k = 202.0"))
     assert not other.cache_hit and other.folder != first.folder
+
+
+def test_run_time_settings_are_not_part_of_the_cache_key(tmp_path, monkeypatch):
+    """Issue 9.3: models that differ only in experiment(...) share one library; each Model has the
+    settings of the model compiled now, not those of the one that built the cache entry."""
+    monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path / "cache"))
+    base = TEXT.replace("k = 200.0", "k = 206.0")
+    first = bgc.compile(source=base)
+    tight = bgc.compile(source=base.replace("experiment(t_end = 5, dt = 0.01)",
+                                            "experiment(t_end = 2, dt = 0.5, rtol = 1e-9)"))
+    assert not first.cache_hit and tight.cache_hit and tight.folder == first.folder
+    assert first.experiment == {"t_end": 5.0, "dt": 0.01}
+    assert tight.experiment == {"t_end": 2.0, "dt": 0.5, "rtol": 1e-9}
+    assert list(tight.simulate().time) == [0.0, 0.5, 1.0, 1.5, 2.0]
+    again = bgc.compile(source=base)
+    assert again.cache_hit and again.experiment == {"t_end": 5.0, "dt": 0.01}
+    assert len(again.simulate().time) == 501
+    assert len([p for p in (tmp_path / "cache").iterdir() if not p.name.startswith(".")]) == 1
 
 
 def test_concurrent_compiles_do_not_corrupt_the_cache(tmp_path):
@@ -188,6 +207,31 @@ def test_loading_a_corrupt_folder_is_a_clean_error(clean_build, tmp_path):
     assert "does not match" in err.value.message
 
 
+def test_meta_json_is_one_typed_build_record(clean_build, tmp_path):
+    """Issue 9.3: meta.json is a BuildRecord (to_json/from_json round-trip) with a schema version; it
+    holds only what the build check and the runtime read; a record of another schema is rebuilt."""
+    from bgc.backend_c.build import _entry_problem, read_record
+    from bgc.backend_c.record import SCHEMA, RecordError
+
+    _, folder, _ = clean_build
+    data = json.loads((folder / "meta.json").read_text())
+    record = read_record(folder)
+    assert record.to_json() == data and BuildRecord.from_json(data) == record
+    assert sorted(data) == ["bgc", "experiment", "input_defaults", "inputs", "key", "library", "module", "name",
+                            "newton_blocks", "outputs", "param_docs", "params", "report", "state_starts", "states"]
+    assert sorted(data["bgc"]) == ["files", "format", "sha256", "version"] and data["bgc"]["format"] == SCHEMA == 2
+    assert (record.name, record.states, record.params) == ("MassSpringDamper", ["mass.p", "spring.q", "v.x"],
+                                                           ["m", "k", "b", "mass.p0", "spring.q0", "v.x0"])
+    model = bgc.Model(folder)
+    assert model.parameter_docs["k"] == "N/m" and model.meta == data and model.record == record
+    old = tmp_path / "old"
+    shutil.copytree(folder, old)
+    (old / "meta.json").write_text(json.dumps(dict(data, bgc=dict(data["bgc"], format=1))))
+    assert _entry_problem(old) == "meta.json is of format 1, not 2"
+    with pytest.raises(RecordError, match="meta.json lacks `states`, `report`"):
+        BuildRecord.from_json({k: v for k, v in data.items() if k not in ("states", "report")})
+
+
 # --- an unusable cache folder falls back to a temporary one ----------------------------------------------
 
 def _unwritable_roots(tmp_path):
@@ -255,7 +299,7 @@ def test_a_c_error_shows_the_compilers_first_error(tmp_path, monkeypatch):
     monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path / "cache"))
     cm = _hand_made_cmodel('#include "bgc_model.h"\nint broken(void) { return 1 +; }\nint worse = ;\n')
     with pytest.raises(bgc.BgcError) as err:
-        build_library(cm, "c0ffee", {"name": "Broken"})
+        build_library(cm, "c0ffee", BuildRecord("Broken"))
     assert err.value.message.startswith("building the C model failed: model.c:2:")
     message = err.value.message.replace("\u2018", "'").replace("\u2019", "'")     # gcc's quotes follow the locale
     assert "model.c:2:30: error: expected expression before ';' token" in message
@@ -269,7 +313,7 @@ def test_a_missing_sundials_header_gives_the_sundials_hint(tmp_path, monkeypatch
     monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path / "cache"))
     cm = _hand_made_cmodel('#include <cvode/cvode_no_such_header.h>\n')
     with pytest.raises(bgc.BgcError) as err:
-        build_library(cm, "c0ffee", {"name": "Broken"})
+        build_library(cm, "c0ffee", BuildRecord("Broken"))
     assert "fatal error: cvode/cvode_no_such_header.h: No such file or directory" in err.value.message
     assert "libsundials-dev" in err.value.hint
 
