@@ -19,6 +19,7 @@ import dataclasses
 import os
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable
 
 from .backend_c.build import build_library, cache_key, cached, output_folder
@@ -32,7 +33,7 @@ from .frontend.flatten import flatten
 from .frontend.loader import Loader
 from .frontend.parser import parse_file, parse_source
 from .jacobian import jacobian
-from .verify import verify_causal, verify_equations, verify_flat
+from .verify import IRError, verify_causal, verify_equations, verify_flat
 from .version import __version__
 
 
@@ -123,7 +124,12 @@ def _format_source(sf) -> str:
     return format_source_file(sf)
 
 
-def _build(cm, flat, cg, eq, jac, key: str, out_dir) -> "os.PathLike":
+def _codegen(eq, jac):
+    """The codegen pass: C source of the equations and their Jacobian, stamped with bgc's version."""
+    return emit_c(eq, jac, __version__)
+
+
+def _build(cm, flat, cg, eq, jac, key: str, out_dir) -> Path:
     """The build pass: the C model compiled into its library folder, with its build record."""
     record = BuildRecord.of_model(cm, flat.name, flat.experiment, summary(cg, eq, jac))
     return build_library(cm, key, record, out_dir)
@@ -155,7 +161,7 @@ PASSES: tuple[Pass, ...] = (
     Pass("causality", assign_causality, ("flatten",), "CausalGraph", verify=verify_causal),
     Pass("equations", derive_equations, ("causality",), "Equations", verify=verify_equations),
     Pass("jacobian", jacobian, ("equations",), "Jacobian"),
-    Pass("codegen", lambda eq, jac: emit_c(eq, jac, __version__), ("equations", "jacobian"), "CModel"),
+    Pass("codegen", _codegen, ("equations", "jacobian"), "CModel"),
     Pass("build", _build, ("codegen", "flatten", "causality", "equations", "jacobian", "key", "out_dir"),
          "Path", str),
 )
@@ -189,15 +195,21 @@ def run(path=None, *, source: str | None = None, model: str | None = None, until
     verify = verifying() if verify is None else verify
     for p in PASSES[:NAMES.index(until) + 1]:
         _run_pass(comp, p, verify)
-        if p.name == "flatten":
-            comp.inputs["key"] = cache_key_of(comp["flatten"])
-            hit = cached(comp.inputs["key"]) if until == "build" and use_cache and out_dir is None else None
-            if hit:
-                comp.cache_hit = True
-                comp.results["build"] = hit
-                comp.timings["build"] = 0.0
-                return comp
+        if p.name == "flatten" and until == "build" and _cache_hit(comp, use_cache and out_dir is None):
+            break
     return comp
+
+
+def _cache_hit(comp: Compilation, look_up: bool) -> bool:
+    """After flattening: the cache key (a run input of the build pass), and, when `look_up`, the valid
+    cache entry for it as the build's result, skipping the passes in between."""
+    comp.inputs["key"] = cache_key_of(comp["flatten"])
+    hit = cached(comp.inputs["key"]) if look_up else None
+    if hit:
+        comp.cache_hit = True
+        comp.results["build"] = hit
+        comp.timings["build"] = 0.0
+    return hit is not None
 
 
 def _run_pass(comp: Compilation, p: Pass, verify: bool) -> None:
@@ -207,4 +219,7 @@ def _run_pass(comp: Compilation, p: Pass, verify: bool) -> None:
     comp.results[p.name] = p.run(*args)
     comp.timings[p.name] = time.perf_counter() - t0
     if verify and p.verify is not None:
-        p.verify(comp.results[p.name])
+        try:
+            p.verify(comp.results[p.name])
+        except IRError as exc:
+            raise IRError(f"after the {p.name} pass: {exc}") from None

@@ -181,8 +181,9 @@ def test_the_runner_verifies_each_pass_result_when_asked(monkeypatch):
     table = tuple(pipeline.Pass("flatten", broken_flatten, p.takes, p.gives, verify=p.verify)
                   if p.name == "flatten" else p for p in pipeline.PASSES)
     monkeypatch.setattr(pipeline, "PASSES", table)
-    with pytest.raises(IRError, match="bond b#1 ends at `ghost`, which is no element"):
+    with pytest.raises(IRError) as err:
         run(source=TEXT, until="causality", verify=True)
+    assert str(err.value) == "after the flatten pass: flat graph of A: bond b#1 ends at `ghost`, which is no element"
     assert run(source=TEXT, until="flatten", verify=False)["flatten"].bonds[-1].dst == "ghost"
 
 
