@@ -7,10 +7,9 @@
 """
 from __future__ import annotations
 
-__version__ = "0.1.0"
-
-from .backend_c.runtime import Model, Result, SolverError  # noqa: E402
-from .frontend.diagnostics import BgcError  # noqa: E402
+from .backend_c.runtime import Model, Result, SolverError
+from .frontend.diagnostics import BgcError
+from .version import __version__
 
 
 def compile(path=None, *, source: str | None = None, model: str | None = None, out_dir=None) -> Model:
@@ -20,7 +19,7 @@ def compile(path=None, *, source: str | None = None, model: str | None = None, o
     from .pipeline import run
 
     comp = run(path, source=source, model=model, until="build", out_dir=out_dir)
-    m = Model(comp.results["build"])
+    m = Model(comp.results["build"], experiment=comp.experiment)   # a cache entry may be another's
     m.cache_hit = comp.cache_hit
     m.timings = comp.timings
     return m
