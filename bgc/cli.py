@@ -375,9 +375,12 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     """Run one command: exit code 0, 1 for a user error (`bgc: error: ...`), 2 for a bug in bgc
     (`bgc: internal error: ...`, like a compiler's internal compiler error; BGC_TRACEBACK=1 re-raises)."""
+    from .pipeline import deep_recursion
+
     args = build_parser().parse_args(argv)
     try:
-        return args.func(args)
+        with deep_recursion():          # printing deep expressions recurses as the passes do
+            return args.func(args)
     except BgcError as exc:
         print(exc.format(), file=sys.stderr)
         return 1

@@ -18,6 +18,7 @@ from __future__ import annotations
 import dataclasses
 import gc
 import os
+import sys
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -120,6 +121,22 @@ def _parse(path, source):
     return parse_file(path)
 
 
+#: Python's recursion limit while a pass runs: sympy's printers and differentiation recurse once per
+#: level of an expression, and flattened expressions may nest symbols.FLAT_NESTING levels
+_PASS_RECURSION_LIMIT = 20000
+
+
+@contextmanager
+def deep_recursion():
+    """Raise Python's recursion limit for the passes (and for printing what they made)."""
+    old = sys.getrecursionlimit()
+    sys.setrecursionlimit(max(old, _PASS_RECURSION_LIMIT))
+    try:
+        yield
+    finally:
+        sys.setrecursionlimit(old)
+
+
 @contextmanager
 def _gc_paused():
     """Pause Python's cyclic garbage collector during a pass: the passes allocate millions of
@@ -210,10 +227,11 @@ def run(path=None, *, source: str | None = None, model: str | None = None, until
                        inputs={"path": path, "source": source, "model": model, "loader": Loader(),
                                "out_dir": out_dir})
     verify = verifying() if verify is None else verify
-    for p in PASSES[:NAMES.index(until) + 1]:
-        _run_pass(comp, p, verify)
-        if p.name == "flatten" and until == "build" and _cache_hit(comp, use_cache and out_dir is None):
-            break
+    with deep_recursion():
+        for p in PASSES[:NAMES.index(until) + 1]:
+            _run_pass(comp, p, verify)
+            if p.name == "flatten" and until == "build" and _cache_hit(comp, use_cache and out_dir is None):
+                break
     return comp
 
 

@@ -78,3 +78,25 @@ def derivative(expr: sp.Expr, s: sp.Symbol) -> sp.Expr:
             rest = sp.Mul(*[a for a in expr.args if a is not holding[0]])
             return rest * derivative(holding[0], s)
     return clean_derivative(sp.diff(expr, s))
+
+
+#: how deep a flattened expression may nest once outputs and modifiers are substituted into it (the
+#: passes run with Python's recursion limit raised so that sympy's printers and differentiation reach it;
+#: 2 500 levels were measured to work)
+FLAT_NESTING = 1000
+
+
+def expression_depth(expr: sp.Basic) -> int:
+    """The nesting depth of a sympy expression (a symbol or number is 1), shared subtrees counted once."""
+    depth: dict = {}
+    stack = [(expr, False)]
+    while stack:
+        node, expanded = stack.pop()
+        if node in depth:
+            continue
+        if node.args and not expanded:
+            stack.append((node, True))
+            stack.extend((a, False) for a in node.args if a not in depth)
+        else:
+            depth[node] = 1 + max((depth[a] for a in node.args), default=0)
+    return depth[expr]

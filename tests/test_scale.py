@@ -12,6 +12,7 @@ import sympy as sp
 import bgc
 from bgc.frontend.ast import MAX_NESTING
 from bgc.pipeline import run
+from bgc.frontend.diagnostics import BgcError
 
 from .conftest import ROOT, write
 
@@ -150,3 +151,28 @@ def test_chain_of_2000_outputs_flattens_each_once():
     flat = run(source="\n".join(lines + ["end O;"]) + "\n", until="flatten")["flatten"]
     q, a = sp.Symbol("c.q", real=True), sp.Symbol("a", real=True)
     assert flat.outputs[f"o{n}"].expr == n * (n + 1) // 2 * q + a
+
+
+def _output_chain(n: int, law: str) -> str:
+    lines = ["model O", f"  Se s(e = o{n - 1});", "  C c(c = 1);", "  R r(r = 1);", "  1 j;", "  bond s -> j;",
+             "  bond j -> c;", "  bond j -> r;", "  output o0 = 0.5 + 0.1*t;"]
+    lines += [f"  output o{k} = " + law.format(p=k - 1) + ";" for k in range(1, n)]
+    return "\n".join(lines + ["end O;"]) + "\n"
+
+
+def test_a_deep_chain_of_outputs_compiles_and_simulates():
+    """Outputs substituted into each other nest deeper than any one expression may be written: 300 levels
+    of sin(...) compile (the passes run with a raised recursion limit) and give sin^299(0.5 + 0.1 t)."""
+    r = bgc.compile(source=_output_chain(300, "sin(o{p})")).simulate(t_end=0.1, dt=0.1, rtol=1e-10, atol=1e-12)
+    v = 0.5 + 0.1 * 0.1
+    for _ in range(299):
+        v = math.sin(v)
+    assert r["o299"][-1] == pytest.approx(v, rel=1e-12)
+
+
+def test_a_chain_of_outputs_too_deep_is_a_located_error():
+    source = _output_chain(1100, "sin(o{p})")
+    with pytest.raises(BgcError) as err:
+        run(source=source, until="flatten")
+    assert "nested" in err.value.message and "limit is 1000" in err.value.message
+    assert err.value.loc.line == next(i for i, l in enumerate(source.splitlines(), 1) if "output o1000 =" in l)

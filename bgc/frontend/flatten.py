@@ -13,7 +13,7 @@ import sympy as sp
 
 from .. import graph
 from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
-from ..symbols import G_STANDARD, T, Interp, sym
+from ..symbols import FLAT_NESTING, G_STANDARD, T, Interp, expression_depth, sym
 from . import ast, finite, typecheck
 from .diagnostics import BgcError, Loc, Note
 from .elaborate import Instance
@@ -95,10 +95,16 @@ class _Flattener:
 
     @staticmethod
     def check_finite(value: sp.Expr, loc: Loc, what: str) -> None:
-        """A value that is infinite, NaN, complex or beyond a double is an error at `loc`."""
+        """A value that is infinite, NaN, complex, beyond a double or nested too deep is an error at `loc`."""
         why = finite.problem(value)
         if why:
             raise BgcError(f"{what} is {why}", loc, hint=finite.HINT)
+        depth = expression_depth(value)
+        if depth > FLAT_NESTING:
+            raise BgcError(f"{what} is nested {depth} levels deep once the outputs and modifiers it uses are "
+                           f"substituted (the limit is {FLAT_NESTING})", loc,
+                           hint="break the chain of outputs: compute an intermediate value as a state "
+                                "(through a C or I element) or write it more simply")
 
     # ---- expressions
     def expr(self, e, inst: Instance, local: dict | None = None) -> sp.Expr:
