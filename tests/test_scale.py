@@ -174,5 +174,6 @@ def test_a_chain_of_outputs_too_deep_is_a_located_error():
     source = _output_chain(1100, "sin(o{p})")
     with pytest.raises(BgcError) as err:
         run(source=source, until="flatten")
-    assert "nested" in err.value.message and "limit is 1000" in err.value.message
-    assert err.value.loc.line == next(i for i, l in enumerate(source.splitlines(), 1) if "output o1000 =" in l)
+    # the source's attribute that reads the deepest output is the first place the depth is known
+    assert err.value.message.startswith("attribute `e` of Se `s` is nested 1102 levels deep")
+    assert "limit is 1000" in err.value.message and (err.value.loc.line, err.value.loc.col) == (2, 8)
