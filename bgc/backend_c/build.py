@@ -46,6 +46,8 @@ HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
 LIBRARIES = ["sundials_cvode", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
              "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
+RUNTIME_SOURCES = ["driver.c", "bgc_support.c"]   # compiled with every model, beside model.c
+RUNTIME_FILES = RUNTIME_SOURCES + ["bgc_model.h", "bgc_support.h"]
 FORMAT = 1                       # of the `bgc` record in meta.json
 CHECKED = ("library", "model.c")  # the files whose sha256 the record holds
 ORPHAN_AGE_S = 3600              # a temporary folder or lock older than this, and not locked, is left over
@@ -386,14 +388,14 @@ def _compile(cmodel, key: str, meta: dict, folder: Path) -> None:
     from .. import __version__
 
     (folder / "model.c").write_text(cmodel.source)
-    shutil.copy(HERE / "driver.c", folder / "driver.c")
-    shutil.copy(HERE / "bgc_model.h", folder / "bgc_model.h")
+    for name in RUNTIME_FILES:
+        shutil.copy(HERE / name, folder / name)
     module = f"_bgc_{key}"
     ffi = cffi.FFI()
     ffi.cdef(_cdef())
     big = len(cmodel.source) > 2_000_000
     ffi.set_source(module, '#include "bgc_model.h"\n#include <cvode/cvode.h>\n#include <stdlib.h>',
-                   sources=[str(folder / "model.c"), str(folder / "driver.c")],
+                   sources=[str(folder / name) for name in ["model.c"] + RUNTIME_SOURCES],
                    include_dirs=[str(folder)], libraries=LIBRARIES,
                    extra_compile_args=["-O1" if big else "-O2", "-g0", "-w"])
     failure = None

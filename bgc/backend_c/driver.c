@@ -1,6 +1,7 @@
-/* bgc runtime: the whole time loop in C.  CVODE BDF with Newton iteration, the dense
- * linear solver and the model's analytic Jacobian; inputs interpolated linearly
- * (held constant outside their samples); outputs written into caller buffers. */
+/* bgc runtime: the whole time loop in C.  CVODE BDF with Newton iteration, the dense or band
+ * LU of bgc_support.c and the model's analytic Jacobian; inputs interpolated linearly (held
+ * constant outside their samples) by the interpolation of the model's tables; outputs written
+ * into caller buffers. */
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
@@ -15,6 +16,7 @@
 #include <sunmatrix/sunmatrix_dense.h>
 
 #include "bgc_model.h"
+#include "bgc_support.h"
 
 typedef struct {
     const double *p;
@@ -22,7 +24,6 @@ typedef struct {
     const int *in_len;      /* samples per input */
     const double *in_t;     /* all inputs' sample times, concatenated */
     const double *in_v;
-    int *in_pos;            /* last interval found, per input */
     double *work;
     int bad_index;          /* first non-finite derivative, or -1 */
     double bad_time;
@@ -118,112 +119,26 @@ static void bgc_fast_vector(N_Vector v) {
     v->ops->nvscaleaddmulti = bgc_scaleaddmulti;
 }
 
-/* ---- band and dense LU with partial pivoting (the algorithms of SUNDIALS' GBTRF/GBTRS and
- * GETRF/GETRS on its storage, compiled here with -O2), as a matrix-based direct SUNLinearSolver:
- * Debian's SUNDIALS kernels are built without optimisation. */
-typedef struct { sunindextype *pivots; sunindextype n; } bgc_direct_ls;
-
-static int bgc_band_factor(SUNMatrix A, sunindextype *p) {
-    sunindextype n = SM_COLUMNS_B(A), ml = SM_LBAND_B(A), mu = SM_UBAND_B(A), smu = SM_SUBAND_B(A);
-    double **a = SM_COLS_B(A);
-    for (sunindextype c = 0; c < n; c++)            /* clear the fill-in rows above the band */
-        for (sunindextype r = 0; r < smu - mu; r++) a[c][r] = 0.0;
-    for (sunindextype k = 0; k < n; k++) {
-        double *col_k = a[k];
-        sunindextype last_row = k + ml < n - 1 ? k + ml : n - 1, l = k;
-        double big = fabs(col_k[smu]);
-        for (sunindextype i = k + 1; i <= last_row; i++)
-            if (fabs(col_k[i - k + smu]) > big) { big = fabs(col_k[i - k + smu]); l = i; }
-        p[k] = l;
-        if (col_k[l - k + smu] == 0.0) return (int)(k + 1);
-        if (l != k) { double t = col_k[l - k + smu]; col_k[l - k + smu] = col_k[smu]; col_k[smu] = t; }
-        double mult = -1.0 / col_k[smu];
-        for (sunindextype i = k + 1; i <= last_row; i++) col_k[i - k + smu] *= mult;
-        sunindextype last_col = k + smu < n - 1 ? k + smu : n - 1;
-        for (sunindextype j = k + 1; j <= last_col; j++) {
-            double *col_j = a[j];
-            sunindextype sl = l - j + smu, sk = k - j + smu;
-            double a_kj = col_j[sl];
-            if (l != k) { col_j[sl] = col_j[sk]; col_j[sk] = a_kj; }
-            if (a_kj != 0.0)
-                for (sunindextype i = k + 1; i <= last_row; i++) col_j[i - j + smu] += a_kj * col_k[i - k + smu];
-        }
-    }
-    return 0;
-}
-
-static void bgc_band_backsolve(SUNMatrix A, const sunindextype *p, double *b) {
-    sunindextype n = SM_COLUMNS_B(A), ml = SM_LBAND_B(A), smu = SM_SUBAND_B(A);
-    double **a = SM_COLS_B(A);
-    for (sunindextype k = 0; k < n - 1; k++) {      /* L y = P b */
-        sunindextype l = p[k];
-        double mult = b[l];
-        if (l != k) { b[l] = b[k]; b[k] = mult; }
-        const double *diag = a[k] + smu;
-        sunindextype last_row = k + ml < n - 1 ? k + ml : n - 1;
-        for (sunindextype i = k + 1; i <= last_row; i++) b[i] += mult * diag[i - k];
-    }
-    for (sunindextype k = n - 1; k >= 0; k--) {     /* U x = y */
-        const double *diag = a[k] + smu;
-        sunindextype first_row = k - smu > 0 ? k - smu : 0;
-        b[k] /= diag[0];
-        double mult = -b[k];
-        for (sunindextype i = first_row; i < k; i++) b[i] += mult * diag[i - k];
-    }
-}
-
-/* dense LU with partial pivoting on the column-major dense storage */
-static int bgc_dense_factor(SUNMatrix A, sunindextype *p) {
-    sunindextype n = SM_COLUMNS_D(A);
-    double **a = SM_COLS_D(A);                      /* a[j][i] = A(i, j) */
-    for (sunindextype k = 0; k < n; k++) {
-        double *col_k = a[k];
-        sunindextype l = k;
-        for (sunindextype i = k + 1; i < n; i++) if (fabs(col_k[i]) > fabs(col_k[l])) l = i;
-        p[k] = l;
-        if (col_k[l] == 0.0) return (int)(k + 1);
-        if (l != k) for (sunindextype j = 0; j < n; j++) { double t = a[j][l]; a[j][l] = a[j][k]; a[j][k] = t; }
-        double mult = 1.0 / col_k[k];
-        for (sunindextype i = k + 1; i < n; i++) col_k[i] *= mult;
-        for (sunindextype j = k + 1; j < n; j++) {
-            double *col_j = a[j], a_kj = col_j[k];
-            if (a_kj != 0.0) for (sunindextype i = k + 1; i < n; i++) col_j[i] -= a_kj * col_k[i];
-        }
-    }
-    return 0;
-}
-
-static void bgc_dense_backsolve(SUNMatrix A, const sunindextype *p, double *b) {
-    sunindextype n = SM_COLUMNS_D(A);
-    double **a = SM_COLS_D(A);
-    for (sunindextype k = 0; k < n; k++) {          /* P b, then L y = P b (unit diagonal) */
-        sunindextype l = p[k];
-        if (l != k) { double t = b[l]; b[l] = b[k]; b[k] = t; }
-    }
-    for (sunindextype k = 0; k < n; k++) {
-        const double *col_k = a[k];
-        double bk = b[k];
-        for (sunindextype i = k + 1; i < n; i++) b[i] -= bk * col_k[i];
-    }
-    for (sunindextype k = n - 1; k >= 0; k--) {     /* U x = y */
-        const double *col_k = a[k];
-        b[k] /= col_k[k];
-        double bk = b[k];
-        for (sunindextype i = 0; i < k; i++) b[i] -= bk * col_k[i];
-    }
-}
+/* ---- the band and dense LU of bgc_support.c (shared with the model's algebraic loops) as a
+ * matrix-based direct SUNLinearSolver: Debian's SUNDIALS kernels are built without optimisation. */
+typedef struct { int *pivots; sunindextype n; } bgc_direct_ls;
 
 static SUNLinearSolver_Type bgc_ls_type(SUNLinearSolver S) { (void)S; return SUNLINEARSOLVER_DIRECT; }
 static int bgc_ls_setup(SUNLinearSolver S, SUNMatrix A) {
-    sunindextype *p = ((bgc_direct_ls *)S->content)->pivots;
-    return SUNMatGetID(A) == SUNMATRIX_BAND ? bgc_band_factor(A, p) : bgc_dense_factor(A, p);
+    int *p = ((bgc_direct_ls *)S->content)->pivots;
+    if (SUNMatGetID(A) == SUNMATRIX_BAND)
+        return bgc_band_factor((int)SM_COLUMNS_B(A), (int)SM_LBAND_B(A), (int)SM_UBAND_B(A), (int)SM_SUBAND_B(A),
+                               SM_COLS_B(A), p);
+    return bgc_dense_factor((int)SM_COLUMNS_D(A), SM_DATA_D(A), p);
 }
 static int bgc_ls_solve(SUNLinearSolver S, SUNMatrix A, N_Vector x, N_Vector b, sunrealtype tol) {
     (void)tol;
     N_VScale(1.0, b, x);
-    sunindextype *p = ((bgc_direct_ls *)S->content)->pivots;
-    if (SUNMatGetID(A) == SUNMATRIX_BAND) bgc_band_backsolve(A, p, NV_DATA_S(x));
-    else bgc_dense_backsolve(A, p, NV_DATA_S(x));
+    const int *p = ((bgc_direct_ls *)S->content)->pivots;
+    if (SUNMatGetID(A) == SUNMATRIX_BAND)
+        bgc_band_backsolve((int)SM_COLUMNS_B(A), (int)SM_LBAND_B(A), (int)SM_SUBAND_B(A), SM_COLS_B(A), p,
+                           NV_DATA_S(x));
+    else bgc_dense_backsolve((int)SM_COLUMNS_D(A), SM_DATA_D(A), p, NV_DATA_S(x));
     return 0;
 }
 static int bgc_ls_free(SUNLinearSolver S) {
@@ -237,7 +152,7 @@ static SUNLinearSolver bgc_direct_solver(sunindextype n, SUNContext ctx) {
     if (!S) return NULL;
     bgc_direct_ls *c = malloc(sizeof *c);
     c->n = n;
-    c->pivots = calloc((size_t)n, sizeof(sunindextype));
+    c->pivots = calloc((size_t)n, sizeof(int));
     S->content = c;
     S->ops->gettype = bgc_ls_type;
     S->ops->setup = bgc_ls_setup;
@@ -246,20 +161,13 @@ static SUNLinearSolver bgc_direct_solver(sunindextype n, SUNContext ctx) {
     return S;
 }
 
+/* The inputs at t: each input's samples interpolated as a table (bgc_interp, as the model's tables). */
 static void eval_inputs(bgc_ud *ud, double t) {
     int n = bgc_n_inputs(), off = 0;
     for (int k = 0; k < n; k++) {
-        int len = ud->in_len[k];
-        const double *ts = ud->in_t + off, *vs = ud->in_v + off;
-        off += len;
-        if (len == 1 || t <= ts[0]) { ud->u[k] = vs[0]; continue; }
-        if (t >= ts[len - 1]) { ud->u[k] = vs[len - 1]; continue; }
-        int i = ud->in_pos[k];
-        if (i < 0 || i >= len - 1 || ts[i] > t) i = 0;
-        while (i < len - 2 && ts[i + 1] <= t) i++;
-        ud->in_pos[k] = i;
-        double h = ts[i + 1] - ts[i];
-        ud->u[k] = h > 0 ? vs[i] + (vs[i + 1] - vs[i]) * (t - ts[i]) / h : vs[i + 1];
+        bgc_table samples = {ud->in_len[k], ud->in_t + off, ud->in_v + off};
+        off += samples.n;
+        ud->u[k] = bgc_interp(&samples, t);
     }
 }
 
@@ -343,9 +251,8 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     *flag = 0;
     *t_reached = times[0];
     if (msg_len > 0) msg[0] = 0;
-    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0, 0, 0.0};
+    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0, 0, 0.0};
     ud.u = calloc((size_t)(nu + 1), sizeof(double));
-    ud.in_pos = calloc((size_t)(nu + 1), sizeof(int));
     ud.work = calloc((size_t)(nw + 1), sizeof(double));
     double *dx = calloc((size_t)nstate, sizeof(double));
 
@@ -436,6 +343,6 @@ done:
     if (y) N_VDestroy(y);
     if (mem) CVodeFree(&mem);
     if (ctx) SUNContext_Free(&ctx);
-    free(ud.u); free(ud.in_pos); free(ud.work); free(ud.jac_dense); free(dx);
+    free(ud.u); free(ud.work); free(ud.jac_dense); free(dx);
     return rows;
 }

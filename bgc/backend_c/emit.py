@@ -112,10 +112,10 @@ class _Printer(C99CodePrinter):
             raise KeyError(f"internal: no C name for {s}") from None
 
     def _print_Interp(self, e):
-        return f"bgc_interp({int(e.args[0])}, {self._print(e.args[1])})"
+        return f"bgc_interp(&bgc_tables[{int(e.args[0])}], {self._print(e.args[1])})"
 
     def _print_InterpSlope(self, e):
-        return f"bgc_interp_slope({int(e.args[0])}, {self._print(e.args[1])})"
+        return f"bgc_interp_slope(&bgc_tables[{int(e.args[0])}], {self._print(e.args[1])})"
 
     def _print_Piecewise(self, e):
         parts = [(self._print(v), self._print(c)) for v, c in e.args]
@@ -180,15 +180,18 @@ class _Body:
 
     Small models keep temporaries in `const double` locals.  Large ones keep them in the
     scratch part of `work` and are split into chunk functions, because compilers slow
-    down badly on one straight-line function with tens of thousands of locals.
+    down badly on one straight-line function with tens of thousands of locals.  `name` is
+    the function's (its helpers, the residual functions of its blocks, are named after it).
     """
 
     CHUNK = 300  # statements per chunk function
 
-    def __init__(self, pr: _Printer, names: dict, big: bool, scratch: int):
-        self.pr, self.names, self.big, self.scratch = pr, names, big, scratch
+    def __init__(self, pr: _Printer, names: dict, big: bool, scratch: int, name: str = "bgc_body"):
+        self.pr, self.names, self.big, self.scratch, self.name = pr, names, big, scratch, name
         self.count = 0
         self.segments: list[tuple[str | None, list[list[str]]]] = [(None, [])]
+        self.locals: set[str] = set()     # the C names of the temporaries that are locals
+        self.helpers: list[str] = []      # static functions the body calls (residuals of its blocks)
 
     def begin(self, condition: str | None) -> None:
         self.segments.append((condition, []))
@@ -199,7 +202,10 @@ class _Body:
     def temp(self) -> str:
         k = self.count
         self.count += 1
-        return f"work[{self.scratch + k}]" if self.big else f"v{k}"
+        if self.big:
+            return f"work[{self.scratch + k}]"
+        self.locals.add(f"v{k}")
+        return f"v{k}"
 
     def define(self, var: sp.Symbol, expr: sp.Expr) -> None:
         self.pr.subject = var
@@ -240,65 +246,26 @@ class _Body:
             self.emit([f"    {t} = {self.pr.doprint(e)};"])
 
     def newton(self, b: NewtonBlock, slot: "_Slot") -> None:
-        """A damped Newton iteration from the last solution (halving the step until the
-        residual norm falls), or one solve from zero when the block is linear.  On failure
-        the function returns the block's own code, which the driver reports."""
-        pr, n, off = self.pr, len(b.unknowns), slot.offset
-        fail = f"return {slot.code};"
-        tag = f"nw{off}"
-
-        def residuals(z_array: str, r_array: str) -> list[str]:
-            for i, u in enumerate(b.unknowns):
-                self.names[u] = f"{z_array}[{i}]"
-            pr.subject = b.unknowns[0]
-            return [f"            {r_array}[{i}] = {pr.doprint(r)};" for i, r in enumerate(b.residuals)]
-
+        """A Newton or linear block: its residual and Jacobian functions (static functions beside
+        the body) and the call of the solver of bgc_support.c: damped Newton from the block's
+        own last solution (its slot in `work`), or one solve from zero when the block is linear.
+        On failure the body returns the block's own code, which the driver reports."""
+        n, fn = len(b.unknowns), f"{self.name}_block{slot.code}"
+        inputs = self.block_functions(b, fn)
+        solve = (f"bgc_linear_block({n}, z, " if b.linear
+                 else f"bgc_newton_block({n}, work + {slot.offset}, z, ")
         out = [f"    /* {'linear solve' if b.linear else 'damped Newton iteration'} for "
                f"{', '.join(u.name for u in b.unknowns)} */",
-               "    {",
-               f"        double {tag}_z[{n}], {tag}_r[{n}], {tag}_J[{n * n}], {tag}_zt[{n}], {tag}_rt[{n}];",
-               f"        for (int i = 0; i < {n}; i++) {tag}_z[i] = {'0.0' if b.linear else f'work[{off} + i]'};",
-               f"        int converged = {int(b.linear)};",
-               f"        for (int it = 0; it < {1 if b.linear else 60}; it++) {{"]
-        out += residuals(f"{tag}_z", f"{tag}_r")
-        out += [f"            {tag}_J[{i * n + j}] = {pr.doprint(b.jacobian[i][j])};"
-                for i in range(n) for j in range(n)]
-        out += [f"            double norm0 = 0.0;",
-                f"            for (int i = 0; i < {n}; i++) norm0 += {tag}_r[i] * {tag}_r[i];",
-                # a singular Jacobian: a linear block has failed; a Newton block tries the fallback
-                f"            if (bgc_solve({n}, {tag}_J, {tag}_r) != 0) "
-                + (fail if b.linear else "break;")]
-        if b.linear:
-            out += [f"            for (int i = 0; i < {n}; i++) {{ {tag}_z[i] -= {tag}_r[i]; "
-                    f"if (!isfinite({tag}_z[i])) {fail} }}"]
-        else:
-            out += ["            double lambda = 1.0;",
-                    "            for (int ls = 0; ls < 40; ls++) {",
-                    f"                for (int i = 0; i < {n}; i++) {tag}_zt[i] = {tag}_z[i] - lambda * {tag}_r[i];"]
-            out += ["    " + l for l in residuals(f"{tag}_zt", f"{tag}_rt")]
-            out += ["                double norm = 0.0;",
-                    f"                for (int i = 0; i < {n}; i++) norm += {tag}_rt[i] * {tag}_rt[i];",
-                    "                if ((isfinite(norm) && norm < (1.0 - 1e-4 * lambda) * norm0) || norm0 == 0.0) break;",
-                    "                lambda *= 0.5;",
-                    "            }",
-                    "            converged = 1;",
-                    f"            for (int i = 0; i < {n}; i++) {{",
-                    f"                double step = lambda * {tag}_r[i];",
-                    f"                {tag}_z[i] = {tag}_zt[i];",
-                    f"                if (!isfinite({tag}_z[i])) {fail}",
-                    f"                if (fabs(step) > 1e-12 * (1.0 + fabs({tag}_z[i]))) converged = 0;",
-                    "            }",
-                    "            if (converged) break;"]
-        out += ["        }"]
-        if not b.linear and n == 1:
-            out += self.bracketing_fallback(tag, residuals(f"{tag}_zt", f"{tag}_rt"), off)
-        out += [f"        if (!converged) {fail}"]
-        if not b.linear:
-            out.append(f"        for (int i = 0; i < {n}; i++) work[{off} + i] = {tag}_z[i];")
+               "    {"]
+        if inputs:
+            out.append(f"        const double in[] = {{{', '.join(inputs)}}};")
+        out += [f"        const bgc_block_ctx ctx = {{t, x, p, u, work, {'in' if inputs else '0'}}};",
+                f"        double z[{n}];",
+                f"        if ({solve}{fn}_r, {fn}_J, (void *)&ctx) != 0) return {slot.code};"]
         names = []
         for i, u in enumerate(b.unknowns):
             names.append(self.temp())
-            out.append(f"        {names[-1]} = {tag}_z[{i}];  /* {u.name} */")
+            out.append(f"        {names[-1]} = z[{i}];  /* {u.name} */")
         out.append("    }")
         if not self.big:   # locals must outlive the block: declare them before it
             out.insert(0, "    double " + ", ".join(names) + ";")
@@ -306,32 +273,36 @@ class _Body:
         for u, name in zip(b.unknowns, names):
             self.names[u] = name
 
-    @staticmethod
-    def bracketing_fallback(tag: str, residual: list[str], off: int) -> list[str]:
-        """Scalar loops whose law is flat somewhere (a shut valve): when Newton fails, bracket the
-        root by probing ever wider around the start value, then bisect."""
-        probe = [f"            {tag}_zt[0] = probe;"] + ["    " + l.strip() and "        " + l.strip() for l in residual]
-        return ["        if (!converged) {   /* bracket, then bisect */",
-                f"            double za = work[{off}], fa = 0.0, zb = za, d = 1e-3 * (1.0 + fabs(za));",
-                "            int phase = 0, found = 0;",
-                "            for (int k = 0; k < 2000 && !found; k++) {",
-                "                double probe = phase == 0 ? za : phase == 1 ? za + d : phase == 2 ? za - d : 0.5 * (za + zb);",
-                ] + ["    " + l for l in probe] + [
-                f"                double fv = {tag}_rt[0];",
-                "                if (!isfinite(fv)) { if (phase == 0) break; if (phase == 3) { zb = probe; continue; }"
-                " d *= 0.5; continue; }",
-                "                if (phase == 0) { fa = fv; if (fv == 0.0) { zb = za; found = 1; } else phase = 1; }",
-                "                else if (phase < 3) {",
-                "                    if (fv * fa <= 0.0) { zb = probe; phase = 3; }",
-                "                    else if (phase == 1) phase = 2;",
-                "                    else { d *= 2.0; phase = 1; if (d > 1e300) break; }",
-                "                } else {",
-                "                    if (fv * fa > 0.0) { za = probe; fa = fv; } else zb = probe;",
-                "                    if (fabs(zb - za) <= 1e-13 * (1.0 + fabs(za))) found = 1;",
-                "                }",
-                "            }",
-                f"            if (found) {{ {tag}_z[0] = 0.5 * (za + zb); converged = 1; }}",
-                "        }"]
+    def block_functions(self, b: NewtonBlock, fn: str) -> list[str]:
+        """Add the block's residual function `fn_r` and Jacobian function `fn_J` (column-major)
+        to the helpers.  They read the unknowns as `z[i]`, the function's arguments through the
+        `bgc_block_ctx`, and the body's locals as `in[k]`: the C names of those locals, in the
+        order of `in`, are returned (a big model's temporaries are in `work`, read directly)."""
+        n = len(b.unknowns)
+        entries = list(b.residuals) + [e for row in b.jacobian for e in row]
+        free = set().union(*[e.free_symbols for e in entries]) - set(b.unknowns)
+        names, inputs = {}, []
+        for s in sorted(free, key=lambda s: s.name):
+            name = self.names.get(s)
+            if name in self.locals:
+                names[s] = f"in[{len(inputs)}]"
+                inputs.append(name)
+            elif name is not None:    # an unknown symbol stays unnamed: the printer reports it
+                names[s] = name
+        names.update({u: f"z[{i}]" for i, u in enumerate(b.unknowns)})
+        saved, self.pr.names = self.pr.names, names
+        try:
+            self.pr.subject = b.unknowns[0]
+            residuals = [f"    r[{i}] = {self.pr.doprint(r)};" for i, r in enumerate(b.residuals)]
+            jacobian = [f"    J[{j * n + i}] = {self.pr.doprint(b.jacobian[i][j])};"
+                        for i in range(n) for j in range(n)]
+        finally:
+            self.pr.names = saved
+        for suffix, args, lines in (("r", "const double *z, double *r", residuals),
+                                    ("J", "const double *z, double *J", jacobian)):
+            self.helpers.append(f"static void {fn}_{suffix}({args}, void *ctx) {{\n    BGC_BLOCK_NAMES(ctx);\n"
+                                + "\n".join(lines) + "\n}")
+        return inputs
 
     def jac_solve(self, js) -> None:
         """Jacobian columns of a large Newton/linear block: one linear solve per state column."""
@@ -341,9 +312,9 @@ class _Body:
         out = ["    {", f"        double {tag}_A[{n * n}], {tag}_b[{n}];"]
         names = {}
         for j, rhs in js.rhs.items():
-            out += [f"        {tag}_A[{r * n + c}] = {pr.doprint(js.matrix[r][c])};" for r in range(n) for c in range(n)]
+            out += [f"        {tag}_A[{c * n + r}] = {pr.doprint(js.matrix[r][c])};" for r in range(n) for c in range(n)]
             out += [f"        {tag}_b[{r}] = {pr.doprint(e)};" for r, e in enumerate(rhs)]
-            out.append(f"        if (bgc_solve({n}, {tag}_A, {tag}_b) != 0) return 1;")
+            out.append(f"        if (bgc_dense_solve({n}, {tag}_A, {tag}_b) != 0) return 1;")
             for r, target in enumerate(js.targets[j]):
                 names[target] = self.temp()
                 out.append(f"        {names[target]} = {tag}_b[{r}];  /* {target.name} */")
@@ -353,8 +324,9 @@ class _Body:
         self.emit(out)
         self.names.update(names)
 
-    def function(self, name: str) -> str:
-        """The C text: one function, or chunk functions and a driver that calls them."""
+    def function(self) -> str:
+        """The C text: the helpers, then one function, or chunk functions and a driver that calls them."""
+        name = self.name
         args = "t, x, p, u, work, dx, y, J"
         sig = ("double t, const double *x, const double *p, const double *u, double *work, "
                "double *dx, double *y, double *J")
@@ -376,7 +348,7 @@ class _Body:
                 lines = [f"    if ({condition}) {{"] + ["    " + l for l in lines] + ["    }"]
             calls += lines
         main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
-        return "\n\n".join(parts + [main])
+        return "\n\n".join(self.helpers + parts + [main])
 
 
 @dataclass
@@ -428,66 +400,24 @@ _PRELUDE = r"""/* Generated by bgc %(version)s from model %(model)s. Do not edit
 #include <math.h>
 #include <string.h>
 #include "bgc_model.h"
+#include "bgc_support.h"
 
 %(tables)s
-static double bgc_interp(int k, double x) {
-    if (k < 0 || k >= BGC_N_TABLES) return NAN;
-    const double *xs = bgc_tx[k], *ys = bgc_ty[k];
-    int n = bgc_tn[k];
-    if (x <= xs[0]) return ys[0];
-    if (x >= xs[n - 1]) return ys[n - 1];
-    int lo = 0, hi = n - 1;
-    while (hi - lo > 1) { int mid = (lo + hi) / 2; if (xs[mid] <= x) lo = mid; else hi = mid; }
-    return ys[lo] + (ys[hi] - ys[lo]) * (x - xs[lo]) / (xs[hi] - xs[lo]);
-}
-static double bgc_interp_slope(int k, double x) {
-    if (k < 0 || k >= BGC_N_TABLES) return NAN;
-    const double *xs = bgc_tx[k], *ys = bgc_ty[k];
-    int n = bgc_tn[k];
-    if (x <= xs[0] || x >= xs[n - 1]) return 0.0;
-    int lo = 0, hi = n - 1;
-    while (hi - lo > 1) { int mid = (lo + hi) / 2; if (xs[mid] <= x) lo = mid; else hi = mid; }
-    return (ys[hi] - ys[lo]) / (xs[hi] - xs[lo]);
-}
-/* Solve J dz = r in place (r becomes dz); Gaussian elimination with partial pivoting. */
-static int bgc_solve(int n, double *J, double *r) {
-    for (int c = 0; c < n; c++) {
-        int piv = c;
-        for (int i = c + 1; i < n; i++) if (fabs(J[i * n + c]) > fabs(J[piv * n + c])) piv = i;
-        if (!(fabs(J[piv * n + c]) > 0.0)) return 1;
-        if (piv != c) {
-            for (int j = 0; j < n; j++) { double s = J[c * n + j]; J[c * n + j] = J[piv * n + j]; J[piv * n + j] = s; }
-            double s = r[c]; r[c] = r[piv]; r[piv] = s;
-        }
-        for (int i = c + 1; i < n; i++) {
-            double f = J[i * n + c] / J[c * n + c];
-            for (int j = c; j < n; j++) J[i * n + j] -= f * J[c * n + j];
-            r[i] -= f * r[c];
-        }
-    }
-    for (int c = n - 1; c >= 0; c--) {
-        double s = r[c];
-        for (int j = c + 1; j < n; j++) s -= J[c * n + j] * r[j];
-        r[c] = s / J[c * n + c];
-    }
-    return 0;
-}
 """
 
 
 def _tables(g: FlatGraph) -> str:
+    """The model's tables as C data: `bgc_tables[k]` is table k of `interp(k, x)`."""
     tabs = sorted({t.index: t for t in g.tables.values()}.values(), key=lambda t: t.index)
     if not tabs:
-        return ("#define BGC_N_TABLES 0\nstatic const double *bgc_tx[1] = {0};\n"
-                "static const double *bgc_ty[1] = {0};\nstatic const int bgc_tn[1] = {0};")
+        return "/* no tables */"
     assert [t.index for t in tabs] == list(range(len(tabs))), "table indices must be dense"
-    lines = [f"#define BGC_N_TABLES {len(tabs)}"]
+    lines = []
     for t in tabs:
         lines.append(f"static const double bgc_t{t.index}x[] = {{{', '.join(repr(float(v)) for v in t.xs)}}};  /* {t.name} */")
         lines.append(f"static const double bgc_t{t.index}y[] = {{{', '.join(repr(float(v)) for v in t.ys)}}};")
-    lines.append("static const double *bgc_tx[] = {" + ", ".join(f"bgc_t{t.index}x" for t in tabs) + "};")
-    lines.append("static const double *bgc_ty[] = {" + ", ".join(f"bgc_t{t.index}y" for t in tabs) + "};")
-    lines.append("static const int bgc_tn[] = {" + ", ".join(str(len(t.xs)) for t in tabs) + "};")
+    lines.append("static const bgc_table bgc_tables[] = {"
+                 + ", ".join(f"{{{len(t.xs)}, bgc_t{t.index}x, bgc_t{t.index}y}}" for t in tabs) + "};")
     return "\n".join(lines)
 
 
@@ -516,7 +446,7 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     big = len(eq.blocks) + len(jac.blocks) > _BIG_MODEL
     newton = sum(len(b.unknowns) for b in eq.blocks if isinstance(b, NewtonBlock))
     slots, block_info = _newton_slots(eq)
-    ev = _Body(pr, dict(base), big, newton)
+    ev = _Body(pr, dict(base), big, newton, "bgc_eval")
     pr.names = ev.names
     ev.blocks(eq.blocks, slots)
     rates = [f"der({s.name})" for s in eq.states]
@@ -524,20 +454,20 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     ev.begin("y")
     ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co",
                [n for n, _ in eq.outputs])
-    src.append(ev.function("bgc_eval"))
+    src.append(ev.function())
     src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, "
                "double *work) {\n    return bgc_eval_body(t, x, p, u, work, dx, y, 0);\n}")
     # jacobian: only the blocks its entries need
     n = len(eq.states)
     keys = sorted(jac.entries)
     roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[_free(b) for b in jac.blocks])
-    jb = _Body(pr, dict(base), big, newton)
+    jb = _Body(pr, dict(base), big, newton, "bgc_jac")
     pr.names = jb.names
     jb.blocks(_needed_blocks(eq.blocks, roots), slots)
     jb.blocks(jac.blocks, slots)
     jb.targets([f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj",
                [rates[i] for i, _ in keys])
-    src.append(jb.function("bgc_jac"))
+    src.append(jb.function())
     src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
     n_work = newton + (max(ev.count, jb.count) if big else 0)

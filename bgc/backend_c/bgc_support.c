@@ -1,0 +1,246 @@
+/* The numerical helpers compiled with every model: see bgc_support.h.  Plain C99 on plain arrays
+ * (no SUNDIALS types), so that the generated model and the driver call the same functions. */
+#include <math.h>
+#include <string.h>
+
+#include "bgc_support.h"
+
+/* ---- interpolation ------------------------------------------------------------------------ */
+
+/* The segment [x[lo], x[lo + 1]) that holds x, for x strictly inside the table. */
+static int segment(const bgc_table *tab, double x) {
+    int lo = 0, hi = tab->n - 1;
+    while (hi - lo > 1) {
+        int mid = (lo + hi) / 2;
+        if (tab->x[mid] <= x) lo = mid; else hi = mid;
+    }
+    return lo;
+}
+
+double bgc_interp(const bgc_table *tab, double x) {
+    const double *xs = tab->x, *ys = tab->y;
+    int n = tab->n;
+    if (x <= xs[0]) return ys[0];
+    if (x >= xs[n - 1]) return ys[n - 1];
+    int lo = segment(tab, x), hi = lo + 1;
+    return ys[lo] + (ys[hi] - ys[lo]) * (x - xs[lo]) / (xs[hi] - xs[lo]);
+}
+
+double bgc_interp_slope(const bgc_table *tab, double x) {
+    const double *xs = tab->x, *ys = tab->y;
+    int n = tab->n;
+    if (x <= xs[0] || x >= xs[n - 1]) return 0.0;
+    int lo = segment(tab, x), hi = lo + 1;
+    return (ys[hi] - ys[lo]) / (xs[hi] - xs[lo]);
+}
+
+/* ---- LU with partial pivoting (the algorithms of LAPACK's GETRF/GETRS and GBTRF/GBTRS as SUNDIALS
+ * writes them, compiled here with -O2: Debian's SUNDIALS kernels are built without optimisation) -- */
+
+/* A pivot that cannot be divided by: zero, or not a number. */
+static int unusable(double pivot) { return !(fabs(pivot) > 0.0); }
+
+int bgc_dense_factor(int n, double *a, int *piv) {
+    for (int k = 0; k < n; k++) {
+        double *col_k = a + (size_t)k * n;
+        int l = k;
+        for (int i = k + 1; i < n; i++) if (fabs(col_k[i]) > fabs(col_k[l])) l = i;
+        piv[k] = l;
+        if (unusable(col_k[l])) return k + 1;
+        if (l != k)
+            for (int j = 0; j < n; j++) {
+                double *col_j = a + (size_t)j * n, s = col_j[l];
+                col_j[l] = col_j[k];
+                col_j[k] = s;
+            }
+        double mult = 1.0 / col_k[k];
+        for (int i = k + 1; i < n; i++) col_k[i] *= mult;
+        for (int j = k + 1; j < n; j++) {
+            double *col_j = a + (size_t)j * n, a_kj = col_j[k];
+            if (a_kj != 0.0) for (int i = k + 1; i < n; i++) col_j[i] -= a_kj * col_k[i];
+        }
+    }
+    return 0;
+}
+
+void bgc_dense_backsolve(int n, const double *a, const int *piv, double *b) {
+    for (int k = 0; k < n; k++) {                   /* P b */
+        int l = piv[k];
+        if (l != k) { double s = b[l]; b[l] = b[k]; b[k] = s; }
+    }
+    for (int k = 0; k < n; k++) {                   /* L y = P b (unit diagonal) */
+        const double *col_k = a + (size_t)k * n;
+        double bk = b[k];
+        for (int i = k + 1; i < n; i++) b[i] -= bk * col_k[i];
+    }
+    for (int k = n - 1; k >= 0; k--) {              /* U x = y */
+        const double *col_k = a + (size_t)k * n;
+        b[k] /= col_k[k];
+        double bk = b[k];
+        for (int i = 0; i < k; i++) b[i] -= bk * col_k[i];
+    }
+}
+
+/* Gaussian elimination of [a | b] (the arithmetic the generated models have always used, kept
+ * apart from bgc_dense_factor so that their results do not change in the last bits). */
+int bgc_dense_solve(int n, double *a, double *b) {
+    for (int c = 0; c < n; c++) {
+        double *col_c = a + (size_t)c * n;
+        int l = c;
+        for (int i = c + 1; i < n; i++) if (fabs(col_c[i]) > fabs(col_c[l])) l = i;
+        if (unusable(col_c[l])) return 1;
+        if (l != c) {
+            for (int j = 0; j < n; j++) {
+                double *col_j = a + (size_t)j * n, s = col_j[l];
+                col_j[l] = col_j[c];
+                col_j[c] = s;
+            }
+            double s = b[l]; b[l] = b[c]; b[c] = s;
+        }
+        for (int i = c + 1; i < n; i++) {
+            double f = col_c[i] / col_c[c];
+            for (int j = c; j < n; j++) a[(size_t)j * n + i] -= f * a[(size_t)j * n + c];
+            b[i] -= f * b[c];
+        }
+    }
+    for (int c = n - 1; c >= 0; c--) {
+        double s = b[c];
+        for (int j = c + 1; j < n; j++) s -= a[(size_t)j * n + c] * b[j];
+        b[c] = s / a[(size_t)c * n + c];
+    }
+    return 0;
+}
+
+int bgc_band_factor(int n, int ml, int mu, int smu, double *const *cols, int *piv) {
+    for (int c = 0; c < n; c++)                      /* clear the fill-in rows above the band */
+        for (int r = 0; r < smu - mu; r++) cols[c][r] = 0.0;
+    for (int k = 0; k < n; k++) {
+        double *col_k = cols[k];
+        int last_row = k + ml < n - 1 ? k + ml : n - 1, l = k;
+        double big = fabs(col_k[smu]);
+        for (int i = k + 1; i <= last_row; i++)
+            if (fabs(col_k[i - k + smu]) > big) { big = fabs(col_k[i - k + smu]); l = i; }
+        piv[k] = l;
+        if (unusable(col_k[l - k + smu])) return k + 1;
+        if (l != k) { double s = col_k[l - k + smu]; col_k[l - k + smu] = col_k[smu]; col_k[smu] = s; }
+        double mult = -1.0 / col_k[smu];
+        for (int i = k + 1; i <= last_row; i++) col_k[i - k + smu] *= mult;
+        int last_col = k + smu < n - 1 ? k + smu : n - 1;
+        for (int j = k + 1; j <= last_col; j++) {
+            double *col_j = cols[j];
+            int sl = l - j + smu, sk = k - j + smu;
+            double a_kj = col_j[sl];
+            if (l != k) { col_j[sl] = col_j[sk]; col_j[sk] = a_kj; }
+            if (a_kj != 0.0)
+                for (int i = k + 1; i <= last_row; i++) col_j[i - j + smu] += a_kj * col_k[i - k + smu];
+        }
+    }
+    return 0;
+}
+
+void bgc_band_backsolve(int n, int ml, int smu, double *const *cols, const int *piv, double *b) {
+    for (int k = 0; k < n - 1; k++) {               /* L y = P b */
+        int l = piv[k];
+        double mult = b[l];
+        if (l != k) { b[l] = b[k]; b[k] = mult; }
+        const double *diag = cols[k] + smu;
+        int last_row = k + ml < n - 1 ? k + ml : n - 1;
+        for (int i = k + 1; i <= last_row; i++) b[i] += mult * diag[i - k];
+    }
+    for (int k = n - 1; k >= 0; k--) {              /* U x = y */
+        const double *diag = cols[k] + smu;
+        int first_row = k - smu > 0 ? k - smu : 0;
+        b[k] /= diag[0];
+        double mult = -b[k];
+        for (int i = first_row; i < k; i++) b[i] += mult * diag[i - k];
+    }
+}
+
+/* ---- algebraic loops of the model ------------------------------------------------------------ */
+
+static double squared_norm(int n, const double *r) {
+    double s = 0.0;
+    for (int i = 0; i < n; i++) s += r[i] * r[i];
+    return s;
+}
+
+int bgc_newton(int n, double *z, bgc_residual_fn f, bgc_jacobian_fn jac, void *ctx) {
+    double r[n], J[n * n], zt[n], rt[n];
+    for (int it = 0; it < 60; it++) {
+        f(z, r, ctx);
+        jac(z, J, ctx);
+        double norm0 = squared_norm(n, r);
+        if (bgc_dense_solve(n, J, r) != 0) return BGC_NOT_CONVERGED;    /* r is now the full step */
+        double lambda = 1.0;
+        for (int ls = 0; ls < 40; ls++) {           /* halve the step until the residual falls */
+            for (int i = 0; i < n; i++) zt[i] = z[i] - lambda * r[i];
+            f(zt, rt, ctx);
+            double norm = squared_norm(n, rt);
+            if ((isfinite(norm) && norm < (1.0 - 1e-4 * lambda) * norm0) || norm0 == 0.0) break;
+            lambda *= 0.5;
+        }
+        int converged = 1;
+        for (int i = 0; i < n; i++) {
+            double step = lambda * r[i];
+            z[i] = zt[i];
+            if (!isfinite(z[i])) return BGC_NOT_FINITE;
+            if (fabs(step) > 1e-12 * (1.0 + fabs(z[i]))) converged = 0;
+        }
+        if (converged) return BGC_CONVERGED;
+    }
+    return BGC_NOT_CONVERGED;
+}
+
+int bgc_bracket(double *z, double start, bgc_residual_fn f, void *ctx) {
+    /* phase 0: r at the start; 1 and 2: probe start + d and start - d, doubling d after each
+     * pair; 3: bisect [za, zb], which holds a sign change */
+    double za = start, fa = 0.0, zb = za, d = 1e-3 * (1.0 + fabs(za));
+    int phase = 0, found = 0;
+    for (int k = 0; k < 2000 && !found; k++) {
+        double probe = phase == 0 ? za : phase == 1 ? za + d : phase == 2 ? za - d : 0.5 * (za + zb);
+        double fv;
+        f(&probe, &fv, ctx);
+        if (!isfinite(fv)) {
+            if (phase == 0) break;
+            if (phase == 3) { zb = probe; continue; }
+            d *= 0.5;
+            continue;
+        }
+        if (phase == 0) {
+            fa = fv;
+            if (fv == 0.0) { zb = za; found = 1; } else phase = 1;
+        } else if (phase < 3) {
+            if (fv * fa <= 0.0) { zb = probe; phase = 3; }
+            else if (phase == 1) phase = 2;
+            else { d *= 2.0; phase = 1; if (d > 1e300) break; }
+        } else {
+            if (fv * fa > 0.0) { za = probe; fa = fv; } else zb = probe;
+            if (fabs(zb - za) <= 1e-13 * (1.0 + fabs(za))) found = 1;
+        }
+    }
+    if (!found) return 1;
+    z[0] = 0.5 * (za + zb);
+    return 0;
+}
+
+int bgc_newton_block(int n, double *slot, double *z, bgc_residual_fn f, bgc_jacobian_fn jac, void *ctx) {
+    memcpy(z, slot, sizeof(double) * (size_t)n);
+    int rc = bgc_newton(n, z, f, jac, ctx);
+    if (rc == BGC_NOT_CONVERGED && n == 1) rc = bgc_bracket(z, slot[0], f, ctx);
+    if (rc != BGC_CONVERGED) return 1;
+    memcpy(slot, z, sizeof(double) * (size_t)n);
+    return 0;
+}
+
+int bgc_linear_block(int n, double *z, bgc_residual_fn f, bgc_jacobian_fn jac, void *ctx) {
+    double r[n], J[n * n];
+    for (int i = 0; i < n; i++) z[i] = 0.0;
+    f(z, r, ctx);
+    jac(z, J, ctx);
+    if (bgc_dense_solve(n, J, r) != 0) return 1;
+    for (int i = 0; i < n; i++) {
+        z[i] -= r[i];
+        if (!isfinite(z[i])) return 1;
+    }
+    return 0;
+}
