@@ -81,33 +81,10 @@ void bgc_dense_backsolve(int n, const double *a, const int *piv, double *b) {
     }
 }
 
-/* Gaussian elimination of [a | b] (the arithmetic the generated models have always used, kept
- * apart from bgc_dense_factor so that their results do not change in the last bits). */
 int bgc_dense_solve(int n, double *a, double *b) {
-    for (int c = 0; c < n; c++) {
-        double *col_c = a + (size_t)c * n;
-        int l = c;
-        for (int i = c + 1; i < n; i++) if (fabs(col_c[i]) > fabs(col_c[l])) l = i;
-        if (unusable(col_c[l])) return 1;
-        if (l != c) {
-            for (int j = 0; j < n; j++) {
-                double *col_j = a + (size_t)j * n, s = col_j[l];
-                col_j[l] = col_j[c];
-                col_j[c] = s;
-            }
-            double s = b[l]; b[l] = b[c]; b[c] = s;
-        }
-        for (int i = c + 1; i < n; i++) {
-            double f = col_c[i] / col_c[c];
-            for (int j = c; j < n; j++) a[(size_t)j * n + i] -= f * a[(size_t)j * n + c];
-            b[i] -= f * b[c];
-        }
-    }
-    for (int c = n - 1; c >= 0; c--) {
-        double s = b[c];
-        for (int j = c + 1; j < n; j++) s -= a[(size_t)j * n + c] * b[j];
-        b[c] = s / a[(size_t)c * n + c];
-    }
+    int piv[n];
+    if (bgc_dense_factor(n, a, piv) != 0) return 1;
+    bgc_dense_backsolve(n, a, piv, b);
     return 0;
 }
 

@@ -27,8 +27,8 @@ double bgc_interp_slope(const bgc_table *tab, double x);
 int bgc_dense_factor(int n, double *a, int *piv);
 /* Solve A x = b in place (b becomes x) with the factors of bgc_dense_factor. */
 void bgc_dense_backsolve(int n, const double *a, const int *piv, double *b);
-/* Solve A x = b in place by Gaussian elimination (a is overwritten): 0, or nonzero when A is
- * singular.  The models' loops use it: its arithmetic is the one their results were made with. */
+/* Solve A x = b in place with bgc_dense_factor and bgc_dense_backsolve (a is overwritten): 0, or
+ * nonzero when A is singular.  The models' loops solve with it: the driver's LU. */
 int bgc_dense_solve(int n, double *a, double *b);
 
 /* The same for a band matrix in SUNDIALS' band storage: column j at cols[j], A(i, j) at
