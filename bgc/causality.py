@@ -4,12 +4,15 @@ procedure (Karnopp & Rosenberg).
 For every bond we record which end sets its effort (`effort_by`); the other
 end sets its flow.  Order: sources and one-way laws, then I and C in integral
 causality, then the remaining R (arbitrary: each marks an algebraic loop), each
-step propagated through junctions, TF and GY.
+step propagated through junctions, TF and GY.  Which step an element belongs to and
+what it wants is its kind's `Preference` in the registry (`elements.py`).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from . import elements
+from .elements import ARBITRARY, EFFORT, ONE_WAY, SOURCE, STORAGE
 from .frontend.diagnostics import BgcError, Diagnostics, Note
 from .graph import FlatBond, FlatGraph
 
@@ -35,7 +38,7 @@ class CausalGraph:
             arrow = f"{b.src} ---|> {b.dst}" if stroke_at_dst else f"{b.src} |---> {b.dst}"
             out.append(f"  {b.name}: {arrow}    (effort set by {self.effort_by[b.id]})")
         for el in self.graph.elements.values():
-            if el.kind in ("I", "C"):
+            if elements.kind(el.kind).is_storage:
                 kind = "derivative" if el.name in self.derivative else "integral"
                 out.append(f"  {el.kind} {el.name}: {kind} causality")
         if self.arbitrary:
@@ -80,9 +83,8 @@ class _Assigner:
 
     def conflict_on_bond(self, bond: FlatBond, setter: str, why: str) -> None:
         for j in (bond.src, bond.dst):
-            kind = self.g.elements[j].kind
-            if kind in ("0", "1"):
-                self.junction_conflict(j, kind, bond, bond.other(j))
+            if elements.kind(self.g.elements[j].kind).ports == elements.JUNCTION:
+                self.junction_conflict(j, bond, bond.other(j))
         first = self.reason[bond.id]
         raise BgcError(
             f"causal conflict on the bond between `{bond.src}` and `{bond.dst}`: {first}, but {why}",
@@ -90,17 +92,22 @@ class _Assigner:
                              for n in (bond.src, bond.dst) if n in self.g.elements],
             hint="two sources impose the same variable; remove one or put an R or C between them")
 
-    def junction_conflict(self, node: str, kind: str, bond: FlatBond, newcomer: str) -> None:
-        """A second element tries to impose a junction's common variable."""
-        def imposes(b):
-            setter = self.effort_by[b.id]
-            return setter is not None and ((setter != node) if kind == "0" else (setter == node))
+    def imposes(self, node: str, b: FlatBond) -> bool:
+        """Does bond `b` impose junction `node`'s common variable on it?  The effort of a 0-junction
+        comes in on the bond whose other end sets it; the flow of a 1-junction on the bond whose
+        effort the junction sets."""
+        setter = self.effort_by[b.id]
+        common_effort = elements.kind(self.g.elements[node].kind).causality.sets == EFFORT
+        return setter is not None and ((setter != node) if common_effort else (setter == node))
 
-        strong = [b for b in self.bonds_at[node] if b is not bond and imposes(b)]
+    def junction_conflict(self, node: str, bond: FlatBond, newcomer: str) -> None:
+        """A second element tries to impose a junction's common variable."""
+        kind = self.g.elements[node].kind
+        strong = [b for b in self.bonds_at[node] if b is not bond and self.imposes(node, b)]
         if not strong:
             return
         first = strong[0].other(node)
-        what = "effort" if kind == "0" else "flow"
+        what = elements.kind(kind).causality.sets
         raise BgcError(
             f"causal conflict at {kind}-junction `{node}`: `{first}` and `{newcomer}` both impose its {what}",
             self.g.elements[node].loc,
@@ -116,12 +123,13 @@ class _Assigner:
 
     def constrain(self, node: str) -> None:
         el = self.g.elements[node]
+        entry = elements.kind(el.kind)
         bonds = self.bonds_at[node]
-        if el.kind in ("0", "1"):
+        if entry.ports == elements.JUNCTION:
             self.junction(node, el.kind, bonds)
-        elif el.kind in ("TF", "MTF", "GY", "MGY"):
+        elif entry.ports == elements.TWO_PORT:
             a, b = bonds
-            passes_effort = el.kind in ("TF", "MTF")
+            passes_effort = entry.causality.sets == EFFORT
             if None not in (self.effort_by[a.id], self.effort_by[b.id]):
                 consistent = ((self.effort_by[a.id] == node) != (self.effort_by[b.id] == node)) == passes_effort
                 if not consistent:
@@ -137,13 +145,10 @@ class _Assigner:
     def junction(self, node: str, kind: str, bonds: list[FlatBond]) -> None:
         # 0: exactly one bond brings the effort in (set by the other end).
         # 1: exactly one bond brings the flow in, i.e. the junction sets its effort.
-        def is_strong(b):
-            setter = self.effort_by[b.id]
-            return setter is not None and ((setter != node) if kind == "0" else (setter == node))
-
-        strong = [b for b in bonds if is_strong(b)]
+        strong = [b for b in bonds if self.imposes(node, b)]
         unknown = [b for b in bonds if self.effort_by[b.id] is None]
-        what = "effort" if kind == "0" else "flow"
+        what = elements.kind(kind).causality.sets
+        common_effort = what == EFFORT
         if len(strong) > 1:
             names = [f"`{b.other(node)}`" for b in strong]
             raise BgcError(
@@ -154,57 +159,54 @@ class _Assigner:
                 hint=f"a {kind}-junction has one common {what}: only one element may set it")
         if strong:
             for b in unknown:
-                self.assign(b, node if kind == "0" else b.other(node), f"{kind}-junction `{node}` distributes its {what}")
+                self.assign(b, node if common_effort else b.other(node), f"{kind}-junction `{node}` distributes its {what}")
         elif len(unknown) == 1:
             b = unknown[0]
-            self.assign(b, b.other(node) if kind == "0" else node, f"{kind}-junction `{node}` needs one {what} source")
+            self.assign(b, b.other(node) if common_effort else node, f"{kind}-junction `{node}` needs one {what} source")
         elif not unknown:
             raise BgcError(f"causal conflict at {kind}-junction `{node}`: no bond imposes its {what}",
                            self.g.elements[node].loc,
                            hint=f"every element at it takes its {what} as input; add a storage or source")
 
 
+def _preference(el) -> elements.Preference:
+    return elements.kind(el.kind).preference(el.law())
+
+
+def _want(el, bond: FlatBond) -> str:
+    """The end of its bond that an element wants to set the effort: itself when it prefers to set
+    the effort, else the other end."""
+    return el.name if _preference(el).sets == EFFORT else bond.other(el.name)
+
+
 def assign_causality(g: FlatGraph) -> CausalGraph:
     a = _Assigner(g)
     diags = Diagnostics()
-    elements = list(g.elements.values())
+    elements_in = {step: [el for el in g.elements.values() if _preference(el).step == step]
+                   for step in elements.STEPS}
     # 1. sources
-    for el in elements:
-        (bond,) = a.bonds_at[el.name] if el.kind in ("Se", "Sf", "I", "C", "R") else (None,)
-        if el.kind == "Se":
-            a.impose(bond, el.name, f"source `{el.name}` sets the effort")
-        elif el.kind == "Sf":
-            a.impose(bond, bond.other(el.name), f"source `{el.name}` sets the flow")
+    for el in elements_in[SOURCE]:
+        (bond,) = a.bonds_at[el.name]
+        a.impose(bond, _want(el, bond), _preference(el).why.format(name=el.name))
     # 1b. one-way laws take their causality unless the sources already decided otherwise
     #     (then the law is solved for its input by Newton iteration: an implicit algebraic loop)
-    inverted = []
-    for el in elements:
-        if el.kind == "R" and el.law() in ("e", "f"):
+    # 2. storage in integral causality, unless already decided otherwise (derivative causality)
+    inverted, derivative = [], []
+    for step, against in ((ONE_WAY, inverted), (STORAGE, derivative)):
+        for el in elements_in[step]:
             (bond,) = a.bonds_at[el.name]
-            want = bond.other(el.name) if el.law() == "f" else el.name
+            want = _want(el, bond)
             if a.effort_by[bond.id] is None:
-                a.impose(bond, want, f"`{el.name}` has a one-way law " +
-                         ("f = f(e) and needs e as input" if el.law() == "f" else "e = e(f) and sets the effort"))
+                a.impose(bond, want, _preference(el).why.format(name=el.name))
             elif a.effort_by[bond.id] != want:
-                inverted.append(el.name)
-    # 2. storage in integral causality
-    derivative = []
-    for el in elements:
-        if el.kind in ("I", "C"):
-            (bond,) = a.bonds_at[el.name]
-            want = el.name if el.kind == "C" else bond.other(el.name)
-            if a.effort_by[bond.id] is None:
-                a.impose(bond, want, f"`{el.name}` takes integral causality")
-            elif a.effort_by[bond.id] != want:
-                derivative.append(el.name)
+                against.append(el.name)
     # 3. remaining R: arbitrary causality marks an algebraic loop
     arbitrary = []
-    for el in elements:
-        if el.kind == "R":
-            (bond,) = a.bonds_at[el.name]
-            if a.effort_by[bond.id] is None:
-                arbitrary.append(el.name)
-                a.impose(bond, el.name, f"`{el.name}` was given arbitrary causality")
+    for el in elements_in[ARBITRARY]:
+        (bond,) = a.bonds_at[el.name]
+        if a.effort_by[bond.id] is None:
+            arbitrary.append(el.name)
+            a.impose(bond, _want(el, bond), _preference(el).why.format(name=el.name))
     # 4. junction-only bonds left over (a loop of junctions): pick one end
     for bond in g.bonds:
         if a.effort_by[bond.id] is None:
@@ -215,8 +217,9 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
                       "its state depends on the others and is eliminated", el.loc)
     for name in inverted:
         el = g.elements[name]
-        given, solved = ("f = f(e)", "e") if el.law() == "f" else ("e = e(f)", "f")
-        diags.warning(f"R `{name}` is forced against its one-way law {given}; the law is solved for {solved} "
+        law, solved = el.law(), elements.kind(el.kind).law_locals[el.law()]
+        given = f"{law} = {law}({solved})"
+        diags.warning(f"{el.kind} `{name}` is forced against its one-way law {given}; the law is solved for {solved} "
                       "by Newton iteration (singular where the law is flat, e.g. a shut valve)", el.loc)
     if arbitrary:
         diags.note("R elements with arbitrary causality (an algebraic loop): " + ", ".join(arbitrary),

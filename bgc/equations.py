@@ -7,6 +7,10 @@ connected components); a component of more than one variable is an algebraic
 loop, torn and solved symbolically when linear in its tear variables, else by a
 Newton iteration in the generated C.  Storage in derivative causality adds the
 equation `der(z) = dz/dx * der(x)`, which the same loop solver eliminates.
+
+Each element kind's defining equations come from its builder: a function in `BUILDERS`,
+named by the kind's registry entry (`elements.py`), of the `_Builder` (its `define`
+callback, the bonds and their causality) and the element.
 """
 from __future__ import annotations
 
@@ -19,7 +23,9 @@ from sympy.solvers.solveset import NonlinearError
 from .causality import CausalGraph
 from .frontend import finite
 from .frontend.diagnostics import BgcError, Diagnostics, Note
-from .graph import STATE_OF, FlatGraph
+from . import elements
+from .elements import EFFORT
+from .graph import FlatGraph
 from .symbols import T, derivative, sym
 
 
@@ -142,137 +148,145 @@ class _Builder:
 
     def build(self) -> None:
         for el in self.g.elements.values():
-            getattr(self, "_" + {"0": "zero", "1": "one"}.get(el.kind, el.kind))(el)
+            BUILDERS[elements.kind(el.kind).builder](self, el)
         for port, (bid, _) in self.g.ports.items():
             b = self.g.bonds[bid]
             self.define(sym(f"{port}.e"), self.E(b), b.src, b.dst)
             self.define(sym(f"{port}.f"), self.F(b), b.src, b.dst)
 
-    def _one_port(self, el, standard_out: bool):
+    def sets_effort(self, el, b) -> bool:
+        """Does element `el` set the effort of bond `b` (its causality)?"""
+        return self.cg.effort_by[b.id] == el.name
+
+    def one_port(self, el, standard_out: bool):
+        """Define `el.e`, `el.f` from the element's bond; returns (bond, the sign of its flow
+        relative to the standard direction, whether it sets the effort)."""
         (b,) = self.g.bonds_of(el.name)
         s = 1 if (b.src == el.name) == standard_out else -1
         self.define(sym(f"{el.name}.e"), self.E(b), el.name)
         self.define(sym(f"{el.name}.f"), s * self.F(b), el.name)
-        return b, s, self.cg.effort_by[b.id] == el.name
+        return b, s, self.sets_effort(el, b)
 
-    def _Se(self, el):
-        b, s, _ = self._one_port(el, True)
-        self.define(self.E(b), el.attrs["e"], el.name)
 
-    def _Sf(self, el):
-        b, s, _ = self._one_port(el, True)
-        self.define(self.F(b), s * el.attrs["f"], el.name)
+# ---- the equation builder of each element kind (named by `ElementKind.builder`) ----------
+def _source(bld: _Builder, el) -> None:
+    """Se: e = EXPR; Sf: f = EXPR (the bond normally points out of a source)."""
+    b, s, _ = bld.one_port(el, True)
+    (law,) = elements.kind(el.kind).laws
+    if law == "e":
+        bld.define(bld.E(b), el.attrs["e"], el.name)
+    else:
+        bld.define(bld.F(b), s * el.attrs["f"], el.name)
 
-    def _R(self, el):
-        b, s, sets_e = self._one_port(el, False)
-        e, f = sym(f"{el.name}.e"), sym(f"{el.name}.f")
-        law = el.law()
-        E, F = self.E(b), self.F(b)
-        if sets_e and law == "f":      # forced against f = g(e): e is the root of g(e) - f = 0
-            self.define(E, E - (el.attrs["f"] - f), el.name)
-        elif not sets_e and law == "e":  # forced against e = h(f): f is the root of h(f) - e = 0
-            self.define(F, F - s * (el.attrs["e"] - e), el.name)
-        elif sets_e:
-            self.define(E, el.attrs["r"] * f if law == "linear" else el.attrs["e"], el.name)
+
+def _resistor(bld: _Builder, el) -> None:
+    """R: e = r*f either way; a one-way law in its causality, or solved for its input by Newton."""
+    b, s, sets_e = bld.one_port(el, False)
+    e, f = sym(f"{el.name}.e"), sym(f"{el.name}.f")
+    law = el.law()
+    E, F = bld.E(b), bld.F(b)
+    if sets_e and law == "f":      # forced against f = g(e): e is the root of g(e) - f = 0
+        bld.define(E, E - (el.attrs["f"] - f), el.name)
+    elif not sets_e and law == "e":  # forced against e = h(f): f is the root of h(f) - e = 0
+        bld.define(F, F - s * (el.attrs["e"] - e), el.name)
+    elif sets_e:
+        bld.define(E, el.attrs["r"] * f if law == "linear" else el.attrs["e"], el.name)
+    else:
+        bld.define(F, s * (e / el.attrs["r"] if law == "linear" else el.attrs["f"]), el.name)
+
+
+def _storage(bld: _Builder, el) -> None:
+    """C: e = q/c or e(q), der q = f; I: f = p/m or f(p), der p = e.  In integral causality the
+    law gives the variable the element sets; in derivative causality the state follows from the
+    imposed variable and its rate is an unknown `der(z)`, eliminated later."""
+    entry = elements.kind(el.kind)
+    b, s, sets_e = bld.one_port(el, False)
+    z = sym(f"{el.name}.{entry.state}")
+    linear_coef, (law_var,) = entry.laws[0], entry.explicit_laws
+    law = el.attrs.get(law_var)
+    out_var = sym(f"{el.name}.{law_var}")       # the variable the law gives
+    rate_var = sym(f"{el.name}.{'f' if law_var == 'e' else 'e'}")
+    law_expr = z / el.attrs.get(linear_coef) if law is None else law
+    gives_effort = law_var == "e"
+    if sets_e == (entry.causality.sets == EFFORT):
+        bld.states.append(State(z.name, f"{el.name}.{entry.start}", el.name))
+        if gives_effort:
+            bld.define(bld.E(b), law_expr, el.name)
         else:
-            self.define(F, s * (e / el.attrs["r"] if law == "linear" else el.attrs["f"]), el.name)
+            bld.define(bld.F(b), s * law_expr, el.name)
+        bld.der[z.name] = rate_var
+        return
+    inverse = _invert(el, z, law_expr, out_var)
+    bld.define(z, inverse, el.name)
+    D = sym(f"der({z.name})")
+    if gives_effort:
+        bld.define(bld.F(b), s * D, el.name)
+    else:
+        bld.define(bld.E(b), D, el.name)
+    bld.derivative_storage.append((el.name, z, D))
 
-    def _storage(self, el, integral_sets_e: bool):
-        b, s, sets_e = self._one_port(el, False)
-        state_var, _ = STATE_OF[el.kind]
-        z = sym(f"{el.name}.{state_var}")
-        lin_coef = el.attrs.get("c" if el.kind == "C" else "m")
-        law = el.attrs.get("e" if el.kind == "C" else "f")
-        # C: e = q/c or e(q); I: f = p/m or f(p).  `port` is the variable the law gives.
-        out_var = sym(f"{el.name}.e") if el.kind == "C" else sym(f"{el.name}.f")
-        law_expr = z / lin_coef if law is None else law
-        if sets_e == integral_sets_e:
-            self.states.append(State(z.name, f"{el.name}.{STATE_OF[el.kind][1]}", el.name))
-            if el.kind == "C":
-                self.define(self.E(b), law_expr, el.name)
-                self.der[z.name] = sym(f"{el.name}.f")
-            else:
-                self.define(self.F(b), s * law_expr, el.name)
-                self.der[z.name] = sym(f"{el.name}.e")
-            return
-        # derivative causality: z follows from the imposed variable; its rate is an unknown D
-        inverse = self._invert(el, z, law_expr, out_var)
-        self.define(z, inverse, el.name)
-        D = sym(f"der({z.name})")
-        if el.kind == "C":
-            self.define(self.F(b), s * D, el.name)
-        else:
-            self.define(self.E(b), D, el.name)
-        self.derivative_storage.append((el.name, z, D))
 
-    def _invert(self, el, z, law_expr, out_var):
-        try:
-            sols = sp.solve(sp.Eq(out_var, law_expr), z)
-        except NotImplementedError:
-            sols = []
-        if len(sols) != 1:
-            raise BgcError(f"{el.kind} `{el.name}` is in derivative causality and its law cannot be inverted",
-                           el.loc, hint="give it a linear law, or add a compliance (C) or inertia (I) "
-                                        "so that it keeps integral causality")
-        return sols[0]
+def _invert(el, z, law_expr, out_var):
+    """The state of a storage element from the variable its law gives (derivative causality)."""
+    try:
+        sols = sp.solve(sp.Eq(out_var, law_expr), z)
+    except NotImplementedError:
+        sols = []
+    if len(sols) != 1:
+        raise BgcError(f"{el.kind} `{el.name}` is in derivative causality and its law cannot be inverted",
+                       el.loc, hint="give it a linear law, or add a compliance (C) or inertia (I) "
+                                    "so that it keeps integral causality")
+    return sols[0]
 
-    def _C(self, el):
-        self._storage(el, integral_sets_e=True)
 
-    def _I(self, el):
-        self._storage(el, integral_sets_e=False)
+def _junction(bld: _Builder, el) -> None:
+    """0: one common effort, flows sum to zero; 1: one common flow, efforts sum to zero.  A
+    1-junction whose `x` is read integrates its flow into the state `x`."""
+    entry = elements.kind(el.kind)
+    common_is_effort = entry.causality.sets == EFFORT
+    bonds = bld.g.bonds_of(el.name)
+    eb = bld.cg.effort_by
+    strong = [b for b in bonds if (eb[b.id] != el.name) == common_is_effort][0]
+    sigma = {b.id: (1 if b.dst == el.name else -1) for b in bonds}
+    common, summed = (bld.E, bld.F) if common_is_effort else (bld.F, bld.E)
+    for b in bonds:
+        if b is not strong:
+            bld.define(common(b), common(strong), el.name)
+    total = sp.Add(*[sigma[b.id] * summed(b) for b in bonds if b is not strong])   # n-ary: sum() is quadratic
+    bld.define(summed(strong), -sigma[strong.id] * total, el.name)
+    var = "e" if common_is_effort else "f"
+    bld.define(sym(f"{el.name}.{var}"), common(strong), el.name)
+    if el.name in bld.g.displacements:
+        bld.states.append(State(f"{el.name}.{entry.state}", f"{el.name}.{entry.start}", el.name))
+        bld.der[f"{el.name}.{entry.state}"] = common(strong)
 
-    def _junction(self, el, common_is_effort: bool):
-        bonds = self.g.bonds_of(el.name)
-        eb = self.cg.effort_by
-        strong = [b for b in bonds if (eb[b.id] != el.name) == common_is_effort][0]
-        sigma = {b.id: (1 if b.dst == el.name else -1) for b in bonds}
-        common, summed = (self.E, self.F) if common_is_effort else (self.F, self.E)
-        for b in bonds:
-            if b is not strong:
-                self.define(common(b), common(strong), el.name)
-        total = sp.Add(*[sigma[b.id] * summed(b) for b in bonds if b is not strong])   # n-ary: sum() is quadratic
-        self.define(summed(strong), -sigma[strong.id] * total, el.name)
-        var = "e" if common_is_effort else "f"
-        self.define(sym(f"{el.name}.{var}"), common(strong), el.name)
-        if el.name in self.g.displacements:
-            self.states.append(State(f"{el.name}.x", f"{el.name}.x0", el.name))
-            self.der[f"{el.name}.x"] = common(strong)
 
-    def _zero(self, el):
-        self._junction(el, True)
+def _two_port(bld: _Builder, el) -> None:
+    """TF/MTF: e_in = r*e_out, f_out = r*f_in; GY/MGY: e_in = r*f_out, e_out = r*f_in, each in
+    the direction its causality gives."""
+    passes_effort = elements.kind(el.kind).causality.sets == EFFORT
+    b1 = [b for b in bld.g.bonds_of(el.name) if b.dst == el.name][0]
+    b2 = [b for b in bld.g.bonds_of(el.name) if b is not b1][0]
+    r = el.attrs["r"]
+    E, F, define = bld.E, bld.F, bld.define
+    first_set_by_me = bld.sets_effort(el, b1)
+    if passes_effort and first_set_by_me:       # flow in on b1
+        define(F(b2), r * F(b1), el.name)
+        define(E(b1), r * E(b2), el.name)
+    elif passes_effort:                          # effort in on b1
+        define(E(b2), E(b1) / r, el.name)
+        define(F(b1), F(b2) / r, el.name)
+    elif first_set_by_me:                        # GY with both flows in
+        define(E(b1), r * F(b2), el.name)
+        define(E(b2), r * F(b1), el.name)
+    else:                                        # GY with both efforts in
+        define(F(b2), E(b1) / r, el.name)
+        define(F(b1), E(b2) / r, el.name)
 
-    def _one(self, el):
-        self._junction(el, False)
 
-    def _two_port(self, el, passes_effort: bool):
-        b1 = [b for b in self.g.bonds_of(el.name) if b.dst == el.name][0]
-        b2 = [b for b in self.g.bonds_of(el.name) if b is not b1][0]
-        r = el.attrs["r"]
-        E, F = self.E, self.F
-        first_set_by_me = self.cg.effort_by[b1.id] == el.name
-        if passes_effort and first_set_by_me:       # flow in on b1
-            self.define(F(b2), r * F(b1), el.name)
-            self.define(E(b1), r * E(b2), el.name)
-        elif passes_effort:                          # effort in on b1
-            self.define(E(b2), E(b1) / r, el.name)
-            self.define(F(b1), F(b2) / r, el.name)
-        elif first_set_by_me:                        # GY with both flows in
-            self.define(E(b1), r * F(b2), el.name)
-            self.define(E(b2), r * F(b1), el.name)
-        else:                                        # GY with both efforts in
-            self.define(F(b2), E(b1) / r, el.name)
-            self.define(F(b1), E(b2) / r, el.name)
-
-    def _TF(self, el):
-        self._two_port(el, True)
-
-    _MTF = _TF
-
-    def _GY(self, el):
-        self._two_port(el, False)
-
-    _MGY = _GY
+#: the equation builders, by the name an `ElementKind.builder` gives
+BUILDERS = {"source": _source, "resistor": _resistor, "storage": _storage,
+            "junction": _junction, "two_port": _two_port}
 
 
 # ---- sorting ---------------------------------------------------------------------------

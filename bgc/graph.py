@@ -3,7 +3,8 @@
 One `FlatGraph` holds the model after elaboration and flattening: dotted element
 names, bonds between them, parameters (with default expressions), inputs,
 tables and outputs.  A bond carries `size` components (1 for scalar bonds; the
-vector bonds of 3D mechanics use size 3).
+vector bonds of 3D mechanics use size 3).  What each element kind is (its
+attributes, ports, state, causality, equations) lives in `elements.py`.
 """
 from __future__ import annotations
 
@@ -11,27 +12,8 @@ from dataclasses import dataclass, field
 
 import sympy as sp
 
+from . import elements
 from .frontend.diagnostics import Loc
-
-ONE_PORTS = ("Se", "Sf", "I", "C", "R")
-TWO_PORTS = ("TF", "GY", "MTF", "MGY")
-JUNCTIONS = ("0", "1")
-PRIMITIVES = ONE_PORTS + TWO_PORTS + JUNCTIONS
-
-#: attributes each primitive accepts
-ATTRIBUTES = {
-    "Se": ("e",), "Sf": ("f",), "I": ("m", "f", "p0"), "C": ("c", "e", "q0"),
-    "R": ("r", "e", "f"), "TF": ("r",), "GY": ("r",), "MTF": ("r",), "MGY": ("r",),
-    "0": (), "1": ("x0",),
-}
-#: variables `el.VAR` that expressions may read, per primitive
-VARIABLES = {
-    "Se": ("e", "f"), "Sf": ("e", "f"), "I": ("e", "f", "p"), "C": ("e", "f", "q"),
-    "R": ("e", "f"), "0": ("e",), "1": ("f", "x"), "TF": (), "GY": (), "MTF": (), "MGY": (),
-}
-#: the state of a storage element, and the parameter holding its start value
-STATE_OF = {"I": ("p", "p0"), "C": ("q", "q0")}
-
 
 @dataclass
 class FlatElement:
@@ -43,11 +25,8 @@ class FlatElement:
     size: int = 1
 
     def law(self) -> str:
-        """Which law an I/C/R uses: 'linear', or the variable given explicitly."""
-        for a in ("e", "f") if self.kind in ("C", "I", "R") else ():
-            if a in self.attrs:
-                return a
-        return "linear"
+        """Which law the element uses: 'linear', or the explicit law given (`C c(e = ...)`)."""
+        return elements.kind(self.kind).law_of(self.attrs)
 
 
 @dataclass

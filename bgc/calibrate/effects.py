@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .. import elements
+from ..elements import EFFORT, FLOW, JUNCTION, ONE_PORT
 from ..graph import FlatGraph
 
 
@@ -64,13 +66,32 @@ def _reaches_capacitance(g: FlatGraph, start: str) -> bool:
         node = todo.pop()
         for b in g.bonds_of(node):
             other = b.other(node)
-            kind = g.elements[other].kind if other in g.elements else None
-            if kind == "C":
+            entry = elements.kind(g.elements[other].kind) if other in g.elements else None
+            if entry is None:
+                continue
+            if _is_capacitance(entry):
                 return True
-            if kind == "0" and other not in seen:
+            if _is_junction(entry, EFFORT) and other not in seen:
                 seen.add(other)
                 todo.append(other)
     return False
+
+
+def _is_capacitance(entry: elements.ElementKind) -> bool:
+    """A storage element whose law gives the effort (a C)."""
+    return entry.is_storage and entry.causality.sets == EFFORT
+
+
+def _is_junction(entry: elements.ElementKind, common: str | None = None) -> bool:
+    """A junction (of common `common`, EFFORT for a 0-junction, FLOW for a 1-junction)."""
+    return entry.ports == JUNCTION and common in (None, entry.causality.sets)
+
+
+def _probed(entry: elements.ElementKind) -> tuple[str, ...]:
+    """The variables probed at an element: a junction's own variables, a one-port's e and f."""
+    if entry.ports == JUNCTION:
+        return entry.variables
+    return ("e", "f") if entry.ports == ONE_PORT else ()
 
 
 def probe_outputs(g: FlatGraph) -> dict[str, str]:
@@ -79,14 +100,8 @@ def probe_outputs(g: FlatGraph) -> dict[str, str]:
     for name, el in g.elements.items():
         if "." in name:
             continue
-        if el.kind == "1":
-            probes[f"_probe_{name}_f"] = f"{name}.f"
-            probes[f"_probe_{name}_x"] = f"{name}.x"
-        elif el.kind == "0":
-            probes[f"_probe_{name}_e"] = f"{name}.e"
-        if el.kind in ("I", "C", "R", "Se", "Sf"):
-            probes[f"_probe_{name}_e"] = f"{name}.e"
-            probes[f"_probe_{name}_f"] = f"{name}.f"
+        for var in _probed(elements.kind(el.kind)):
+            probes[f"_probe_{name}_{var}"] = f"{name}.{var}"
     return probes
 
 
@@ -95,7 +110,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
     """Every candidate effect at every admissible top-level place, with scales from the base run."""
     families = set(families or FAMILIES)
     out: list[Candidate] = []
-    junctions = {n: el for n, el in g.elements.items() if "." not in n and el.kind in ("0", "1")}
+    junctions = {n: el for n, el in g.elements.items() if "." not in n and _is_junction(elements.kind(el.kind))}
 
     def attached(j):
         return [b.other(j) for b in g.bonds_of(j) if "." not in b.other(j) and b.other(j) in g.elements]
@@ -105,7 +120,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
         k += 1
         tag = f"cal_{j}"
         near = attached(j)
-        if el.kind == "1":
+        if _is_junction(elements.kind(el.kind), FLOW):
             v = _rms(probe.get(f"_probe_{j}_f", [])) or 1.0
             F = max([_rms(probe.get(f"_probe_{n}_e", [])) for n in near] + [0.0]) or 1.0
             x = np.asarray(probe.get(f"_probe_{j}_x", [0.0]), float)
@@ -150,7 +165,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                                                     EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span)],
                                      [f"effects.Overflow {tag}_spill(w = {1e-3 * span!r});",
                                       f"bond {j} -> {tag}_spill.a;"], tag=f"{tag}_spill"))
-    zeros = [j for j, el in junctions.items() if el.kind == "0"]
+    zeros = [j for j, el in junctions.items() if _is_junction(elements.kind(el.kind), EFFORT)]
     if "internal_leakage" in families:
         for i, a in enumerate(zeros):
             for b in zeros[i + 1:]:

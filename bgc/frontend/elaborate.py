@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .. import graph
+from .. import elements
 from . import ast
 from .diagnostics import BgcError, Loc
 from .loader import Loader, ModelRef, select_model
@@ -75,7 +75,7 @@ def _build(ref: ModelRef, name: str, prefix: str, loc: Loc, modifiers: dict, par
             raise BgcError(f"model `{ref.model.name}` has no parameter, input or table `{arg.name}`", arg.loc,
                            hint="it has: " + (", ".join(declared) or "none"))
     for el in ref.model.elements:
-        if el.type_name in graph.PRIMITIVES:
+        if el.type_name in elements.KINDS:
             continue
         child_ref = loader.resolve_type(ref, el.type_name, el.loc)
         if any(r.model is child_ref.model for r in stack):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .. import graph
+from .. import elements
 from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
 from ..symbols import G_STANDARD, T, Interp, sym
 from . import ast, finite, typecheck
@@ -25,9 +25,6 @@ _FUNCS = {
 }
 _ARITY = {"atan2": (2, 2), "min": (2, 99), "max": (2, 99), "interp": (2, 2)}
 _COMPARE = {"<": sp.Lt, "<=": sp.Le, ">": sp.Gt, ">=": sp.Ge, "==": sp.Eq, "!=": sp.Ne}
-_REQUIRED = {"Se": ("e",), "Sf": ("f",), "I": ("m", "f"), "C": ("c", "e"), "R": ("r", "e", "f"),
-             "TF": ("r",), "GY": ("r",), "MTF": ("r",), "MGY": ("r",)}
-_LAW_LOCALS = {("I", "f"): "p", ("C", "e"): "q", ("R", "f"): "e", ("R", "e"): "f"}
 
 
 _GROUPS = {"+": "+-", "-": "+-", "*": "*/", "/": "*/", "and": "and", "or": "or"}
@@ -215,12 +212,13 @@ class _Flattener:
             raise BgcError(f"table `{head}` used as a value", loc, hint=f"write interp({head}, x)")
         if kind == "output":
             return self.output_value(full, head, node, inst, loc)
-        allowed = graph.VARIABLES.get(node.type_name, ()) if kind == "element" else ("e", "f")
+        entry = elements.KINDS.get(node.type_name) if kind == "element" else None
+        allowed = ("e", "f") if kind != "element" else entry.variables if entry else ()
         if len(parts) != 2 or parts[1] not in allowed:
             what = f"{node.type_name} element" if kind == "element" else "port"
             hint = f"a {what} has " + (", ".join(f"{head}.{v}" for v in allowed) if allowed else "no readable variables")
             raise BgcError(f"`{'.'.join(parts)}` is not a variable of {what} `{head}`", loc, hint=hint)
-        if kind == "element" and parts[1] == "x" and full not in self.g.displacements:
+        if entry and entry.state_if_read and parts[1] == entry.state and full not in self.g.displacements:
             self.g.displacements.append(full)
         return sym(f"{full}.{parts[1]}")
 
@@ -253,7 +251,7 @@ class _Flattener:
             self.port_owner["port:" + inst.prefix + p.name] = inst.prefix
             self.port_loc["port:" + inst.prefix + p.name] = p.loc
         for el in m.elements:
-            if el.type_name in graph.PRIMITIVES:
+            if elements.is_primitive(el.type_name):
                 self.element(el, inst)
         for b in m.bonds:
             src, dst = self.node(b.src, inst), self.node(b.dst, inst)
@@ -338,7 +336,8 @@ class _Flattener:
 
     def element(self, el: ast.Element, inst: Instance) -> None:
         kind, full = el.type_name, inst.prefix + el.name
-        allowed = graph.ATTRIBUTES[kind]
+        entry = elements.kind(kind)
+        allowed = entry.attributes
         attrs: dict[str, sp.Expr] = {}
         for a in el.args:
             if a.name not in allowed:
@@ -346,29 +345,29 @@ class _Flattener:
                                hint="it takes: " + (", ".join(allowed) or "no attributes"))
             if a.name in attrs:
                 raise BgcError(f"attribute `{a.name}` given twice", a.loc)
-            law_var = _LAW_LOCALS.get((kind, a.name))
+            law_var = entry.law_locals.get(a.name)
             local = {law_var: sym(f"{full}.{law_var}")} if law_var else None
             attrs[a.name] = self.expr(a.expr, inst, local)
             self.check_finite(attrs[a.name], a.loc, f"attribute `{a.name}` of {kind} `{el.name}`")
-        required = _REQUIRED.get(kind, ())
+        required = entry.laws
         given = [r for r in required if r in attrs]
         if required and len(given) != 1:
             laws = " or ".join(f"{kind} {el.name}({r} = ...)" for r in required)
             msg = "needs" if not given else "takes only one of"
             raise BgcError(f"{kind} element `{el.name}` {msg} {', '.join(required)}", el.loc, hint=f"write {laws}")
-        if kind == "TF" or kind == "GY":
-            self.check_parametric(attrs["r"], el.loc, f"the modulus of {kind} `{el.name}`")
-        for storage, (state, start) in graph.STATE_OF.items():
-            if kind == storage:
-                value = attrs.pop(start, sp.Integer(0))
-                self.check_parametric(value, el.loc, f"the start value of `{full}`")
-                self.g.params[f"{full}.{start}"] = FlatParam(f"{full}.{start}", value, f"start value of {full}.{state}", el.loc)
+        for a in entry.parametric:
+            self.check_parametric(attrs[a], el.loc, f"the modulus of {kind} `{el.name}`")
+        if entry.is_storage:
+            state, start = entry.state, entry.start
+            value = attrs.pop(start, sp.Integer(0))
+            self.check_parametric(value, el.loc, f"the start value of `{full}`")
+            self.g.params[f"{full}.{start}"] = FlatParam(f"{full}.{start}", value, f"start value of {full}.{state}", el.loc)
         self.g.elements[full] = FlatElement(full, kind, attrs, el.loc, el.doc)
 
     def node(self, ref: ast.Ref, inst: Instance) -> str:
         decl = inst.names.get(ref.parts[0])
         kind = decl[0] if decl else None
-        if len(ref.parts) == 1 and kind == "element" and decl[1].type_name in graph.PRIMITIVES:
+        if len(ref.parts) == 1 and kind == "element" and elements.is_primitive(decl[1].type_name):
             return inst.prefix + ref.parts[0]
         if len(ref.parts) == 1 and kind == "port":
             return "port:" + inst.prefix + ref.parts[0]
@@ -434,27 +433,43 @@ class _Flattener:
         for name, rb in sorted(self.port_bond.items()):
             g.ports[name] = (ids[id(rb)], 1)
         for name, el in g.elements.items():
-            n = len(g.bonds_of(name))
-            expected = 1 if el.kind in graph.ONE_PORTS else 2 if el.kind in graph.TWO_PORTS else None
-            if expected and n != expected:
-                raise BgcError(f"{el.kind} element `{name}` has {n} bond(s); it takes exactly {expected}", el.loc,
-                               hint="bond it once to a junction" if expected == 1 else
-                               "bond one side in (`bond a -> tf;`) and one out (`bond tf -> b;`)")
-            if el.kind in graph.TWO_PORTS:
-                ins = [b for b in g.bonds_of(name) if b.dst == name]
-                if len(ins) != 1:
-                    raise BgcError(f"{el.kind} `{name}` needs one bond in and one bond out, has {len(ins)} in",
-                                   el.loc, hint="power flows through a TF/GY: `bond a -> tf; bond tf -> b;`")
-            if el.kind in graph.JUNCTIONS and n == 0:
-                raise BgcError(f"junction `{name}` has no bonds", el.loc)
+            self.check_bonds(el)
         for j in g.displacements:
-            x0 = g.elements[j].attrs.pop("x0", sp.Integer(0))
-            self.check_parametric(x0, g.elements[j].loc, f"the start value of `{j}.x`")
-            g.params[f"{j}.x0"] = FlatParam(f"{j}.x0", x0, f"start value of {j}.x", g.elements[j].loc)
+            self.read_state(g.elements[j])
         for el in g.elements.values():
-            el.attrs.pop("x0", None)
+            entry = elements.kind(el.kind)
+            if entry.state_if_read:
+                el.attrs.pop(entry.start, None)
         self.check_parameters()
         return g
+
+
+    def check_bonds(self, el: FlatElement) -> None:
+        """The element has the bonds its kind's ports take: one, one in and one out, or at least one."""
+        bonds = self.g.bonds_of(el.name)
+        n, ports = len(bonds), elements.kind(el.kind).ports
+        expected = {elements.ONE_PORT: 1, elements.TWO_PORT: 2}.get(ports)
+        if expected and n != expected:
+            raise BgcError(f"{el.kind} element `{el.name}` has {n} bond(s); it takes exactly {expected}", el.loc,
+                           hint="bond it once to a junction" if expected == 1 else
+                           "bond one side in (`bond a -> tf;`) and one out (`bond tf -> b;`)")
+        if ports == elements.TWO_PORT:
+            ins = [b for b in bonds if b.dst == el.name]
+            if len(ins) != 1:
+                raise BgcError(f"{el.kind} `{el.name}` needs one bond in and one bond out, has {len(ins)} in",
+                               el.loc, hint="power flows through a TF/GY: `bond a -> tf; bond tf -> b;`")
+        if ports == elements.JUNCTION and n == 0:
+            raise BgcError(f"junction `{el.name}` has no bonds", el.loc)
+
+    def read_state(self, el: FlatElement) -> None:
+        """A state that exists because an expression reads it (a 1-junction's `x`): its start
+        value becomes the parameter `NAME.x0`."""
+        entry = elements.kind(el.kind)
+        state, start = entry.state, entry.start
+        x0 = el.attrs.pop(start, sp.Integer(0))
+        self.check_parametric(x0, el.loc, f"the start value of `{el.name}.{state}`")
+        self.g.params[f"{el.name}.{start}"] = FlatParam(f"{el.name}.{start}", x0, f"start value of {el.name}.{state}",
+                                                        el.loc)
 
 
 def _first_cycle(deps: dict[str, list[str]]) -> list[str] | None:

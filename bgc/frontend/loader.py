@@ -10,6 +10,7 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
+from .. import elements
 from ..resources import libraries_dir
 from . import ast
 from .diagnostics import BgcError, Loc
@@ -91,7 +92,7 @@ class Loader:
             if type_name in scope:
                 return scope[type_name]
         raise BgcError(f"unknown element or model type `{type_name}`", loc,
-                       hint="primitives are Se Sf I C R TF GY MTF MGY 0 1; "
+                       hint=f"primitives are {elements.names()}; "
                             "models come from this file or an `import`")
 
 

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 
-from ..graph import PRIMITIVES
+from ..elements import KINDS
 from . import ast
 from .diagnostics import BgcError, source_line
 
@@ -34,7 +34,7 @@ def check_model(m: ast.ModelDef) -> None:
             check_number(i.default, f"the default of input `{i.name}`")
     for el in m.elements:
         for a in el.args:
-            what = f"attribute `{a.name}` of {el.type_name} `{el.name}`" if el.type_name in PRIMITIVES \
+            what = f"attribute `{a.name}` of {el.type_name} `{el.name}`" if el.type_name in KINDS \
                 else f"modifier `{a.name}` of `{el.name}`"
             check_number(a.expr, what)
     for o in m.outputs:
