@@ -22,8 +22,10 @@ To add an element kind, add one `ElementKind` to `KINDS` (and its tests).  An en
     state (a 1-junction's `x`) exists only when an expression reads it (`state_if_read`);
   - `parametric`: attributes that may use parameters only (a TF's modulus);
   - `causality`: its SCAP preference, a `Preference(step, sets, why)`, with `law_causality`
-    overriding it per explicit law; junctions and two-ports only propagate (step PROPAGATE),
-    `sets` naming a junction's common variable or what a two-port passes through;
+    overriding it per explicit law.  Junctions and two-ports only propagate (step PROPAGATE):
+    their `sets` is a junction's common variable (EFFORT for a 0-junction), and for a two-port
+    what an effort on one side gives on the other (EFFORT for a transformer, FLOW for a
+    gyrator);
   - `builder`: the name of its equation builder in `bgc.equations.BUILDERS`.
 """
 from __future__ import annotations
@@ -46,8 +48,9 @@ EFFORT, FLOW = "effort", "flow"
 @dataclass(frozen=True)
 class Preference:
     """What SCAP step an element belongs to and what it wants to set on its bond: EFFORT (it
-    sets the bond's effort) or FLOW (the other end sets the effort).  `why` is the reason a
-    conflict message gives, with `{name}` for the element."""
+    sets the bond's effort) or FLOW (the other end sets the effort); for junctions and
+    two-ports see the module docstring.  `why` is the reason a conflict message gives, with
+    `{name}` for the element."""
 
     step: str
     sets: str
