@@ -432,7 +432,7 @@ class _Flattener:
         ids = {id(rb): n for n, rb in enumerate(self.bonds)}
         for name, rb in sorted(self.port_bond.items()):
             g.ports[name] = (ids[id(rb)], 1)
-        for name, el in g.elements.items():
+        for el in g.elements.values():
             self.check_bonds(el)
         for j in g.displacements:
             self.read_state(g.elements[j])
@@ -442,7 +442,6 @@ class _Flattener:
                 el.attrs.pop(entry.start, None)
         self.check_parameters()
         return g
-
 
     def check_bonds(self, el: FlatElement) -> None:
         """The element has the bonds its kind's ports take: one, one in and one out, or at least one."""
