@@ -3,10 +3,17 @@
 Expressions become sympy in the scope they were written in; instance
 modifiers are resolved in the parent's scope; each port joins the one bond
 inside it to the one bond outside it.
+
+Each declaration (table, parameter, input, element, bond, output, experiment setting) is
+flattened on its own: the errors of all of them are reported together.  A declaration that
+reads one that failed (an ill-typed expression, a broken output or table) is skipped without a
+second error.  The checks of the whole graph (ports, bond counts, parameters) run only when
+every declaration flattened, since they would only echo the errors found.
 """
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import sympy as sp
@@ -15,7 +22,7 @@ from .. import graph
 from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
 from ..symbols import G_STANDARD, T, Interp, sym
 from . import ast, finite, typecheck
-from .diagnostics import BgcError, Loc, Note
+from .diagnostics import BgcError, ErrorCollector, Loc, Note
 from .elaborate import Instance
 
 _FUNCS = {
@@ -58,6 +65,10 @@ def _chain_ops(node: ast.BinOp) -> list[str]:
     return [first] + [b.op for b in links]
 
 
+class _AlreadyReported(Exception):
+    """A declaration reads one whose error is already recorded: skip it, report nothing more."""
+
+
 @dataclass
 class _RawBond:
     src: str
@@ -80,18 +91,41 @@ class _Flattener:
         self._expanding: set[str] = set()
         self._parametric: list[tuple[sp.Expr, Loc, str]] = []   # checked once every parameter is known
         self._output_values: dict[str, sp.Expr] = {}   # each output is flattened once
+        self.errors = ErrorCollector()
+        self._ill_typed: set[int] = set()    # ids of expressions with a type error (reported)
+        self._failed: set[str] = set()       # full names of outputs and tables whose error is reported
+        self._skipped = 0                    # declarations skipped for an error already reported
 
     # ---- checks
     def typecheck(self) -> None:
         """Type-check each model definition of the instance tree once, before any sympy is built
-        (an element may read the output of an instance flattened later)."""
+        (an element may read the output of an instance flattened later).  Every mix-up is
+        recorded; the expressions that have one are not flattened."""
         seen, todo = set(), [self.top]
         while todo:
             inst = todo.pop()
             if id(inst.model) not in seen:
                 seen.add(id(inst.model))
-                typecheck.check_model(inst.model)
+                for expr, errors in typecheck.declaration_errors(inst.model):
+                    self._ill_typed.add(id(expr))
+                    for e in errors:
+                        self.errors.add(e)
             todo.extend(inst.children.values())
+
+    @contextmanager
+    def declaration(self):
+        """Flatten one declaration: its error is recorded and the others go on."""
+        try:
+            with self.errors.checking():
+                yield
+        except _AlreadyReported:
+            self._skipped += 1
+
+    def raise_errors(self) -> None:
+        """Raise the recorded errors, if any (a skipped declaration implies one)."""
+        if self._skipped and not self.errors:
+            raise RuntimeError("a declaration was skipped for an error that was never reported")
+        self.errors.raise_if_any()
 
     @staticmethod
     def check_finite(value: sp.Expr, loc: Loc, what: str) -> None:
@@ -102,6 +136,8 @@ class _Flattener:
 
     # ---- expressions
     def expr(self, e, inst: Instance, local: dict | None = None) -> sp.Expr:
+        if id(e) in self._ill_typed:
+            raise _AlreadyReported()
         try:
             return self._expr(e, inst, local)
         except (TypeError, ValueError) as exc:
@@ -183,6 +219,8 @@ class _Flattener:
             while len(parts) > 1 and scope.names.get(parts[0], (None,))[0] == "instance":
                 scope = scope.children[parts.pop(0)]
             if len(parts) == 1 and scope.names.get(parts[0], (None,))[0] == "table":
+                if scope.prefix + parts[0] in self._failed:
+                    raise _AlreadyReported()
                 return self.g.tables[scope.prefix + parts[0]]
         raise BgcError(f"`{ast.format_expr(e)}` is not a table", e.loc,
                        hint="declare `table NAME = [x0, y0; x1, y1];` and write interp(NAME, x)")
@@ -229,44 +267,67 @@ class _Flattener:
         one declared before it costs no recursion and no re-expansion (it was quadratic)."""
         if full in self._output_values:
             return self._output_values[full]
+        if full in self._failed:
+            raise _AlreadyReported()
         if full in self._expanding:
             raise BgcError(f"output `{head}` is defined in terms of itself", loc)
         self._expanding.add(full)
-        value = self.expr(node.expr, inst)
-        self._expanding.discard(full)
+        try:
+            value = self.expr(node.expr, inst)
+        except BgcError:
+            self._failed.add(full)      # its error goes to whoever read it first; later reads are quiet
+            raise
+        finally:
+            self._expanding.discard(full)
         self._output_values[full] = value
         return value
 
     # ---- declarations
     def instance(self, inst: Instance) -> None:
+        """Flatten the declarations of one instance, then its children; each declaration on its own."""
         m = inst.model
         for t in m.tables:
-            self.table(t, inst)
+            with self.declaration():
+                self.table(t, inst)
         for p in m.params:
-            self.param(p, inst)
+            with self.declaration():
+                self.param(p, inst)
         for i in m.inputs:
             if i.name not in inst.modifiers:
-                what = f"the default of input `{inst.prefix + i.name}`"
-                default = None if i.default is None else self.constant(i.default, inst, what)
-                self.g.inputs[inst.prefix + i.name] = FlatInput(inst.prefix + i.name, default, i.doc, i.loc)
+                with self.declaration():
+                    self.input(i, inst)
         for p in m.ports:
             self.port_owner["port:" + inst.prefix + p.name] = inst.prefix
             self.port_loc["port:" + inst.prefix + p.name] = p.loc
         for el in m.elements:
             if el.type_name in graph.PRIMITIVES:
-                self.element(el, inst)
+                with self.declaration():
+                    self.element(el, inst)
         for b in m.bonds:
-            src, dst = self.node(b.src, inst), self.node(b.dst, inst)
-            if src == dst:
-                raise BgcError(f"bond from `{b.src.name}` to itself", b.loc)
-            self.bonds.append(_RawBond(src, dst, b.loc, inst.prefix))
+            with self.declaration():
+                self.bond(b, inst)
         for child in inst.children.values():
             self.instance(child)
         for o in m.outputs:
-            full = inst.prefix + o.name
-            value = self.output_value(full, o.name, o, inst, o.loc)
-            self.check_finite(value, o.loc, f"output `{full}`")
-            self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
+            with self.declaration():
+                self.output(o, inst)
+
+    def input(self, i: ast.Input, inst: Instance) -> None:
+        what = f"the default of input `{inst.prefix + i.name}`"
+        default = None if i.default is None else self.constant(i.default, inst, what)
+        self.g.inputs[inst.prefix + i.name] = FlatInput(inst.prefix + i.name, default, i.doc, i.loc)
+
+    def bond(self, b: ast.Bond, inst: Instance) -> None:
+        src, dst = self.node(b.src, inst), self.node(b.dst, inst)
+        if src == dst:
+            raise BgcError(f"bond from `{b.src.name}` to itself", b.loc)
+        self.bonds.append(_RawBond(src, dst, b.loc, inst.prefix))
+
+    def output(self, o: ast.Output, inst: Instance) -> None:
+        full = inst.prefix + o.name
+        value = self.output_value(full, o.name, o, inst, o.loc)
+        self.check_finite(value, o.loc, f"output `{full}`")
+        self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
 
     def constant(self, e, inst, what: str) -> float:
         v = self.expr(e, inst)
@@ -276,6 +337,14 @@ class _Flattener:
         return float(v)
 
     def table(self, t: ast.Table, inst: Instance) -> None:
+        """A table (or the parent's table given as a modifier); when it fails, readers are quiet."""
+        try:
+            self._table(t, inst)
+        except (BgcError, _AlreadyReported):
+            self._failed.add(inst.prefix + t.name)
+            raise
+
+    def _table(self, t: ast.Table, inst: Instance) -> None:
         full = inst.prefix + t.name
         if t.name in inst.modifiers:          # `Pump p(curve = my_curve)`: use the parent's table
             self.g.tables[full] = self.table_ref(inst.modifiers[t.name].expr, inst.parent)
@@ -484,15 +553,23 @@ def _first_cycle(deps: dict[str, list[str]]) -> list[str] | None:
 
 
 def flatten(top: Instance) -> FlatGraph:
+    """The flat graph of an instance tree; all errors of its declarations are raised together."""
     f = _Flattener(top)
     f.typecheck()
     f.instance(top)
+    f.raise_errors()
     g = f.finish()
     exp = top.model.experiment
-    if exp:
-        for a in exp.args:
-            if a.name not in ("t_end", "dt", "rtol", "atol", "t_start"):
-                raise BgcError(f"experiment has no setting `{a.name}`", a.loc,
-                               hint="settings: t_start, t_end, dt, rtol, atol")
-            g.experiment[a.name] = f.constant(a.expr, top, f"experiment setting `{a.name}`")
+    for a in (exp.args if exp else []):
+        with f.declaration():
+            g.experiment[a.name] = _setting(f, a, top)
+    f.raise_errors()
     return g
+
+
+def _setting(f: _Flattener, a: ast.Arg, top: Instance) -> float:
+    """The value of one experiment setting."""
+    if a.name not in ("t_end", "dt", "rtol", "atol", "t_start"):
+        raise BgcError(f"experiment has no setting `{a.name}`", a.loc,
+                       hint="settings: t_start, t_end, dt, rtol, atol")
+    return f.constant(a.expr, top, f"experiment setting `{a.name}`")

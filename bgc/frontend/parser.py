@@ -9,7 +9,7 @@ from lark import Token, Transformer_NonRecursive, v_args
 
 from ..resources import grammar_path
 from . import ast
-from .diagnostics import BgcError, Loc, register_source
+from .diagnostics import BgcError, ErrorCollector, Loc, register_source
 
 
 _TOKEN_NAMES = {
@@ -50,23 +50,13 @@ def _not_utf8(path: str, data: bytes, exc: UnicodeDecodeError) -> BgcError:
 
 
 def parse_source(text: str, path: str = "<string>") -> ast.SourceFile:
-    """Source text -> SourceFile; syntax errors become BgcError with a location."""
+    """Source text -> SourceFile; syntax errors become BgcError with a location (all of them,
+    up to the error limit, as one `BgcErrors` when there are several)."""
     register_source(path, text)
     try:
         tree = _parser().parse(text)
-    except lark.UnexpectedCharacters as exc:
-        raise BgcError(f"unexpected character {text[exc.pos_in_stream]!r}",
-                       Loc(path, exc.line, exc.column)) from None
-    except lark.UnexpectedToken as exc:
-        tok = exc.token
-        if tok.type == "$END":
-            lines = text.splitlines() or [""]
-            loc = Loc(path, len(lines), len(lines[-1]) + 1)
-            raise BgcError("unexpected end of file", loc,
-                           hint="is an `end NAME;` or a ';' missing?") from None
-        expected = sorted(_TOKEN_NAMES.get(t, repr(t)) for t in exc.expected if not t.startswith("__"))
-        hint = ("expected " + ", ".join(expected[:6])) if expected else None
-        raise BgcError(f"unexpected {tok.value!r}", Loc(path, tok.line, tok.column), hint=hint) from None
+    except lark.UnexpectedInput:
+        _raise_syntax_errors(text, path)
     try:
         sf = _ToAst(path).transform(tree)
     except lark.exceptions.VisitError as exc:
@@ -75,6 +65,119 @@ def parse_source(text: str, path: str = "<string>") -> ast.SourceFile:
         raise
     ast.check_nesting(sf)
     return sf
+
+
+def _syntax_error(exc: lark.UnexpectedInput, text: str, path: str) -> BgcError:
+    """The located BgcError of one lark syntax error."""
+    if isinstance(exc, lark.UnexpectedCharacters):
+        return BgcError(f"unexpected character {text[exc.pos_in_stream]!r}", Loc(path, exc.line, exc.column))
+    tok = exc.token
+    if tok.type == "$END":
+        lines = text.splitlines() or [""]
+        return BgcError("unexpected end of file", Loc(path, len(lines), len(lines[-1]) + 1),
+                        hint="is an `end NAME;` or a ';' missing?")
+    expected = sorted(_TOKEN_NAMES.get(t, repr(t)) for t in exc.expected if not t.startswith("__"))
+    hint = ("expected " + ", ".join(expected[:6])) if expected else None
+    return BgcError(f"unexpected {tok.value!r}", Loc(path, tok.line, tok.column), hint=hint)
+
+
+def _raise_syntax_errors(text: str, path: str) -> None:
+    """Parse `text` again, recovering after each syntax error (`_Recovery`), and raise them all.
+    Only a file that failed to parse takes this slower road."""
+    errors = ErrorCollector()
+    recovery = _Recovery(text, path, errors)
+    try:
+        _parser().parse(text, on_error=recovery)
+    except lark.UnexpectedInput as exc:
+        if not recovery.recorded(exc):
+            errors.add(_syntax_error(exc, text, path))
+    errors.raise_if_any()
+    raise AssertionError("a text that failed to parse parsed on the second try")   # pragma: no cover
+
+
+# Keywords that begin a model item: after a syntax error the parser restarts at the next one.
+_ITEM_KEYWORDS = {"IMPORT", "PARAMETER", "INPUT", "TABLE", "PORT", "OUTPUT", "BOND", "EXPERIMENT", "END"}
+
+
+class _Recovery:
+    """lark's `on_error` callback: panic-mode recovery like a C compiler's.
+
+    After an error the parser state is unwound to the last complete model item (or, outside a
+    model, to the top level) and the tokens of the broken item are skipped up to and including
+    the next `;`, or up to the next `end`, item keyword or `model`, which are then parsed as
+    usual.  So each broken item gives one error, and the items after it are checked too, without
+    a cascade of follow-up errors.  The end of the file stops the recovery (what is left open
+    there is part of the error already reported)."""
+
+    def __init__(self, text: str, path: str, errors: ErrorCollector):
+        self.text, self.path, self.errors = text, path, errors
+        self._seen: set[int] = set()
+
+    def recorded(self, exc) -> bool:
+        return id(exc) in self._seen
+
+    def __call__(self, exc: lark.UnexpectedInput) -> bool:
+        """Record the error; True to go on parsing after it, False to stop."""
+        self._seen.add(id(exc))
+        self.errors.add(_syntax_error(exc, self.text, self.path))
+        if isinstance(exc, lark.UnexpectedToken) and exc.token.type == "$END":
+            return False
+        ip = exc.interactive_parser
+        if isinstance(exc, lark.UnexpectedCharacters):
+            ip.lexer_thread.state.line_ctr.feed(self.text[exc.pos_in_stream])   # skip the bad character
+            return self._skip(ip, None)
+        return self._skip(ip, exc.token)
+
+    def _skip(self, ip, tok) -> bool:
+        """Skip tokens, starting with `tok` (the one in error, if any), to a place to restart."""
+        while True:
+            if tok is not None and self._restart_at(ip, tok):
+                return True
+            tok = self._next_token(ip)
+            if tok is None:
+                return False
+
+    def _restart_at(self, ip, tok) -> bool:
+        """If `tok` ends the broken item or starts a new one, unwind the parser to where it fits,
+        feed it (a `;` is dropped) and say True."""
+        if tok.type == "MODEL":
+            if not self._unwind(ip, "MODEL"):
+                return False
+            ip.feed_token(tok)
+            return True
+        if tok.type == "SEMICOLON" or tok.type in _ITEM_KEYWORDS:
+            if not self._unwind(ip, "END"):
+                return False
+            if tok.type != "SEMICOLON":
+                ip.feed_token(tok)
+            return True
+        return False
+
+    @staticmethod
+    def _unwind(ip, terminal: str) -> bool:
+        """Pop parser states down to the last one that accepts `terminal` (END: inside a model,
+        between items; MODEL: at the top level); False if there is none."""
+        state = ip.parser_state
+        table = state.parse_conf.parse_table.states
+        for depth in range(len(state.state_stack) - 1, -1, -1):
+            if terminal in table[state.state_stack[depth]]:
+                del state.state_stack[depth + 1:]
+                del state.value_stack[depth:]
+                return True
+        return False
+
+    def _next_token(self, ip):
+        """The next token of the text, lexed without the parser's context; None at the end.
+        A character that starts no token is skipped."""
+        lexer_state = ip.lexer_thread.state
+        root = ip.lexer_thread.lexer.root_lexer
+        while True:
+            try:
+                return root.next_token(lexer_state)
+            except EOFError:
+                return None
+            except lark.UnexpectedCharacters as exc:
+                lexer_state.line_ctr.feed(self.text[exc.pos_in_stream])
 
 
 def _doc(tok) -> str:

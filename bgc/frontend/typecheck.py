@@ -6,6 +6,7 @@ do arithmetic, comparisons and function arguments; `if` and `and`/`or`/`not` tak
 which only comparisons and `and`/`or`/`not` give.  A mix-up is one located error here, before
 sympy sees it (sympy turned `1 < 2` into the number 1, and `C c(c = 1 < 2)` into a TypeError).
 Number literals too large for a double (`1e400` reads as infinity) are refused here as well.
+Every ill-typed expression of a model is reported, each at its first mix-up.
 
 The walk uses an explicit stack, so deeply nested expressions need no Python recursion.
 """
@@ -15,7 +16,7 @@ import math
 
 from ..graph import PRIMITIVES
 from . import ast
-from .diagnostics import BgcError, source_line
+from .diagnostics import BgcError, ErrorCollector, source_line
 
 NUMBER, CONDITION = "number", "condition"
 _COMPARISONS = ("<", "<=", ">", ">=", "==", "!=")
@@ -25,26 +26,57 @@ _AS_CONDITION_HINT = "compare it to get a condition, e.g. `x > 0` or `x != 0`"
 
 
 def check_model(m: ast.ModelDef) -> None:
-    """Check every expression of a model definition; raise the first mix-up as a BgcError."""
+    """Check every expression of a model definition; raise all mix-ups (one `BgcErrors` for several)."""
+    errors = ErrorCollector()
+    for _, found in declaration_errors(m):
+        for e in found:
+            errors.add(e)
+    errors.raise_if_any()
+
+
+def declaration_errors(m: ast.ModelDef) -> list[tuple[object, list[BgcError]]]:
+    """(expression, its errors) for each ill-typed expression of a model definition, in the
+    order of the declarations.  Every ill-typed expression is reported, each once, at its first
+    mix-up: the mix-ups within one expression usually are one mistake (`not 3` used as a number
+    is a number under `not` and a condition used as a number)."""
+    found = []
+    for expr, context in _expressions(m):
+        error = expression_error(expr, context)
+        if error is not None:
+            found.append((expr, [error]))
+    return found
+
+
+def _expressions(m: ast.ModelDef):
+    """(expression, what it is) for every expression of a model definition that must be a number."""
     for p in m.params:
         if p.default is not None:
-            check_number(p.default, f"parameter `{p.name}`")
+            yield p.default, f"parameter `{p.name}`"
     for i in m.inputs:
         if i.default is not None:
-            check_number(i.default, f"the default of input `{i.name}`")
+            yield i.default, f"the default of input `{i.name}`"
     for el in m.elements:
         for a in el.args:
             what = f"attribute `{a.name}` of {el.type_name} `{el.name}`" if el.type_name in PRIMITIVES \
                 else f"modifier `{a.name}` of `{el.name}`"
-            check_number(a.expr, what)
+            yield a.expr, what
     for o in m.outputs:
-        check_number(o.expr, f"output `{o.name}`")
+        yield o.expr, f"output `{o.name}`"
     for a in (m.experiment.args if m.experiment else []):
-        check_number(a.expr, f"experiment setting `{a.name}`")
+        yield a.expr, f"experiment setting `{a.name}`"
 
 
 def check_number(expr, context: str) -> None:
-    """Raise a located BgcError unless `expr` is a number made of well-typed parts.
+    """Raise a located BgcError unless `expr` is a number made of well-typed parts."""
+    error = expression_error(expr, context)
+    if error is not None:
+        raise error
+
+
+def expression_error(expr, context: str) -> BgcError | None:
+    """The located error of an expression that must be a number, None if it is well-typed: the
+    first part that is a condition where a number belongs or the other way round, or a literal
+    too large for a double.
 
     `context` names what the expression is ("parameter `k`"), for the message.  Operands are
     checked before their operator (`not 3` is reported at the 3), left before right."""
@@ -56,10 +88,11 @@ def check_number(expr, context: str) -> None:
             stack.extend((op, op_need, op_where, False) for op, op_need, op_where in reversed(_operands(node)))
             continue
         if kind_of(node) != need:
-            raise _mismatch(node, need, where)
+            return _mismatch(node, need, where)
         if isinstance(node, ast.Num) and not math.isfinite(node.value):
-            raise BgcError(f"the number `{_literal_text(node)}` is too large for a double", node.loc,
-                           hint="doubles end at about 1.8e308; rescale the model's units")
+            return BgcError(f"the number `{_literal_text(node)}` is too large for a double", node.loc,
+                            hint="doubles end at about 1.8e308; rescale the model's units")
+    return None
 
 
 def kind_of(e) -> str:
