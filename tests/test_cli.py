@@ -304,3 +304,32 @@ def test_unexpected_exceptions_are_internal_errors(monkeypatch, capsys):
     monkeypatch.setattr(cli, "cmd_check", user_error)
     assert cli.main(["check", "m.bg"]) == 1
     assert capsys.readouterr().err == "bgc: error: no model named `X`\n"
+
+
+def test_check_reports_every_error_of_a_file_then_a_summary(tmp_path):
+    """Issue 9.3: like clang, each error located with its line and caret, in source order (a
+    syntax error in one model, another in the next), then `2 errors`, exit code 1."""
+    path = write(tmp_path, "model A\n  Se s(e = 1)\n  C c(c = 1);\nend A;\n"
+                           "model B\n  output y = 1 +;\nend B;\n", "two.bg")
+    r = bgc("check", path)
+    assert r.returncode == 1 and r.stdout == ""
+    assert r.stderr == (f"{path}:3:3: error: unexpected 'C'\n"
+                        "    3 |   C c(c = 1);\n"
+                        "      |   ^\n"
+                        "hint: expected ';', a doc string\n"
+                        f"{path}:6:17: error: unexpected ';'\n"
+                        "    6 |   output y = 1 +;\n"
+                        "      |                 ^\n"
+                        "hint: expected '(', 'MINUS', 'PLUS', a name, a number\n"
+                        "2 errors\n")
+
+
+def test_check_stops_at_the_error_limit(tmp_path):
+    path = write(tmp_path, "model A\n" + "".join(f"  output y{n} = u{n};\n" for n in range(30)) + "end A;\n")
+    r = bgc("check", path)
+    assert r.returncode == 1
+    lines = r.stderr.splitlines()
+    located = [l for l in lines if ": error: unknown name" in l]
+    assert located[0].startswith(f"{path}:2:15: error: unknown name `u0`")
+    assert located[-1].startswith(f"{path}:21:16: error: unknown name `u19`") and len(located) == 20
+    assert lines[-2:] == ["bgc: error: too many errors, stopping", "20 errors"]

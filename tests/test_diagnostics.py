@@ -359,3 +359,89 @@ def test_junction_start_value_must_be_parametric():
            "  output pos = v.x;\nend A;\n"
     e = error_of(text)
     assert e.message == "the start value of `v.x` depends on `t`, which is not a parameter" and e.loc.line == 3
+
+
+# ---- several errors in one file (issue 9.3): all reported, in source order, each located
+def where(errors):
+    """(line, col, start of the message) of each error."""
+    return [(e.loc.line, e.loc.col, e.message) for e in errors]
+
+
+def test_two_syntax_errors_are_both_reported_without_a_cascade():
+    text = ("model A\n  Se s(e = 1)\n  C c(c = 1);\n  parameter k = 3 $ 4;\n"
+            "  parameter j = 2;\n  bond s -> c;\nend A;\n")
+    e = error_of(text)
+    assert where(e.errors) == [(3, 3, "unexpected 'C'"), (4, 19, "unexpected character '$'")]
+    assert (e.message, e.loc.line, e.loc.col) == ("unexpected 'C'", 3, 3)   # the first error, as before
+    assert e.format().endswith("\n2 errors")
+
+
+def test_syntax_recovery_restarts_at_the_next_item_or_model():
+    """A missing `;` before an item keyword, a broken item, and a missing `;` after `end A` before
+    the next model are one error each; the items after them are parsed (their errors are found)."""
+    text = ("model A\n  parameter a = 1\n  parameter b = ;\n  parameter c = 3;\nend A\n"
+            "model B\n  output y = 1 +;\nend B;\n")
+    e = error_of(text)
+    assert where(e.errors) == [(3, 3, "unexpected 'parameter'"), (3, 17, "unexpected ';'"),
+                               (6, 1, "unexpected 'model'"), (7, 17, "unexpected ';'")]
+
+
+def test_type_error_and_unknown_name_in_different_models():
+    text = ("model Sub\n  port a;\n  parameter k = 1 < 2;\n  C c(c = k);\n  bond a -> c;\nend Sub;\n"
+            "model Top\n  Se s(e = 1);\n  Sub m;\n  bond s -> m.a;\n  output y = zz + 1;\nend Top;\n")
+    e = error_of(text)
+    assert [(l, c) for l, c, _ in where(e.errors)] == [(3, 19), (11, 14)]
+    assert e.errors[0].message.startswith("a condition is used as a number in parameter `k`")
+    assert e.errors[1].message == "unknown name `zz` in model `Top`"
+
+
+def test_every_ill_typed_expression_is_reported():
+    e = error_of(WRAP.format("  parameter k = 1 < 2;\n  output x = not 3;\n  output z = if 2 then 1 else 0;"))
+    assert [(l, c) for l, c, _ in where(e.errors)] == [(5, 19), (6, 18), (7, 17)]
+
+
+def test_three_independent_bad_elements():
+    text = ("model A\n  Se s(e = 1);\n  0 j;\n  C c1(c = 1, bad = 3);\n  R r1;\n  I i1(m = 1, m = 2);\n"
+            "  bond s -> j;\n  bond j -> c1;\n  bond j -> r1;\n  bond j -> i1;\nend A;\n")
+    e = error_of(text)
+    assert where(e.errors) == [(4, 15, "C element `c1` has no attribute `bad`"),
+                               (5, 3, "R element `r1` needs r, e, f"),
+                               (6, 15, "attribute `m` given twice")]
+
+
+def test_a_declaration_that_reads_a_broken_one_adds_no_error():
+    """A broken output, table or ill-typed parameter is reported once: what reads it is quiet,
+    a model instantiated twice reports its error once, and the whole-graph checks (bond counts)
+    do not run on a graph with errors."""
+    text = ("model Sub\n  port a;\n  output o = nope;\n  C c(c = 1);\n  bond a -> c;\nend Sub;\n"
+            "model Top\n  table T = [1, 2; 1, 3];\n  parameter k = 1 < 2;\n  Se s(e = interp(T, t));\n"
+            "  C c(c = k);\n  0 j;\n  Sub m1;\n  Sub m2;\n  bond s -> j;\n  bond j -> m1.a;\n  bond j -> m2.a;\n"
+            "  output y1 = m1.o;\n  output y2 = y1 * 2;\nend Top;\n")
+    e = error_of(text)
+    assert [(l, c) for l, c, _ in where(e.errors)] == [(3, 14), (8, 9), (9, 19)]
+    assert e.errors[1].message == "the x column of table `T` must increase strictly"
+
+
+def test_elaborate_reports_each_bad_declaration():
+    text = "model Top\n  Se s(e = 1);\n  Nope a;\n  Gone.Thing b;\n  C s(c = 1);\n  bond s -> a.p;\nend Top;\n"
+    e = error_of(text)
+    assert where(e.errors) == [(3, 3, "unknown element or model type `Nope`"), (4, 3, "cannot find package `Gone`"),
+                               (5, 3, "`s` is declared twice in model `Top`")]
+
+
+def test_errors_stop_at_the_limit():
+    from bgc.frontend.diagnostics import ERROR_LIMIT
+
+    items = "".join(f"  output y{n} = u{n};\n" for n in range(ERROR_LIMIT + 5))
+    e = error_of("model A\n" + items + "end A;\n")
+    assert len(e.errors) == ERROR_LIMIT and e.truncated
+    assert [l for l, _, _ in where(e.errors)] == list(range(2, ERROR_LIMIT + 2))
+    assert e.format().endswith("\nbgc: error: too many errors, stopping\n20 errors")
+
+
+def test_syntax_errors_stop_at_the_limit():
+    from bgc.frontend.diagnostics import ERROR_LIMIT
+
+    items = "".join(f"  parameter p{n} = ;\n" for n in range(ERROR_LIMIT + 1))
+    e = error_of("model A\n" + items + "end A;\n")
+    assert len(e.errors) == ERROR_LIMIT and e.truncated
