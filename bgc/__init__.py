@@ -4,6 +4,7 @@
     model = bgc.compile("examples/mass_spring_damper.bg")
     result = model.simulate(t_end=5, inputs={"F": 1.0})
     model = bgc.compile(source="model A ... end A;")     # source text, explicitly
+    model = bgc.compile(tree=source_file, search_path=["my/libs"])   # a parsed (edited) model
 """
 from __future__ import annotations
 
@@ -13,13 +14,18 @@ from .backend_c.runtime import Model, Result, SolverError  # noqa: E402
 from .frontend.diagnostics import BgcError  # noqa: E402
 
 
-def compile(path=None, *, source: str | None = None, model: str | None = None, out_dir=None) -> Model:
-    """Compile the .bg file `path` (or the text `source=`) to a simulatable Model; cached by content.
+def compile(path=None, *, source: str | None = None, tree=None, model: str | None = None, out_dir=None,
+            search_path=None) -> Model:
+    """Compile the .bg file `path`, the text `source=` or the parsed SourceFile `tree=` (exactly one)
+    to a simulatable Model; cached by content.
 
-    A positional argument is always a file path; source text is passed only as `source=`."""
+    A positional argument is always a file path; source text is passed only as `source=`.  A tree is
+    what tools that edit models pass (bgc/frontend/edit.py).  `search_path=[folders]`: where imports
+    are also looked for (after the model file's folder and bgc's libraries, before $BGC_PATH)."""
     from .pipeline import run
 
-    comp = run(path, source=source, model=model, until="build", out_dir=out_dir)
+    comp = run(path, source=source, tree=tree, model=model, until="build", out_dir=out_dir,
+               search_path=search_path)
     m = Model(comp.results["build"])
     m.cache_hit = comp.cache_hit
     m.timings = comp.timings

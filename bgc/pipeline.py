@@ -23,7 +23,8 @@ from .equations import derive_equations
 from .frontend.diagnostics import BgcError
 from .frontend.elaborate import elaborate
 from .frontend.flatten import flatten
-from .frontend.loader import Loader
+from .frontend.ast import SourceFile
+from .frontend.loader import Loader, environment_search_path
 from .frontend.parser import parse_file, parse_source
 from .jacobian import jacobian
 
@@ -89,10 +90,16 @@ class Compilation:
         return "\n".join(lines)
 
 
-def _parse(path, source):
-    """The parse pass: `path` is always a file name, `source` always text (exactly one of them)."""
-    if (path is None) == (source is None):
-        raise TypeError("pass either a .bg file path or source text as source=... (exactly one)")
+def _parse(path, source, tree):
+    """The parse pass: `path` is always a file name, `source` always text, `tree` an already parsed
+    SourceFile, used as it is (exactly one of the three)."""
+    if sum(x is not None for x in (path, source, tree)) != 1:
+        raise TypeError("pass exactly one of: a .bg file path, source text as source=..., "
+                        "a parsed SourceFile as tree=...")
+    if tree is not None:
+        if not isinstance(tree, SourceFile):
+            raise TypeError(f"tree= takes a parsed SourceFile, not {type(tree).__name__}")
+        return tree
     if source is not None:
         return parse_source(str(source))
     if "\n" in str(path) and not os.path.exists(path):   # text where a path belongs: say how to pass text
@@ -102,18 +109,28 @@ def _parse(path, source):
     return parse_file(path)
 
 
-def run(path=None, *, source: str | None = None, model: str | None = None, until: str = "build",
-        out_dir=None, use_cache: bool = True) -> Compilation:
-    """Run the passes up to and including `until` on the file `path` or on the text `source`.
+def _name_of(path, source, tree) -> str:
+    """What the compilation is called: the file, `<string>` for text, the tree's own path."""
+    if tree is not None and isinstance(tree, SourceFile):
+        return tree.path
+    return "<string>" if source is not None else str(path)
 
-    A positional argument is always a path (a file named `model x.bg` is a file, not text)."""
+
+def run(path=None, *, source: str | None = None, tree: SourceFile | None = None, model: str | None = None,
+        until: str = "build", out_dir=None, use_cache: bool = True, search_path=None) -> Compilation:
+    """Run the passes up to and including `until` on the file `path`, the text `source` or the parsed
+    (and perhaps edited) `tree` -- exactly one of them; a tree is read, never changed.
+
+    A positional argument is always a path (a file named `model x.bg` is a file, not text).
+    Imports are searched in the model file's folder, bgc's libraries, the folders of `search_path`,
+    then those of $BGC_PATH (read here, once)."""
     if until not in PASSES:
         raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(PASSES))
     if until == "build" and out_dir is not None:
         out_dir = output_folder(out_dir)       # absolute, and refused before any work if unusable
-    comp = Compilation("<string>" if source is not None else str(path))
+    comp = Compilation(_name_of(path, source, tree))
     stop = PASSES.index(until)
-    loader = Loader()
+    loader = Loader(search_path=[*(search_path or ()), *environment_search_path()])
 
     def step(name, fn, *args):
         t0 = time.perf_counter()
@@ -121,7 +138,7 @@ def run(path=None, *, source: str | None = None, model: str | None = None, until
         comp.timings[name] = time.perf_counter() - t0
         return comp.results[name]
 
-    sf = step("parse", _parse, path, source)
+    sf = step("parse", _parse, path, source, tree)
     if stop < 1:
         return comp
     inst = step("elaborate", elaborate, sf, model, loader)

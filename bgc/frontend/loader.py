@@ -1,8 +1,10 @@
 """Find model definitions: the file's own models, imports, and the search path.
 
 Search path for `import pkg.Model;` / `import pkg.*;`: the importing file's folder,
-bgc's `libraries/` (bgc/resources.py), then each folder of $BGC_PATH (':'-separated).
-A package `pkg` is a folder `pkg/` of .bg files or a file `pkg.bg`.
+bgc's `libraries/` (bgc/resources.py), then the folders the Loader was given.  The compiler's
+entry (bgc/pipeline.py) gives the caller's `search_path=[...]` followed by each folder of
+$BGC_PATH (':'-separated, read there once: `environment_search_path`); nothing below reads
+the environment.  A package `pkg` is a folder `pkg/` of .bg files or a file `pkg.bg`.
 """
 from __future__ import annotations
 
@@ -25,11 +27,20 @@ class ModelRef:
     file: ast.SourceFile
 
 
-class Loader:
-    """Parses each file once and resolves type names in the scope of a model."""
+def environment_search_path() -> list[Path]:
+    """The folders of $BGC_PATH (':'-separated), the users' way to add library folders."""
+    return [Path(p) for p in os.environ.get("BGC_PATH", "").split(":") if p]
 
-    def __init__(self) -> None:
+
+class Loader:
+    """Parses each file once and resolves type names in the scope of a model.
+
+    `search_path`: folders searched for packages after the importing file's folder and bgc's
+    libraries, in order."""
+
+    def __init__(self, search_path=()) -> None:
         self._files: dict[str, ast.SourceFile] = {}
+        self._extra = [Path(p) for p in search_path]
 
     def load(self, path: str | Path) -> ast.SourceFile:
         key = str(Path(path).resolve())
@@ -41,9 +52,8 @@ class Loader:
         self._files[str(Path(sf.path).resolve())] = sf
 
     def search_path(self, sf: ast.SourceFile) -> list[Path]:
-        dirs = [Path(sf.path).resolve().parent, libraries_dir()]
-        dirs += [Path(p) for p in os.environ.get("BGC_PATH", "").split(":") if p]
-        return dirs
+        """Where `import` looks, in order: the file's folder, bgc's libraries, the given folders."""
+        return [Path(sf.path).resolve().parent, libraries_dir(), *self._extra]
 
     def package_models(self, sf: ast.SourceFile, package: tuple[str, ...], imp: ast.Import) -> dict[str, ModelRef]:
         for base in self.search_path(sf):
@@ -59,7 +69,7 @@ class Loader:
                 return models
         searched = ", ".join(str(d) for d in self.search_path(sf))
         raise BgcError(f"cannot find package `{'.'.join(package)}`", imp.loc,
-                       hint=f"searched {searched}; set BGC_PATH to add folders")
+                       hint=f"searched {searched}; set BGC_PATH (or pass search_path=[...]) to add folders")
 
     def visible_models(self, ref: ModelRef) -> dict[str, ModelRef]:
         """Models a model may instantiate: its file's models, then its imports."""

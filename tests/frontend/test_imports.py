@@ -3,6 +3,9 @@ import pytest
 
 import bgc
 from bgc.frontend.diagnostics import BgcError
+from bgc.frontend.elaborate import elaborate
+from bgc.frontend.loader import Loader
+from bgc.frontend.parser import parse_source
 from bgc.pipeline import run
 
 CIRCUIT = """
@@ -78,3 +81,40 @@ def test_real_recursion_names_the_chain():
         run(source=text, until="elaborate")
     assert err.value.message == "model `A` instantiates itself (via Top -> A -> B)"
     assert err.value.loc.line == 8      # `A inner;` in B
+
+
+def _spring_package(folder, k):
+    (folder / "mylib").mkdir(parents=True)
+    (folder / "mylib" / "spring.bg").write_text(
+        f"model Spring\n  port a;\n  parameter k = {k};\n  C s(c = 1/k);\n  bond a -> s;\nend Spring;\n")
+
+
+SPRING_USER = "model T\n  import mylib.*;\n  Se f(e = 2);\n  Spring sp;\n  bond f -> sp.a;\nend T;\n"
+
+
+def test_search_path_is_an_argument_not_the_environment(tmp_path, monkeypatch):
+    """Issue 9.2: a caller names the folders imports are searched in; nothing has to be put in os.environ."""
+    _spring_package(tmp_path / "first", 4)
+    _spring_package(tmp_path / "second", 7)
+    monkeypatch.delenv("BGC_PATH", raising=False)
+    flat = run(source=SPRING_USER, until="flatten", search_path=[tmp_path / "first"])["flatten"]
+    assert str(flat.params["sp.k"].expr) == "4"
+    model = bgc.compile(source=SPRING_USER, search_path=[str(tmp_path / "second")])
+    assert model.parameters["sp.k"] == 7.0
+    # the explicit folders come before $BGC_PATH, which still reaches the loader (read at the entry)
+    monkeypatch.setenv("BGC_PATH", str(tmp_path / "second"))
+    flat = run(source=SPRING_USER, until="flatten", search_path=[tmp_path / "first"])["flatten"]
+    assert str(flat.params["sp.k"].expr) == "4"
+    assert str(run(source=SPRING_USER, until="flatten")["flatten"].params["sp.k"].expr) == "7"
+
+
+def test_loader_reads_its_search_path_from_its_argument(tmp_path, monkeypatch):
+    _spring_package(tmp_path, 4)
+    monkeypatch.setenv("BGC_PATH", str(tmp_path))
+    sf = parse_source(SPRING_USER)
+    with pytest.raises(BgcError) as err:
+        elaborate(sf, None, Loader())
+    assert err.value.message == "cannot find package `mylib`" and str(tmp_path) not in err.value.hint
+    inst = elaborate(sf, None, Loader(search_path=[tmp_path]))
+    assert inst.children["sp"].model.name == "Spring"
+    assert Loader(search_path=[tmp_path]).search_path(sf)[-1] == tmp_path

@@ -99,3 +99,26 @@ def test_edits_refuse_a_name_that_is_taken():
     m = edit.find_model(parse_source(BASE, "<base>"), "Mass")
     with pytest.raises(bgc.BgcError, match="already declared"):
         edit.add_element(m, "C", "mass")
+
+
+def test_an_edited_tree_compiles_as_it_is():
+    """Issue 9.2: `compile(tree=...)` takes the edited tree (no text in between), bonds may name an
+    instance's port (`fr.a`), and compiling leaves the tree as it was."""
+    import math
+
+    tree = parse_source(BASE, "<base>")
+    m = edit.find_model(tree, "Mass")
+    edit.add_element(m, "effects.ViscousFriction", "fr", {"b": 4.0})
+    edit.add_bond(m, "v", "fr.a")
+    edit.replace_uses(m, "F", edit.number(0.5))
+    edit.set_modifier(m, "mass", "m", 1.0)
+    before = without_locations(tree)
+    model = bgc.compile(tree=tree)
+    assert without_locations(tree) == before
+    assert "fr.b" in model.parameters and model.parameters["fr.b"] == 4.0
+    r = model.simulate(t_end=1.0, dt=0.5, rtol=1e-10, atol=1e-12)
+    assert r["x"][-1] == pytest.approx(0.125 * (1.0 - (1 - math.exp(-4.0)) / 4.0), rel=1e-6)
+    with pytest.raises(TypeError, match="exactly one"):
+        bgc.compile(source=BASE, tree=tree)
+    with pytest.raises(TypeError, match="SourceFile"):
+        bgc.compile(tree=BASE)
