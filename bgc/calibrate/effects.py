@@ -2,15 +2,18 @@
 
 Every candidate is a bond graph fragment: an instance of a model of `libraries/effects/` bonded to
 a junction of the model under calibration, or a change of how an input enters it (dead band, lag).
-`augment` writes the model text with the fragment added, so the result is a plain .bg file.
+`augment` adds the fragments to a copy of the parsed model (bgc/frontend/edit.py), never to its
+text; the printer (bgc/frontend/printer.py) writes the result as a plain .bg file.
 """
 from __future__ import annotations
 
-import re
+import copy
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..frontend import ast, edit
+from ..frontend.diagnostics import BgcError, Loc
 from ..graph import FlatGraph
 
 
@@ -24,17 +27,29 @@ class EffectParam:
 
 
 @dataclass
+class Fragment:
+    """What a candidate adds to the top model: parameters (name, default, doc), elements (type, name,
+    modifiers: numbers, names or expression nodes) and bonds (`src`, `dst`; `inst.port` names a port
+    of an instance)."""
+
+    params: list[tuple[str, float, str]] = field(default_factory=list)
+    elements: list[tuple[str, str, dict]] = field(default_factory=list)
+    bonds: list[tuple[str, str]] = field(default_factory=list)
+
+
+@dataclass
 class Candidate:
     effect: str                      # family, e.g. "coulomb_friction"
     location: str                    # junction name, "a->b", or input name
     params: list[EffectParam]
-    declarations: list[str] = field(default_factory=list)   # lines to add to the top model
-    input_replacement: tuple[str, str] | None = None       # (input name, expression replacing its uses)
+    fragment: Fragment = field(default_factory=Fragment)
+    input_replacement: tuple[str, object] | None = None    # (input name, expression node replacing its uses)
     tag: str = ""
+    instance: str | None = None      # the effect instance whose modifiers `params` are; None: top-level parameters
 
     def param_names(self) -> list[str]:
-        return [f"{self.tag}.{p.name}" if self.declarations and not self.input_replacement else p.name
-                for p in self.params]
+        """The model's names of the candidate's parameters (`cal_load_coul.Fc`, `cal_u_tau`)."""
+        return [f"{self.instance}.{p.name}" if self.instance else p.name for p in self.params]
 
 
 FAMILIES = {
@@ -111,45 +126,38 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
             x = np.asarray(probe.get(f"_probe_{j}_x", [0.0]), float)
             if "viscous_friction" in families:
                 out.append(Candidate("viscous_friction", j, [EffectParam("b", 0.0, 0.0, 1e3 * F / v, F / v)],
-                                     [f"effects.ViscousFriction {tag}_visc;", f"bond {j} -> {tag}_visc.a;"],
-                                     tag=f"{tag}_visc"))
+                                     **_instance("effects.ViscousFriction", f"{tag}_visc", {}, j)))
             if "coulomb_friction" in families:
                 out.append(Candidate("coulomb_friction", j, [EffectParam("Fc", 0.0, 0.0, 10 * F, F)],
-                                     [f"effects.CoulombFriction {tag}_coul(v_eps = {0.01 * v!r});",
-                                      f"bond {j} -> {tag}_coul.a;"], tag=f"{tag}_coul"))
+                                     **_instance("effects.CoulombFriction", f"{tag}_coul", {"v_eps": 0.01 * v}, j)))
             if "stribeck_friction" in families:
                 out.append(Candidate("stribeck_friction", j,
                                      [EffectParam("Fc", 0.0, 0.0, 10 * F, F), EffectParam("Fs", 0.0, 0.0, 20 * F, F),
                                       EffectParam("vs", 0.1 * v, 1e-3 * v, 10 * v, v)],
-                                     [f"effects.StribeckFriction {tag}_strib(v_eps = {0.01 * v!r});",
-                                      f"bond {j} -> {tag}_strib.a;"], tag=f"{tag}_strib"))
+                                     **_instance("effects.StribeckFriction", f"{tag}_strib", {"v_eps": 0.01 * v}, j)))
             if "end_stop" in families and x.size > 1 and np.ptp(x) > 0:
                 span = float(np.ptp(x))
                 out.append(Candidate("end_stop", j, [EffectParam("x_max", float(x.max()), float(x.min()),
                                                                  float(x.max()) + span, span),
                                                     EffectParam("k", 0.0, 0.0, 1e4 * F / span, F / span)],
-                                     [f"effects.EndStop {tag}_stop(x = {j}.x);", f"bond {j} -> {tag}_stop.a;"],
-                                     tag=f"{tag}_stop"))
+                                     **_instance("effects.EndStop", f"{tag}_stop", {"x": f"{j}.x"}, j)))
         else:
             p = _rms(probe.get(f"_probe_{j}_e", [])) or 1.0
             Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in near] + [0.0]) or 1.0
             e = np.asarray(probe.get(f"_probe_{j}_e", [0.0]), float)
             if "external_leakage" in families:
                 out.append(Candidate("external_leakage", j, [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
-                                     [f"effects.ExternalLeakage {tag}_leak;", f"bond {j} -> {tag}_leak.a;"],
-                                     tag=f"{tag}_leak"))
+                                     **_instance("effects.ExternalLeakage", f"{tag}_leak", {}, j)))
             if "entrained_air" in families and _reaches_capacitance(g, j):
                 V = max(1e-3 * Q * t_span, 1e-9)        # air volume scale: a fraction of what flows
                 out.append(Candidate("entrained_air", j, [EffectParam("V_air", 0.0, 0.0, 1e3 * V, V)],
-                                     [f"effects.EntrainedAir {tag}_air;", f"bond {j} -> {tag}_air.a;"],
-                                     tag=f"{tag}_air"))
+                                     **_instance("effects.EntrainedAir", f"{tag}_air", {}, j)))
             if "overflow" in families and e.size > 1 and np.ptp(e) > 0:
                 span = float(np.ptp(e))
                 out.append(Candidate("overflow", j, [EffectParam("e_max", float(e.max()), float(e.min()),
                                                                  float(e.max()) + span, span),
                                                     EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span)],
-                                     [f"effects.Overflow {tag}_spill(w = {1e-3 * span!r});",
-                                      f"bond {j} -> {tag}_spill.a;"], tag=f"{tag}_spill"))
+                                     **_instance("effects.Overflow", f"{tag}_spill", {"w": 1e-3 * span}, j)))
     zeros = [j for j, el in junctions.items() if el.kind == "0"]
     if "internal_leakage" in families:
         for i, a in enumerate(zeros):
@@ -158,8 +166,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                 Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a) + attached(b)] + [0.0]) or 1.0
                 tag = f"cal_{a}_{b}"
                 out.append(Candidate("internal_leakage", f"{a}->{b}", [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
-                                     [f"effects.InternalLeakage {tag}_leak;", f"bond {a} -> {tag}_leak.a;",
-                                      f"bond {tag}_leak.b -> {b};"], tag=f"{tag}_leak"))
+                                     **_instance("effects.InternalLeakage", f"{tag}_leak", {}, a, b)))
     if "overflow_split" in families:
         for a in zeros:
             e = np.asarray(probe.get(f"_probe_{a}_e", [0.0]), float)
@@ -175,94 +182,101 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                                      [EffectParam("e_max", float(e.max()), float(e.min()), float(e.max()) + span, span),
                                       EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span),
                                       EffectParam("frac", 0.5, 0.0, 1.0, 1.0)],
-                                     [f"effects.OverflowSplit {tag}(w = {1e-3 * span!r});", f"bond {a} -> {tag}.a;",
-                                      f"bond {tag}.b -> {b};"], tag=tag))
+                                     **_instance("effects.OverflowSplit", tag, {"w": 1e-3 * span}, a, b)))
     for u, values in inputs.items():
         span = float(np.ptp(values)) or 1.0
         if "dead_band" in families:
             d = f"cal_{u}_deadband"
             out.append(Candidate("dead_band", u, [EffectParam(d, 0.0, 0.0, span, 0.1 * span)],
-                                 [f'parameter {d} = 0.0 "dead band of input {u}";'],
-                                 input_replacement=(u, f"(if abs({u}) < {d} then 0 else {u} - {d}*sign({u}))"),
-                                 tag=d))
+                                 Fragment(params=[(d, 0.0, f"dead band of input {u}")]),
+                                 input_replacement=(u, _dead_band(u, d)), tag=d))
         if "input_lag" in families:
-            tau = f"cal_{u}_tau"
-            u0 = float(values[0])
-            decl = [f'parameter {tau} = {1e-3 * t_span!r} "s, lag of input {u}";',
-                    f"Se cal_{u}_src(e = {u});", f"1 cal_{u}_lagj;", f"R cal_{u}_lagr(r = {tau});",
-                    f"C cal_{u}_lag(c = 1.0, q0 = {u0!r});",
-                    f"bond cal_{u}_src -> cal_{u}_lagj;", f"bond cal_{u}_lagj -> cal_{u}_lagr;",
-                    f"bond cal_{u}_lagj -> cal_{u}_lag;"]
-            out.append(Candidate("input_lag", u, [EffectParam(tau, 1e-3 * t_span, 1e-4 * t_span, 0.5 * t_span,
-                                                              0.02 * t_span)],
-                                 decl, input_replacement=(u, f"cal_{u}_lag.q"), tag=tau))
+            out.append(_input_lag(u, float(values[0]), t_span))
     return out
 
 
-# ---- writing the augmented model ------------------------------------------------------------
-_TOKEN = re.compile(r'"[^"\n]*"|//[^\n]*|/\*.*?\*/|[A-Za-z_][A-Za-z0-9_.]*|.', re.S)
+def _instance(type_name: str, name: str, args: dict, a: str, b: str | None = None) -> dict:
+    """The Candidate fields of an effect instance `name` bonded from junction `a` to its port `a`
+    (and from its port `b` to junction `b`): its fragment, and that its parameters are its modifiers."""
+    bonds = [(a, f"{name}.a")] + ([(f"{name}.b", b)] if b else [])
+    return {"fragment": Fragment(elements=[(type_name, name, args)], bonds=bonds), "tag": name, "instance": name}
 
 
-def _replace_name(body: str, name: str, expr: str, skip_prefixes=()) -> str:
-    """Replace uses of the bare name `name` in model text (not in strings or comments)."""
-    out = []
-    for m in _TOKEN.finditer(body):
-        tok = m.group(0)
-        out.append(expr if tok == name else tok)
-    return "".join(out)
+def _dead_band(u: str, d: str):
+    """`if abs(u) < d then 0 else u - d*sign(u)`."""
+    return edit.if_expr(edit.binop("<", edit.call("abs", edit.ref(u)), d), 0.0,
+                        edit.binop("-", u, edit.binop("*", d, edit.call("sign", edit.ref(u)))))
 
 
-def model_span(text: str, name: str) -> tuple[int, int, int]:
-    """(start of `model NAME`, end of its header line, start of `end NAME;`)."""
-    start = re.search(rf"\bmodel\s+{re.escape(name)}\b", text)
-    end = None
-    for m in re.finditer(rf"\bend\s+{re.escape(name)}\s*;", text):
-        end = m
-    if not start or not end:
-        raise ValueError(f"cannot find model {name} in the source text")
-    header_end = text.index("\n", start.end()) + 1 if "\n" in text[start.end():end.start()] else start.end()
-    return start.start(), header_end, end.start()
+def _input_lag(u: str, u0: float, t_span: float) -> Candidate:
+    """A first-order lag of input u: Se(u) - 1 - R(tau), C(1) starting at u's first value; the
+    input's uses become the C's state."""
+    tau = f"cal_{u}_tau"
+    src, j, r, c = f"cal_{u}_src", f"cal_{u}_lagj", f"cal_{u}_lagr", f"cal_{u}_lag"
+    fragment = Fragment(params=[(tau, 1e-3 * t_span, f"s, lag of input {u}")],
+                        elements=[("Se", src, {"e": u}), ("1", j, {}), ("R", r, {"r": tau}),
+                                  ("C", c, {"c": 1.0, "q0": u0})],
+                        bonds=[(src, j), (j, r), (j, c)])
+    return Candidate("input_lag", u, [EffectParam(tau, 1e-3 * t_span, 1e-4 * t_span, 0.5 * t_span, 0.02 * t_span)],
+                     fragment, input_replacement=(u, edit.ref(f"{c}.q")), tag=tau)
 
 
-def augment(text: str, model: str, cands: list[Candidate], values: dict[str, float] | None = None) -> str:
-    """The model text with the candidates' fragments added to the top model `model`."""
-    values = values or {}
-    start, header_end, end = model_span(text, model)
-    body = text[header_end:end]
-    added = []
+# ---- writing the augmented model (as a tree) ------------------------------------------------------
+def augment(tree: ast.SourceFile, model: str, cands: list[Candidate]) -> ast.SourceFile:
+    """A copy of `tree` with the candidates' fragments added to its model `model` (`tree` is kept)."""
+    out = copy.deepcopy(tree)
+    m = edit.find_model(out, model)
     for c in cands:
-        lines = list(c.declarations)
-        if c.input_replacement:
-            u, expr = c.input_replacement
-            body = _replace_name_outside_decl(body, u, expr)
-        for p in c.params:
-            key = f"{c.tag}.{p.name}" if not c.input_replacement else p.name
-            if key in values:
-                lines = [_set_param(l, c, p, values[key]) for l in lines]
-        added.append(f"  // added by bgc calibrate: {c.effect} at {c.location}")
-        added += ["  " + l for l in lines]
-    return text[:header_end] + body + "\n".join(added) + "\n" + text[end:]
+        attach(m, c)
+    return out
 
 
-def _replace_name_outside_decl(body: str, u: str, expr: str) -> str:
-    """Replace uses of input u, keeping its own declaration `input u ...;`."""
-    lines = body.split("\n")
-    out = []
-    for line in lines:
-        if re.match(rf"\s*input\s+{re.escape(u)}\b", line):
-            out.append(line)
-        else:
-            out.append(_replace_name(line, u, expr))
-    return "\n".join(out)
-
-
-def _set_param(line: str, c: Candidate, p: EffectParam, value: float) -> str:
+def attach(m: ast.ModelDef, c: Candidate) -> None:
+    """Add one candidate to the model `m`: first the input's uses are replaced (so that the fragment's
+    own use of the raw input stays), then its parameters, elements and bonds are declared.  Each added
+    declaration says in its doc string that calibrate added it, and its location names the effect."""
+    note = f"added by bgc calibrate: {c.effect} at {c.location}"
+    loc = Loc(f"<{note}>")
     if c.input_replacement:
-        return re.sub(rf"(parameter\s+{re.escape(p.name)}\s*=\s*)[^\s\"]+", rf"\g<1>{value!r}", line)
-    m = re.match(rf"(effects\.\w+\s+{re.escape(c.tag)})(\((.*)\))?;", line)
-    if not m:
-        return line
-    args = [a for a in (m.group(3) or "").split(",") if a.strip() and not a.strip().startswith(f"{p.name} ")
-            and not a.strip().startswith(f"{p.name}=")]
-    args.append(f"{p.name} = {value!r}")
-    return f"{m.group(1)}({', '.join(a.strip() for a in args)});"
+        u, expr = c.input_replacement
+        edit.replace_uses(m, u, expr)
+    for name, default, doc in c.fragment.params:
+        edit.add_param(m, name, edit.number(default, loc), f"{doc}; {note}" if doc else note, loc)
+    for type_name, name, args in c.fragment.elements:
+        edit.add_element(m, type_name, name, args, note, loc)
+    for src, dst in c.fragment.bonds:
+        edit.add_bond(m, src, dst, loc)
+
+
+def set_value(m: ast.ModelDef, name: str, value: float) -> None:
+    """Write a fitted value into the top model `m`: `k` is the default of its parameter, `tank.q0` or
+    `cal_load_coul.Fc` a modifier of its element.  A name deeper down (`cyl.oil.q0`) has no place in
+    the top model (setting it in the instance's model would set it for every instance of that model)."""
+    head, _, attr = name.partition(".")
+    if not attr:
+        edit.set_param_default(m, name, value)
+    elif "." not in attr:
+        edit.set_modifier(m, head, attr, value)
+    else:
+        raise BgcError(f"the fitted value of `{name}` cannot be written into model `{m.name}`", None,
+                       hint=f"only parameters of `{m.name}` and modifiers of its elements can carry a value; "
+                            f"give the model of `{head}` a parameter for it and fit that, or run without --report")
+
+
+def with_values(tree: ast.SourceFile, model: str, values: dict[str, float]) -> ast.SourceFile:
+    """A copy of `tree` whose model `model` carries `values` (fitted parameters, base and effects)."""
+    out = copy.deepcopy(tree)
+    m = edit.find_model(out, model)
+    for name, value in values.items():
+        if not name.startswith("@"):          # data-side settings are not model parameters
+            set_value(m, name, value)
+    return out
+
+
+def with_probes(tree: ast.SourceFile, model: str, probes: dict[str, str]) -> ast.SourceFile:
+    """A copy of `tree` with an output per probe (name -> measured variable, `cap.e`)."""
+    out = copy.deepcopy(tree)
+    m = edit.find_model(out, model)
+    for name, variable in probes.items():
+        edit.add_output(m, name, edit.ref(variable))
+    return out

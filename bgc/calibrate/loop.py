@@ -1,4 +1,8 @@
-"""The calibration loop: fit, analyse, diagnose, augment, refit, report."""
+"""The calibration loop: fit, analyse, diagnose, augment, refit, report.
+
+The model is parsed once; each stage is a tree, copied from the previous stage with its fitted values
+and edited (bgc/frontend/edit.py through effects.py), compiled with `bgc.compile(tree=...)`.  The model
+text is never edited and the environment never written: imports are found through `search_path`."""
 from __future__ import annotations
 
 import math
@@ -7,22 +11,34 @@ from pathlib import Path
 
 import numpy as np
 
+from ..frontend import ast
 from ..frontend.diagnostics import BgcError, Loc
+from ..frontend.printer import format_source
 from .data import Dataset, load_data
-from .effects import Candidate, augment, candidates, probe_outputs
+from .effects import Candidate, augment, candidates, probe_outputs, with_probes, with_values
 from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
 from .residuals import analyse
 
 
 @dataclass
 class Stage:
-    """One model in the loop: its text, the effects it has, its fit."""
+    """One model in the loop: its tree (as compiled), the effects it has, its fit."""
 
-    source: str
+    tree: ast.SourceFile
+    top: str                         # the name of the model calibrated in `tree`
     effects: list[Candidate]
     fit: FitResult
     fit_params: list[FitParam]
-    model: object = None             # the compiled model of `source`
+    model: object = None             # the compiled model of `tree`
+
+    def calibrated_tree(self) -> ast.SourceFile:
+        """A copy of the tree that carries every fitted value (the base model's and each effect's)."""
+        return with_values(self.tree, self.top, self.fit.values)
+
+    @property
+    def source(self) -> str:
+        """The calibrated model as .bg text (what a report writes as `<Model>_calibrated.bg`)."""
+        return format_source(self.calibrated_tree())
 
 
 @dataclass
@@ -66,11 +82,22 @@ def parse_fit(spec: str, model) -> FitParam:
     return FitParam(name, initial, lo, hi, scale)
 
 
-def _compile(text: str, model_name: str, model_path=None):
-    """Compile model text; imports also search the original model's folder."""
-    import bgc
+@dataclass
+class _Compiler:
+    """Compiles the trees of one calibration: its top model, imports also searched in the model's folder."""
 
-    return bgc.compile(source=_with_search_path(text, model_path), model=model_name)
+    top: str
+    search_path: list[str]
+
+    def compile(self, tree: ast.SourceFile):
+        import bgc
+
+        return bgc.compile(tree=tree, model=self.top, search_path=self.search_path)
+
+    def flatten(self, tree: ast.SourceFile):
+        from ..pipeline import run
+
+        return run(tree=tree, model=self.top, until="flatten", search_path=self.search_path)["flatten"]
 
 
 def _sse(fit: FitResult, problem: Problem) -> float:
@@ -89,39 +116,42 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     from ..frontend.parser import parse_source
 
     text, src_file = _model_text(model_path, source)
-    top = select_model(parse_source(text, src_file), model).name
+    tree = parse_source(text, src_file)
+    top = select_model(tree, model).name
     if report_dir is not None:
         from .report import check_report_dir
 
         check_report_dir(report_dir, force, top, outputs, _files_of_run(model_path, data, validate))
     data = data if isinstance(data, Dataset) else load_data(data)
-    base_model = _compile(text, top, model_path)
+    compiler = _Compiler(top, _search_path(model_path))
+    base_model = compiler.compile(tree)
     fit_params = [parse_fit(s, base_model) for s in fit]
+    if report_dir is not None:        # the calibrated model must be able to carry every fitted value
+        with_values(tree, top, {p.name: p.initial for p in fit_params})
     cal = Calibration()
     problem = Problem(base_model, data, inputs, outputs)
     first = fit_model(problem, fit_params, multistart=multistart)
-    cal.stages.append(Stage(text, [], first, fit_params, base_model))
+    cal.stages.append(Stage(tree, top, [], first, fit_params, base_model))
     measured = problem.measured
     data_inputs = {u: data.column(c) for u, c in inputs.items()}
     cal.analysis_before = analyse(data.time, first.residuals, measured, data_inputs)
-    current_text, current = text, cal.stages[0]
+    current = cal.stages[0]
     if diagnose:
         for _ in range(max_effects):
-            ranked = _diagnose(current, text, top, model_path, data, inputs, outputs, families)
+            ranked = _diagnose(current, compiler, data, inputs, outputs, families)
             cal.rounds.append([r["summary"] for r in ranked])
             if not ranked or ranked[0]["delta_bic"] > -significance:
                 break
             best = ranked[0]
-            cands = current.effects + [best["candidate"]]
-            new_text = augment(text, top, cands, current.fit.values)
-            new_model = _compile(new_text, top, model_path)
+            new_tree = augment(current.calibrated_tree(), top, [best["candidate"]])
+            new_model = compiler.compile(new_tree)
             params = current.fit_params + [FitParam(n, v, p.lo, p.hi, p.scale) for n, v, p in
                                            zip(best["candidate"].param_names(), best["values"], best["candidate"].params)]
             warm = {**current.fit.values, **best["own_values"],
                     **dict(zip(best["candidate"].param_names(), best["values"]))}
             params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
             refit = fit_model(Problem(new_model, data, inputs, outputs), params, multistart=multistart)
-            current = Stage(new_text, cands, refit, params, new_model)
+            current = Stage(new_tree, top, current.effects + [best["candidate"]], refit, params, new_model)
             cal.stages.append(current)
         cal.verdict = ("no significant missing effect" if len(cal.stages) == 1 else
                        "added: " + ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects))
@@ -158,16 +188,11 @@ def _model_text(model_path, source) -> tuple[str, str]:
         raise BgcError(f"cannot read model file: {exc.strerror}", Loc(str(model_path))) from None
 
 
-def _with_search_path(text: str, model_path) -> str:
-    """Source text compiled from a string still finds the imports of the model's folder."""
-    if Path(str(model_path)).exists():
-        folder = str(Path(model_path).resolve().parent)
-        import os
-
-        paths = os.environ.get("BGC_PATH", "")
-        if folder not in paths.split(":"):
-            os.environ["BGC_PATH"] = f"{folder}:{paths}" if paths else folder
-    return text
+def _search_path(model_path) -> list[str]:
+    """Imports of the model are found in its own folder (also when it is compiled as a tree)."""
+    if model_path is not None and Path(str(model_path)).exists():
+        return [str(Path(model_path).resolve().parent)]
+    return []
 
 
 def _validation_errors(stage: Stage, model, vdata: Dataset, inputs, outputs) -> dict:
@@ -176,14 +201,12 @@ def _validation_errors(stage: Stage, model, vdata: Dataset, inputs, outputs) -> 
     return {m: channel_errors(problem.measured[m], np.nan_to_num(sim[m])) for m in outputs}
 
 
-def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, outputs, families) -> list[dict]:
+def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families) -> list[dict]:
     """Rank every candidate at every place by a short refit of its own parameters (the others fixed):
     the score is the fraction of the residual it explains, the test a BIC difference."""
-    from ..pipeline import run
-
-    probe_text = _add_probes(stage.source, top, model_path)
-    probe_model = _compile(probe_text, top, model_path)
-    problem = Problem(probe_model, data, inputs, outputs)
+    base = stage.calibrated_tree()
+    flat = compiler.flatten(base)
+    probe_model = compiler.compile(with_probes(base, stage.top, probe_outputs(flat)))
     fixed_values = dict(stage.fit.values)
     probe = {}
     try:
@@ -192,7 +215,6 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
         probe = {n: r[n] for n in r.names if n.startswith("_probe_")}
     except Exception:   # a probe that fails to simulate gives no scales; the defaults apply
         probe = {}
-    flat = run(source=_with_search_path(stage.source, model_path), model=top, until="flatten")["flatten"]
     cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
                        float(data.time[-1] - data.time[0]), families)
     taken = {(c.effect, c.location) for c in stage.effects}
@@ -204,8 +226,7 @@ def _diagnose(stage: Stage, original: str, top: str, model_path, data, inputs, o
         if (c.effect, c.location) in taken:
             continue
         try:
-            text = augment(original, top, stage.effects + [c], stage.fit.values)
-            m = _compile(text, top, model_path)
+            m = compiler.compile(augment(base, stage.top, [c]))
         except BgcError:
             continue          # this place does not accept the fragment (causality): not a candidate
         # refit the effect's parameters together with the model's own (warm-started), so that a
@@ -254,14 +275,3 @@ def _grid_start(problem: Problem, c: Candidate, names: list[str]) -> list[float]
         if sse < best_sse:
             best, best_sse = [g0] + rest, sse
     return best
-
-
-def _add_probes(text: str, top: str, model_path) -> str:
-    from ..pipeline import run
-    from .effects import model_span
-
-    flat = run(source=_with_search_path(text, model_path), model=top, until="flatten")["flatten"]
-    probes = probe_outputs(flat)
-    start, header_end, end = model_span(text, top)
-    lines = "".join(f"  output {k} = {v};\n" for k, v in probes.items())
-    return text[:end] + lines + text[end:]

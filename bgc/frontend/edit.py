@@ -24,6 +24,15 @@ def call(func: str, *args, loc: Loc = EDIT) -> ast.Call:
     return ast.Call(func, list(args), loc)
 
 
+def binop(op: str, left, right, loc: Loc = EDIT) -> ast.BinOp:
+    """`left op right` (op as in the grammar: + - * / ^ < <= > >= == != and or)."""
+    return ast.BinOp(op, _expr(left, loc), _expr(right, loc), loc)
+
+
+def if_expr(cond, then, orelse, loc: Loc = EDIT) -> ast.IfExpr:
+    return ast.IfExpr(_expr(cond, loc), _expr(then, loc), _expr(orelse, loc), loc)
+
+
 def find_model(sf: ast.SourceFile, name: str) -> ast.ModelDef:
     for m in sf.models:
         if m.name == name:
@@ -72,6 +81,13 @@ def add_bond(m: ast.ModelDef, src: str, dst: str, loc: Loc = EDIT) -> ast.Bond:
     b = ast.Bond(ref(src, loc), ref(dst, loc), loc)
     m.bonds.append(b)
     return b
+
+
+def add_output(m: ast.ModelDef, name: str, expr, doc: str = "", loc: Loc = EDIT) -> ast.Output:
+    _check_new(m, name)
+    out = ast.Output(name, _expr(expr, loc), doc, loc)
+    m.outputs.append(out)
+    return out
 
 
 def set_modifier(m: ast.ModelDef, element: str, name: str, value, loc: Loc = EDIT) -> ast.Arg:
