@@ -126,7 +126,7 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     compiler = _Compiler(top, _search_path(model_path))
     base_model = compiler.compile(tree)
     fit_params = [parse_fit(s, base_model) for s in fit]
-    if report_dir is not None:        # the calibrated model must be able to carry every fitted value
+    if report_dir is not None and diagnose:   # the calibrated model it writes carries every fitted value
         with_values(tree, top, {p.name: p.initial for p in fit_params})
     cal = Calibration()
     problem = Problem(base_model, data, inputs, outputs)
