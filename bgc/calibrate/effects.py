@@ -44,7 +44,6 @@ class Candidate:
     params: list[EffectParam]
     fragment: Fragment = field(default_factory=Fragment)
     input_replacement: tuple[str, object] | None = None    # (input name, expression node replacing its uses)
-    tag: str = ""
     instance: str | None = None      # the effect instance whose modifiers `params` are; None: top-level parameters
 
     def param_names(self) -> list[str]:
@@ -189,7 +188,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
             d = f"cal_{u}_deadband"
             out.append(Candidate("dead_band", u, [EffectParam(d, 0.0, 0.0, span, 0.1 * span)],
                                  Fragment(params=[(d, 0.0, f"dead band of input {u}")]),
-                                 input_replacement=(u, _dead_band(u, d)), tag=d))
+                                 input_replacement=(u, _dead_band(u, d))))
         if "input_lag" in families:
             out.append(_input_lag(u, float(values[0]), t_span))
     return out
@@ -199,7 +198,7 @@ def _instance(type_name: str, name: str, args: dict, a: str, b: str | None = Non
     """The Candidate fields of an effect instance `name` bonded from junction `a` to its port `a`
     (and from its port `b` to junction `b`): its fragment, and that its parameters are its modifiers."""
     bonds = [(a, f"{name}.a")] + ([(f"{name}.b", b)] if b else [])
-    return {"fragment": Fragment(elements=[(type_name, name, args)], bonds=bonds), "tag": name, "instance": name}
+    return {"fragment": Fragment(elements=[(type_name, name, args)], bonds=bonds), "instance": name}
 
 
 def _dead_band(u: str, d: str):
@@ -218,7 +217,7 @@ def _input_lag(u: str, u0: float, t_span: float) -> Candidate:
                                   ("C", c, {"c": 1.0, "q0": u0})],
                         bonds=[(src, j), (j, r), (j, c)])
     return Candidate("input_lag", u, [EffectParam(tau, 1e-3 * t_span, 1e-4 * t_span, 0.5 * t_span, 0.02 * t_span)],
-                     fragment, input_replacement=(u, edit.ref(f"{c}.q")), tag=tau)
+                     fragment, input_replacement=(u, edit.ref(f"{c}.q")))
 
 
 # ---- writing the augmented model (as a tree) ------------------------------------------------------
