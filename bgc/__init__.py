@@ -9,7 +9,7 @@
 from __future__ import annotations
 
 from .backend_c.runtime import Model, Result, SolverError
-from .frontend.diagnostics import BgcError
+from .diagnostics import BgcError
 from .version import __version__
 
 

@@ -9,7 +9,7 @@ import sys
 
 import numpy as np
 
-from .frontend.diagnostics import BgcError, Loc
+from .diagnostics import BgcError, Loc
 from .output_paths import check_output_file
 
 
@@ -205,8 +205,8 @@ def _mapping(items: list[str], what: str) -> dict[str, str]:
 
 
 def cmd_calibrate(args) -> int:
-    from .calibrate import calibrate
-    from .calibrate.effects import FAMILIES
+    from .tools.calibrate import calibrate
+    from .tools.calibrate.effects import FAMILIES
 
     if not args.output:
         raise BgcError("calibrate needs at least one --output MODEL_OUTPUT=DATA_COLUMN")
@@ -243,7 +243,7 @@ def cmd_calibrate(args) -> int:
 def cmd_linearize(args) -> int:
     import bgc
 
-    from .linearize import bode_plot, linearize, symbolic, transfer_functions
+    from .tools.linearize import bode_plot, linearize, symbolic, transfer_functions
 
     inputs = [u for u in args.inputs.split(",") if u]
     outputs = [y for y in args.outputs.split(",") if y]

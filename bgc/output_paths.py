@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from .frontend.diagnostics import BgcError
+from .diagnostics import BgcError
 
 FORCE_HINT = "pass --force to overwrite it"
 NEVER_HINT = "choose another name; --force never overwrites a model source or an input of the run"

@@ -28,16 +28,16 @@ from typing import Any, Callable
 from .backend_c.build import build_library, cache_key, cached, output_folder
 from .backend_c.emit import emit_c
 from .backend_c.record import BuildRecord
-from .causality import assign_causality
-from .equations import derive_equations
+from .middle.causality import assign_causality
+from .middle.equations import derive_equations
 from .frontend.ast import SourceFile
-from .frontend.diagnostics import BgcError
+from .diagnostics import BgcError
 from .frontend.elaborate import elaborate
 from .frontend.flatten import flatten
 from .frontend.loader import Loader, environment_search_path
 from .frontend.parser import parse_file, parse_source
-from .jacobian import jacobian
-from .verify import IRError, verify_causal, verify_equations, verify_flat
+from .middle.jacobian import jacobian
+from .middle.verify import IRError, verify_causal, verify_equations, verify_flat
 from .version import __version__
 
 

@@ -33,7 +33,7 @@ LIBRARIES = ROOT / "libraries"
 
 #: models that check on their own (the seeds), and for each library package a model that imports it
 MODEL_SEEDS = sorted([*ROOT.glob("examples/*.bg"), *ROOT.glob("machines/*.bg"), *ROOT.glob("tests/fixtures/*.bg"),
-                      *ROOT.glob("tests/calibrate/fixtures/*.bg")])
+                      *ROOT.glob("tests/tools/calibrate/fixtures/*.bg")])
 LIBRARY_USERS = {"hydraulics": ROOT / "machines" / "excavator_hx60w.bg",
                  "mechanics": ROOT / "machines" / "excavator_hx60w.bg",
                  "effects": None}

@@ -1,7 +1,7 @@
 """One test per diagnostic: message, element names, line."""
 import pytest
 
-from bgc.frontend.diagnostics import BgcError, Loc
+from bgc.diagnostics import BgcError, Loc
 from bgc.pipeline import run
 
 
@@ -430,7 +430,7 @@ def test_elaborate_reports_each_bad_declaration():
 
 
 def test_errors_stop_at_the_limit():
-    from bgc.frontend.diagnostics import ERROR_LIMIT
+    from bgc.diagnostics import ERROR_LIMIT
 
     items = "".join(f"  output y{n} = u{n};\n" for n in range(ERROR_LIMIT + 5))
     e = error_of("model A\n" + items + "end A;\n")
@@ -440,7 +440,7 @@ def test_errors_stop_at_the_limit():
 
 
 def test_syntax_errors_stop_at_the_limit():
-    from bgc.frontend.diagnostics import ERROR_LIMIT
+    from bgc.diagnostics import ERROR_LIMIT
 
     items = "".join(f"  parameter p{n} = ;\n" for n in range(ERROR_LIMIT + 1))
     e = error_of("model A\n" + items + "end A;\n")

@@ -1,5 +1,6 @@
 """bgc installs as a package: a wheel built from the checkout, installed (not editable) into a fresh virtual
 environment, checks a model that imports the hydraulics library from a folder outside the checkout."""
+import shutil
 import subprocess
 import sys
 import sysconfig
@@ -8,23 +9,8 @@ import zipfile
 import pytest
 
 from .conftest import ROOT
+from .frontend.test_imports import CIRCUIT as MODEL   # a model that imports the hydraulics library
 
-MODEL = """model PumpToTank
-  import hydraulics.*;
-  Sf pump(f = 1e-4);
-  0 outlet;
-  Volume line(V = 2e-4, beta = 1e9);
-  hydraulics.Orifice restriction(A = 2e-6);
-  Tank tank;
-  0 drain;
-  bond pump -> outlet;
-  bond outlet -> line.a;
-  bond outlet -> restriction.a;
-  bond restriction.b -> drain;
-  bond tank.a -> drain;
-  output p = line.p "Pa";
-end PumpToTank;
-"""
 
 
 def run(cmd, **kw):
@@ -35,8 +21,11 @@ def run(cmd, **kw):
 
 @pytest.mark.slow
 def test_wheel_installs_and_checks_a_library_model(tmp_path):
-    dist = tmp_path / "dist"
-    run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", dist, ROOT],
+    dist, src = tmp_path / "dist", tmp_path / "src"
+    # a clean copy of the checkout: setuptools reuses a build/ folder, whose stale files would ship
+    shutil.copytree(ROOT, src, ignore=shutil.ignore_patterns(".git", ".venv", "build", "out", "*.egg-info",
+                                                             "__pycache__"))
+    run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", dist, src],
         cwd=tmp_path)
     (wheel,) = dist.glob("bgc-*.whl")
     names = zipfile.ZipFile(wheel).namelist()

@@ -2,7 +2,7 @@
 import pytest
 
 import bgc
-from bgc.frontend.diagnostics import BgcError
+from bgc.diagnostics import BgcError
 from bgc.pipeline import run
 
 from .conftest import EXAMPLES, ROOT
@@ -112,8 +112,8 @@ def _flat():
 def test_the_flat_graph_verifier_catches_a_broken_graph():
     import dataclasses
 
-    from bgc.graph import FlatBond
-    from bgc.verify import IRError, verify_flat
+    from bgc.middle.graph import FlatBond
+    from bgc.middle.verify import IRError, verify_flat
 
     verify_flat(_flat())
     g = _flat()
@@ -131,7 +131,7 @@ def test_the_flat_graph_verifier_catches_a_broken_graph():
 
 
 def test_the_causal_graph_verifier_catches_a_bond_without_effort_setter():
-    from bgc.verify import IRError, verify_causal
+    from bgc.middle.verify import IRError, verify_causal
 
     cg = run(source=TEXT, until="causality")["causality"]
     verify_causal(cg)
@@ -149,9 +149,9 @@ def test_the_causal_graph_verifier_catches_a_bond_without_effort_setter():
 def test_the_equations_verifier_catches_a_symbol_read_before_it_is_defined():
     import sympy as sp
 
-    from bgc.equations import Assign, Parameter
-    from bgc.symbols import sym
-    from bgc.verify import IRError, verify_equations
+    from bgc.middle.equations import Assign, Parameter
+    from bgc.middle.symbols import sym
+    from bgc.middle.verify import IRError, verify_equations
 
     eq = run(source=TEXT, until="equations")["equations"]
     verify_equations(eq)
@@ -170,8 +170,8 @@ def test_the_equations_verifier_catches_a_symbol_read_before_it_is_defined():
 
 def test_the_runner_verifies_each_pass_result_when_asked(monkeypatch):
     from bgc import pipeline
-    from bgc.graph import FlatBond
-    from bgc.verify import IRError
+    from bgc.middle.graph import FlatBond
+    from bgc.middle.verify import IRError
 
     def broken_flatten(inst):
         g = pipeline.flatten(inst)
@@ -207,7 +207,7 @@ def test_code_generation_reads_only_the_equations():
     import dataclasses
 
     from bgc.backend_c.emit import emit_c
-    from bgc.jacobian import jacobian
+    from bgc.middle.jacobian import jacobian
 
     eq = run(source=TABLES, until="equations")["equations"]
     assert [(p.name, str(p.default), p.doc) for p in eq.params] == [("k", "3", "N/m"),

@@ -12,7 +12,7 @@ import sympy as sp
 import bgc
 from bgc.frontend.ast import MAX_NESTING
 from bgc.pipeline import run
-from bgc.frontend.diagnostics import BgcError
+from bgc.diagnostics import BgcError
 
 from .conftest import ROOT, write
 

@@ -40,7 +40,7 @@ import time
 from functools import lru_cache
 from pathlib import Path
 
-from ..frontend.diagnostics import BgcError
+from ..diagnostics import BgcError
 from ..resources import grammar_path
 from ..version import __version__
 from .record import BuildRecord, RecordError, written_files

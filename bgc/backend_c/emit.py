@@ -16,10 +16,10 @@ import sympy as sp
 from sympy.printing.c import C99CodePrinter
 from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
-from ..equations import Assign, Equations, NewtonBlock
-from ..frontend.diagnostics import BgcError
-from ..jacobian import Jacobian
-from ..symbols import T
+from ..middle.equations import Assign, Equations, NewtonBlock
+from ..diagnostics import BgcError
+from ..middle.jacobian import Jacobian
+from ..middle.symbols import T
 
 _CSE_LIMIT = 4000  # expressions; above this, skip the global cse (its cost grows fast)
 _BIG_MODEL = 1500  # blocks; above this, temporaries go to an array and functions are split

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .diagnostics import BgcError, Loc
+from ..diagnostics import BgcError, Loc
 
 
 # ---- expressions -------------------------------------------------------------

@@ -7,7 +7,7 @@ Expressions are given as AST nodes; `number`, `ref` and `call` build the common 
 from __future__ import annotations
 
 from . import ast
-from .diagnostics import BgcError, Loc
+from ..diagnostics import BgcError, Loc
 
 EDIT = Loc("<edit>")
 

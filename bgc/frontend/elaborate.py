@@ -12,9 +12,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .. import elements
+from ..middle import elements
 from . import ast
-from .diagnostics import BgcError, ErrorCollector, Loc
+from ..diagnostics import BgcError, ErrorCollector, Loc
 from .loader import Loader, ModelRef, select_model
 
 

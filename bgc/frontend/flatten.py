@@ -18,11 +18,11 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from .. import elements
-from ..graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
-from ..symbols import FLAT_NESTING, G_STANDARD, T, Interp, expression_depth, sym
-from . import ast, finite, typecheck
-from .diagnostics import BgcError, ErrorCollector, Loc, Note
+from ..middle import elements, finite
+from ..middle.graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
+from ..middle.symbols import FLAT_NESTING, G_STANDARD, T, Interp, expression_depth, sym
+from . import ast, typecheck
+from ..diagnostics import BgcError, ErrorCollector, Loc, Note
 from .elaborate import Instance
 
 _FUNCS = {

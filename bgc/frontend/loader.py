@@ -12,10 +12,10 @@ import os
 from dataclasses import dataclass
 from pathlib import Path
 
-from .. import elements
+from ..middle import elements
 from ..resources import libraries_dir
 from . import ast
-from .diagnostics import BgcError, Loc
+from ..diagnostics import BgcError, Loc
 from .parser import parse_file
 
 

@@ -9,7 +9,7 @@ from lark import Token, Transformer_NonRecursive, v_args
 
 from ..resources import grammar_path
 from . import ast
-from .diagnostics import BgcError, ErrorCollector, Loc, register_source
+from ..diagnostics import BgcError, ErrorCollector, Loc, register_source
 
 
 _TOKEN_NAMES = {

@@ -14,9 +14,9 @@ from __future__ import annotations
 
 import math
 
-from ..elements import KINDS
+from ..middle.elements import KINDS
 from . import ast
-from .diagnostics import BgcError, ErrorCollector, source_line
+from ..diagnostics import BgcError, ErrorCollector, source_line
 
 NUMBER, CONDITION = "number", "condition"
 _COMPARISONS = ("<", "<=", ">", ">=", "==", "!=")

@@ -375,7 +375,7 @@ def test_cse_temporaries_never_rename_a_parameter():
     """The shared subexpressions of one target list must not take a user's symbol: a parameter
     `cd_0` printed after the derivatives' temporaries stays `p[0]`."""
     from bgc.backend_c.emit import _Body, _Printer
-    from bgc.symbols import sym
+    from bgc.middle.symbols import sym
 
     k, a, b = sym("cd_0"), sym("m.a"), sym("m.b")
     names = {k: "p[0]", a: "x[0]", b: "x[1]"}

@@ -2,7 +2,7 @@
 import pytest
 
 import bgc
-from bgc.frontend.diagnostics import BgcError
+from bgc.diagnostics import BgcError
 from bgc.frontend.elaborate import elaborate
 from bgc.frontend.loader import Loader
 from bgc.frontend.parser import parse_source

@@ -2,7 +2,7 @@
 import pytest
 
 from bgc.frontend import ast
-from bgc.frontend.diagnostics import BgcError
+from bgc.diagnostics import BgcError
 from bgc.frontend.parser import parse_source
 
 ISSUE_EXAMPLE = '''

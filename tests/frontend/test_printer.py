@@ -6,7 +6,7 @@ import pytest
 
 import bgc
 from bgc.frontend import ast, edit
-from bgc.frontend.diagnostics import Loc
+from bgc.diagnostics import Loc
 from bgc.frontend.parser import parse_file, parse_source
 from bgc.frontend.printer import format_expr, format_source
 

@@ -5,7 +5,7 @@ import sympy as sp
 from scipy.signal import StateSpace, lsim
 
 import bgc
-from bgc.linearize import linearize, symbolic, transfer_functions
+from bgc.tools.linearize import linearize, symbolic, transfer_functions
 
 from ..conftest import ROOT
 

@@ -1,1 +1,0 @@
-"""Parameter estimators from easily measured data (pressures, link angles)."""

@@ -1,0 +1,227 @@
+"""Causality: FlatGraph -> CausalGraph by the sequential causality assignment
+procedure (Karnopp & Rosenberg).
+
+For every bond we record which end sets its effort (`effort_by`); the other
+end sets its flow.  Order: sources and one-way laws, then I and C in integral
+causality, then the remaining R (arbitrary: each marks an algebraic loop), each
+step propagated through junctions, TF and GY.  Which step an element belongs to and
+what it wants is its kind's `Preference` in the registry (`elements.py`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from . import elements
+from .elements import ARBITRARY, EFFORT, ONE_WAY, SOURCE, STORAGE
+from ..diagnostics import BgcError, Diagnostics, Note
+from .graph import FlatBond, FlatGraph
+
+
+@dataclass
+class CausalGraph:
+    graph: FlatGraph
+    effort_by: dict[int, str]                      # bond id -> node that sets e
+    derivative: list[str] = field(default_factory=list)   # storage in derivative causality
+    arbitrary: list[str] = field(default_factory=list)    # R elements given arbitrary causality
+    diagnostics: Diagnostics = field(default_factory=Diagnostics)
+    inverted: list[str] = field(default_factory=list)     # one-way R laws solved for their input
+
+    def sets_effort(self, node: str, bond: FlatBond) -> bool:
+        return self.effort_by[bond.id] == node
+
+    def format(self) -> str:
+        """The flat graph with causal strokes: `|` marks the end that sets the flow... as
+        in 20-sim, the stroke sits at the end that receives the effort."""
+        out = [f"causal model {self.graph.name}"]
+        for b in self.graph.bonds:
+            stroke_at_dst = self.effort_by[b.id] == b.src
+            arrow = f"{b.src} ---|> {b.dst}" if stroke_at_dst else f"{b.src} |---> {b.dst}"
+            out.append(f"  {b.name}: {arrow}    (effort set by {self.effort_by[b.id]})")
+        for el in self.graph.elements.values():
+            if elements.kind(el.kind).is_storage:
+                kind = "derivative" if el.name in self.derivative else "integral"
+                out.append(f"  {el.kind} {el.name}: {kind} causality")
+        if self.arbitrary:
+            out.append("  arbitrary causality (algebraic loop): " + ", ".join(self.arbitrary))
+        if self.inverted:
+            out.append("  one-way law solved for its input (Newton): " + ", ".join(self.inverted))
+        return "\n".join(out)
+
+
+class _Assigner:
+    def __init__(self, g: FlatGraph):
+        self.g = g
+        self.effort_by: dict[int, str | None] = {b.id: None for b in g.bonds}
+        self.bonds_at = {n: g.bonds_of(n) for n in g.elements}
+        self.reason: dict[int, str] = {}
+        self.todo: list[str] = []        # nodes to constrain, the next one last (depth first)
+        self.dirty: set[str] = set()     # nodes with a bond assigned since they were constrained
+
+    def impose(self, bond: FlatBond, setter: str, why: str) -> None:
+        """Assign one bond and propagate everything it forces."""
+        self.assign(bond, setter, why)
+        self.settle()
+
+    def assign(self, bond: FlatBond, setter: str, why: str) -> None:
+        current = self.effort_by[bond.id]
+        if current is None:
+            self.effort_by[bond.id] = setter
+            self.reason[bond.id] = why
+            self.propagate_from(bond)
+        elif current != setter:
+            self.conflict_on_bond(bond, setter, why)
+
+    def settle(self) -> None:
+        """Constrain the nodes whose bonds changed until nothing more is forced: a worklist, not
+        recursion, so that a junction of thousands of bonds or a long chain propagates; a node
+        is constrained again only after one of its bonds changed."""
+        while self.todo:
+            node = self.todo.pop()
+            if node in self.dirty:
+                self.dirty.discard(node)
+                self.constrain(node)
+
+    def conflict_on_bond(self, bond: FlatBond, setter: str, why: str) -> None:
+        for j in (bond.src, bond.dst):
+            if elements.kind(self.g.elements[j].kind).ports == elements.JUNCTION:
+                self.junction_conflict(j, bond, bond.other(j))
+        first = self.reason[bond.id]
+        raise BgcError(
+            f"causal conflict on the bond between `{bond.src}` and `{bond.dst}`: {first}, but {why}",
+            bond.loc, notes=[Note(self.g.elements[n].loc, f"`{n}` is declared here")
+                             for n in (bond.src, bond.dst) if n in self.g.elements],
+            hint="two sources impose the same variable; remove one or put an R or C between them")
+
+    def imposes(self, node: str, b: FlatBond) -> bool:
+        """Does bond `b` impose junction `node`'s common variable on it?  The effort of a 0-junction
+        comes in on the bond whose other end sets it; the flow of a 1-junction on the bond whose
+        effort the junction sets."""
+        setter = self.effort_by[b.id]
+        common_effort = elements.kind(self.g.elements[node].kind).causality.sets == EFFORT
+        return setter is not None and ((setter != node) if common_effort else (setter == node))
+
+    def junction_conflict(self, node: str, bond: FlatBond, newcomer: str) -> None:
+        """A second element tries to impose a junction's common variable."""
+        kind = self.g.elements[node].kind
+        strong = [b for b in self.bonds_at[node] if b is not bond and self.imposes(node, b)]
+        if not strong:
+            return
+        first = strong[0].other(node)
+        what = elements.kind(kind).causality.sets
+        raise BgcError(
+            f"causal conflict at {kind}-junction `{node}`: `{first}` and `{newcomer}` both impose its {what}",
+            self.g.elements[node].loc,
+            notes=[Note(self.g.elements[n].loc, f"`{n}` imposes the {what} here") for n in (first, newcomer)
+                   if n in self.g.elements],
+            hint=f"a {kind}-junction has one common {what}: only one element may set it")
+
+    def propagate_from(self, bond: FlatBond) -> None:
+        """Queue both ends of a newly assigned bond (the source end is constrained first)."""
+        for node in (bond.dst, bond.src):
+            self.dirty.add(node)
+            self.todo.append(node)
+
+    def constrain(self, node: str) -> None:
+        el = self.g.elements[node]
+        entry = elements.kind(el.kind)
+        bonds = self.bonds_at[node]
+        if entry.ports == elements.JUNCTION:
+            self.junction(node, el.kind, bonds)
+        elif entry.ports == elements.TWO_PORT:
+            a, b = bonds
+            passes_effort = entry.causality.sets == EFFORT
+            if None not in (self.effort_by[a.id], self.effort_by[b.id]):
+                consistent = ((self.effort_by[a.id] == node) != (self.effort_by[b.id] == node)) == passes_effort
+                if not consistent:
+                    raise BgcError(f"causal conflict at {el.kind} `{node}`: both sides impose the same variable",
+                                   el.loc, hint="two sources drive this transformer/gyrator from both sides")
+            for known, unknown in ((a, b), (b, a)):
+                setter = self.effort_by[known.id]
+                if setter is not None and self.effort_by[unknown.id] is None:
+                    by_me = setter == node
+                    want = unknown.other(node) if by_me == passes_effort else node
+                    self.assign(unknown, want, f"`{node}` passes causality through")
+
+    def junction(self, node: str, kind: str, bonds: list[FlatBond]) -> None:
+        # 0: exactly one bond brings the effort in (set by the other end).
+        # 1: exactly one bond brings the flow in, i.e. the junction sets its effort.
+        strong = [b for b in bonds if self.imposes(node, b)]
+        unknown = [b for b in bonds if self.effort_by[b.id] is None]
+        what = elements.kind(kind).causality.sets
+        common_effort = what == EFFORT
+        if len(strong) > 1:
+            names = [f"`{b.other(node)}`" for b in strong]
+            raise BgcError(
+                f"causal conflict at {kind}-junction `{node}`: {names[0]} and {names[1]} both impose its {what}",
+                self.g.elements[node].loc,
+                notes=[Note(self.g.elements[b.other(node)].loc, f"`{b.other(node)}` imposes the {what} here")
+                       for b in strong if b.other(node) in self.g.elements],
+                hint=f"a {kind}-junction has one common {what}: only one element may set it")
+        if strong:
+            for b in unknown:
+                self.assign(b, node if common_effort else b.other(node), f"{kind}-junction `{node}` distributes its {what}")
+        elif len(unknown) == 1:
+            b = unknown[0]
+            self.assign(b, b.other(node) if common_effort else node, f"{kind}-junction `{node}` needs one {what} source")
+        elif not unknown:
+            raise BgcError(f"causal conflict at {kind}-junction `{node}`: no bond imposes its {what}",
+                           self.g.elements[node].loc,
+                           hint=f"every element at it takes its {what} as input; add a storage or source")
+
+
+def _preference(el) -> elements.Preference:
+    return elements.kind(el.kind).preference(el.law())
+
+
+def _want(el, bond: FlatBond) -> str:
+    """The end of its bond that an element wants to set the effort: itself when it prefers to set
+    the effort, else the other end."""
+    return el.name if _preference(el).sets == EFFORT else bond.other(el.name)
+
+
+def assign_causality(g: FlatGraph) -> CausalGraph:
+    a = _Assigner(g)
+    diags = Diagnostics()
+    elements_in = {step: [el for el in g.elements.values() if _preference(el).step == step]
+                   for step in elements.STEPS}
+    # 1. sources
+    for el in elements_in[SOURCE]:
+        (bond,) = a.bonds_at[el.name]
+        a.impose(bond, _want(el, bond), _preference(el).why.format(name=el.name))
+    # 1b. one-way laws take their causality unless the sources already decided otherwise
+    #     (then the law is solved for its input by Newton iteration: an implicit algebraic loop)
+    # 2. storage in integral causality, unless already decided otherwise (derivative causality)
+    inverted, derivative = [], []
+    for step, against in ((ONE_WAY, inverted), (STORAGE, derivative)):
+        for el in elements_in[step]:
+            (bond,) = a.bonds_at[el.name]
+            want = _want(el, bond)
+            if a.effort_by[bond.id] is None:
+                a.impose(bond, want, _preference(el).why.format(name=el.name))
+            elif a.effort_by[bond.id] != want:
+                against.append(el.name)
+    # 3. remaining R: arbitrary causality marks an algebraic loop
+    arbitrary = []
+    for el in elements_in[ARBITRARY]:
+        (bond,) = a.bonds_at[el.name]
+        if a.effort_by[bond.id] is None:
+            arbitrary.append(el.name)
+            a.impose(bond, _want(el, bond), _preference(el).why.format(name=el.name))
+    # 4. junction-only bonds left over (a loop of junctions): pick one end
+    for bond in g.bonds:
+        if a.effort_by[bond.id] is None:
+            a.impose(bond, bond.src, "arbitrary choice")
+    for name in derivative:
+        el = g.elements[name]
+        diags.warning(f"{el.kind} `{name}` is forced into derivative causality; "
+                      "its state depends on the others and is eliminated", el.loc)
+    for name in inverted:
+        el = g.elements[name]
+        law, solved = el.law(), elements.kind(el.kind).law_locals[el.law()]
+        given = f"{law} = {law}({solved})"
+        diags.warning(f"{el.kind} `{name}` is forced against its one-way law {given}; the law is solved for {solved} "
+                      "by Newton iteration (singular where the law is flat, e.g. a shut valve)", el.loc)
+    if arbitrary:
+        diags.note("R elements with arbitrary causality (an algebraic loop): " + ", ".join(arbitrary),
+                   g.elements[arbitrary[0]].loc)
+    return CausalGraph(g, dict(a.effort_by), derivative, arbitrary, diags, inverted)

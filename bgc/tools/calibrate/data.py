@@ -1,0 +1,80 @@
+"""Measured data: a table with a `time` column (CSV, or Parquet when pandas and pyarrow are present)."""
+from __future__ import annotations
+
+import csv
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ...diagnostics import BgcError, Loc
+
+
+@dataclass
+class Dataset:
+    path: str
+    time: np.ndarray
+    columns: dict[str, np.ndarray]
+
+    def column(self, name: str) -> np.ndarray:
+        if name not in self.columns:
+            raise BgcError(f"{self.path}: no column `{name}`", None,
+                           hint="columns: " + ", ".join(["time"] + list(self.columns)))
+        return self.columns[name]
+
+
+def load_data(path) -> Dataset:
+    """A CSV file (the csv module: no pandas needed) or a Parquet file (needs pandas and pyarrow)."""
+    path = str(path)
+    if not Path(path).exists():
+        raise BgcError(f"cannot read data file {path}: no such file")
+    names, table = _read_parquet(path) if path.endswith((".parquet", ".pq")) else _read_csv(path)
+    if "time" not in names:
+        raise BgcError(f"{path}: the data needs a `time` column", None,
+                       hint="columns: " + ", ".join(map(str, names)))
+    t = table["time"]
+    if t is None or t.size < 3 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise BgcError(f"{path}: `time` must be numbers that increase strictly, at least 3 rows")
+    cols = {n: v for n, v in table.items() if n != "time" and v is not None}
+    return Dataset(path, t, cols)
+
+
+def _read_csv(path: str):
+    """Header row of names, then rows of numbers; a column with a non-number is kept out (None)."""
+    try:
+        with open(path, newline="", encoding="utf-8") as fh:
+            rows = [r for r in csv.reader(fh) if r]
+    except (OSError, UnicodeDecodeError, csv.Error) as exc:
+        raise BgcError(f"cannot read data file {path}: {exc}") from None
+    if not rows:
+        raise BgcError(f"cannot read data file {path}: the file is empty")
+    names = [n.strip() for n in rows[0]]
+    for k, row in enumerate(rows[1:], 2):
+        if len(row) != len(names):
+            raise BgcError(f"row {k} has {len(row)} fields, the header has {len(names)}", Loc(path, k, 1))
+    table = {}
+    for j, name in enumerate(names):
+        try:
+            table[name] = np.array([float(r[j]) for r in rows[1:]], dtype=float)
+        except ValueError:
+            table[name] = None
+    return names, table
+
+
+def _read_parquet(path: str):
+    try:
+        import pandas as pd
+
+        df = pd.read_parquet(path)
+    except ImportError:
+        raise BgcError(f"cannot read {path}: Parquet needs pandas and pyarrow",
+                       hint="pip install pandas pyarrow, or give the data as CSV") from None
+    except Exception as exc:   # pandas raises many kinds; all mean "not a table we can read"
+        raise BgcError(f"cannot read data file {path}: {exc}") from None
+    table = {}
+    for c in df.columns:
+        try:
+            table[str(c)] = df[c].to_numpy(dtype=float)
+        except (TypeError, ValueError):
+            table[str(c)] = None
+    return [str(c) for c in df.columns], table

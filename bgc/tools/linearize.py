@@ -1,0 +1,149 @@
+"""Linearisation: a compiled model at an operating point -> state-space matrices (A, B, C, D),
+numerically (the generated analytic Jacobian for A, central differences of the generated equations
+for B, C, D) and, for models small enough, symbolically in the model's parameters (sympy); transfer
+functions from each input to each output; a Bode plot."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import sympy as sp
+
+from ..diagnostics import BgcError
+
+
+@dataclass
+class LinearModel:
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: list[str]
+    inputs: list[str]
+    outputs: list[str]
+    x0: np.ndarray           # the operating point
+    u0: dict[str, float]
+    t0: float
+
+    def format(self) -> str:
+        np.set_printoptions(precision=6, linewidth=120)
+        rows = [f"operating point t = {self.t0:g}: " + ", ".join(f"{s} = {v:.6g}" for s, v in zip(self.states, self.x0)),
+                "inputs: " + ", ".join(f"{k} = {v:.6g}" for k, v in self.u0.items()),
+                f"states: {', '.join(self.states)}", f"A =\n{self.A}", f"B =\n{self.B}", f"C =\n{self.C}", f"D =\n{self.D}"]
+        return "\n".join(rows)
+
+    def frequency_response(self, w: np.ndarray) -> np.ndarray:
+        """H[k, i, j] = (C (jw_k I - A)^-1 B + D)[i, j]."""
+        n = self.A.shape[0]
+        out = np.empty((w.size, len(self.outputs), len(self.inputs)), complex)
+        for k, wk in enumerate(w):
+            out[k] = self.C @ np.linalg.solve(1j * wk * np.eye(n) - self.A, self.B) + self.D
+        return out
+
+
+def operating_point(model, t: float | None, inputs: dict, x: dict | None = None, params: dict | None = None):
+    """The state at time t of a simulation from the start values with constant inputs, or given."""
+    states = list(model.states)
+    if x is not None:
+        unknown = set(x) - set(states)
+        if unknown:
+            raise BgcError(f"--at: no state `{sorted(unknown)[0]}`", hint="states: " + ", ".join(states))
+        x0 = np.array([float(x.get(s, model.states[s])) for s in states])
+        return float(t or 0.0), x0
+    t = float(t or 0.0)
+    if t <= 0:
+        return 0.0, np.array([model.states[s] for s in states], float)
+    r = model.simulate(t_end=t, dt=t / 10, inputs=inputs, params=params or {})
+    return t, np.array([r[s][-1] for s in states])
+
+
+def linearize(model, inputs: list[str], outputs: list[str], t: float | None = None, x: dict | None = None,
+              input_values: dict | None = None, params: dict | None = None) -> LinearModel:
+    for u in inputs:
+        if u not in model.inputs:
+            raise BgcError(f"--inputs: the model has no input `{u}`", hint="inputs: " + (", ".join(model.inputs) or "none"))
+    for y in outputs:
+        if y not in model.outputs:
+            raise BgcError(f"--outputs: the model has no output `{y}`",
+                           hint="outputs: " + ", ".join(o for o in model.outputs if "." not in o))
+    u0 = {k: float(v) for k, v in (input_values or {}).items()}
+    for k, v in model.inputs.items():
+        if k not in u0:
+            if v is None:
+                raise BgcError(f"input `{k}` has no value at the operating point", hint=f"pass --input {k}=VALUE")
+            u0[k] = float(v)
+    t0, x0 = operating_point(model, t, u0, x, params)
+    A = model.jacobian(t0, x0, params=params, inputs=u0)
+    yi = [model.outputs.index(o) for o in outputs]
+    n = x0.size
+    C = np.zeros((len(outputs), n))
+    for j in range(n):
+        h = 1e-6 * max(abs(x0[j]), 1.0)
+        xp, xm = x0.copy(), x0.copy()
+        xp[j] += h
+        xm[j] -= h
+        C[:, j] = (model.outputs_at(t0, xp, params, u0)[yi] - model.outputs_at(t0, xm, params, u0)[yi]) / (2 * h)
+    B = np.zeros((n, len(inputs)))
+    D = np.zeros((len(outputs), len(inputs)))
+    for j, u in enumerate(inputs):
+        h = 1e-6 * max(abs(u0[u]), 1.0)
+        up, um = dict(u0, **{u: u0[u] + h}), dict(u0, **{u: u0[u] - h})
+        B[:, j] = (model.rhs(t0, x0, params, up) - model.rhs(t0, x0, params, um)) / (2 * h)
+        D[:, j] = (model.outputs_at(t0, x0, params, up)[yi] - model.outputs_at(t0, x0, params, um)[yi]) / (2 * h)
+    return LinearModel(A, B, C, D, list(model.states), list(inputs), list(outputs), x0, u0, t0)
+
+
+def symbolic(path, inputs: list[str], outputs: list[str], model: str | None = None, max_states: int = 8, *,
+             source: str | None = None):
+    """A, B, C, D as sympy matrices in the states, inputs and parameters (models up to max_states);
+    of the .bg file `path`, or of the text `source=` (path None)."""
+    from ..pipeline import run
+
+    eq = run(path, source=source, model=model, until="equations")["equations"]
+    if len(eq.states) > max_states:
+        raise BgcError(f"the model has {len(eq.states)} states; symbolic linearisation is for up to {max_states}")
+    rows = dict(eq.explicit(max_ops=10 ** 6))
+    if not rows:
+        raise BgcError("the equations have a numeric loop block; symbolic linearisation needs explicit equations")
+    xs = eq.state_symbols()
+    us = [sp.Symbol(u, real=True) for u in inputs]
+    f = sp.Matrix([rows[f"der({s.name})"] for s in eq.states])
+    missing = [y for y in outputs if y not in rows]
+    if missing:
+        raise BgcError(f"no output `{missing[0]}`")
+    g = sp.Matrix([rows[y] for y in outputs])
+    return f.jacobian(xs), f.jacobian(us), g.jacobian(xs), g.jacobian(us)
+
+
+def transfer_functions(A: sp.Matrix, B: sp.Matrix, C: sp.Matrix, D: sp.Matrix) -> sp.Matrix:
+    """G(s) = C (sI - A)^-1 B + D, each entry a rational function of s."""
+    s = sp.Symbol("s")
+    n = A.shape[0]
+    G = C * (s * sp.eye(n) - A).adjugate() * B / (s * sp.eye(n) - A).det() + D
+    return G.applyfunc(lambda e: sp.factor(sp.cancel(sp.together(e))))
+
+
+def bode_plot(lin: LinearModel, path, w=None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    poles = np.abs(np.linalg.eigvals(lin.A)) if lin.A.size else np.array([1.0])
+    poles = poles[poles > 0] if np.any(poles > 0) else np.array([1.0])
+    w = w if w is not None else np.logspace(np.log10(poles.min()) - 2, np.log10(poles.max()) + 2, 400)
+    H = lin.frequency_response(w)
+    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    for i, y in enumerate(lin.outputs):
+        for j, u in enumerate(lin.inputs):
+            a1.semilogx(w, 20 * np.log10(np.abs(H[:, i, j]) + 1e-300), label=f"{u} -> {y}")
+            a2.semilogx(w, np.degrees(np.unwrap(np.angle(H[:, i, j]))))
+    a1.set_ylabel("magnitude [dB]")
+    a2.set_ylabel("phase [deg]")
+    a2.set_xlabel("frequency [rad/s]")
+    a1.legend()
+    for a in (a1, a2):
+        a.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

@@ -1,0 +1,101 @@
+"""The loop edits trees: the calibrated model it writes carries every fitted value and simulates to
+the reported error, and imports of the model's folder are found without touching os.environ."""
+import csv
+import json
+import os
+
+import numpy as np
+import pytest
+
+import bgc
+from bgc.tools.calibrate import calibrate
+
+OUTLET = """model Outlet "a sharp-edged orifice to tank"
+  port a;
+  parameter A0 = 2e-4 "m^2";
+  parameter cq = 0.6;
+  parameter rho = 1000.0 "kg/m^3";
+  R law(f = cq*A0*sqrt(2*abs(e)/rho)*sign(e));
+  bond a -> law;
+end Outlet;
+"""
+
+TANK = """// a tank filled by a pump, drained by an orifice of the folder's own package `parts`
+model LeakyTank
+  import parts.*;
+  parameter area = 0.05 "m^2";
+  parameter rho = 1000.0 "kg/m^3";
+  parameter A0 = 2e-4 "m^2, orifice area";
+  parameter h0 = 0.2 "m, start level";
+  input Qin = 3e-4 "m^3/s";
+  Sf pump(f = Qin);
+  0 tank_node;
+  C tank(c = area/(rho*g), q0 = area*h0);
+  Outlet outlet(A0 = A0, rho = rho);
+  bond pump -> tank_node;
+  bond tank_node -> tank;
+  bond tank_node -> outlet.a;
+  output level = tank.q/area "m";
+  experiment(t_end = 400, dt = 2);
+end LeakyTank;
+"""
+LEAK = "  effects.ExternalLeakage lk(G = 3e-8);\n  bond tank_node -> lk.a;\n"
+TRUTH = {"A0": 1.5e-4, "tank.q0": 0.0125}
+
+
+def write_case(tmp_path):
+    """The model folder (the model and its package) and level data of the leaking truth."""
+    folder = tmp_path / "models"
+    (folder / "parts").mkdir(parents=True)
+    (folder / "parts" / "outlet.bg").write_text(OUTLET)
+    (folder / "tank.bg").write_text(TANK)
+    truth = bgc.compile(source=TANK.replace("end LeakyTank;", LEAK + "end LeakyTank;"), search_path=[folder])
+    t = np.linspace(0, 400, 201)
+    q = 3e-4 + 1e-4 * np.sin(2 * np.pi * t / 80) + 1e-4 * (t > 200)
+    r = truth.simulate(times=t, inputs={"Qin": (t, q)}, params=TRUTH, rtol=1e-10, atol=1e-14)
+    level = r["level"] + np.random.default_rng(3).normal(0, 1e-4, t.size)
+    with open(tmp_path / "d.csv", "w", newline="") as fh:
+        csv.writer(fh).writerows([["time", "pump", "h"], *zip(t, q, level)])
+    return folder, t, q, level
+
+
+def test_written_model_carries_every_fitted_value_and_gives_the_reported_error(tmp_path, monkeypatch):
+    """Issue 9.2 (and 11): `<Model>_calibrated.bg` lacked the base model's fitted values (only the effects'
+    were written); calibrate put the model's folder into $BGC_PATH to reach its imports."""
+    monkeypatch.delenv("BGC_PATH", raising=False)
+    folder, t, q, level = write_case(tmp_path)
+    cal = calibrate(folder / "tank.bg", tmp_path / "d.csv", inputs={"Qin": "pump"}, outputs={"level": "h"},
+                    fit=["A0=1e-5:1e-3", "tank.q0=0:0.1"], diagnose=True, max_effects=1,
+                    families=["external_leakage"], report_dir=tmp_path / "rep")
+    assert "BGC_PATH" not in os.environ
+    assert [(c.effect, c.location) for c in cal.after.effects] == [("external_leakage", "tank_node")]
+    rep = json.loads((tmp_path / "rep" / "report.json").read_text())
+    assert set(rep["params"]) == {"A0", "tank.q0", "cal_tank_node_leak.G"}
+    assert rep["params"]["A0"]["value"] == pytest.approx(TRUTH["A0"], rel=0.05)
+    written = tmp_path / "rep" / "LeakyTank_calibrated.bg"
+    model = bgc.compile(written, search_path=[folder])
+    for name, fitted in rep["params"].items():
+        assert model.parameters[name] == pytest.approx(fitted["value"], rel=1e-12), name
+    r = model.simulate(times=t, inputs={"Qin": (t, q)}, rtol=1e-8, atol=1e-12)   # the fit's tolerances
+    rmse = float(np.sqrt(np.mean((level - r["level"]) ** 2)))
+    assert rmse == pytest.approx(rep["error_after"]["level"]["rmse"], rel=1e-6)
+    assert rmse < 0.5 * rep["error_before"]["level"]["rmse"]
+
+
+def test_a_fitted_value_the_written_model_cannot_hold_is_refused_before_fitting(tmp_path):
+    """A start value inside an instance (`store.s.q0`) has no declaration in the top model to hold it:
+    the calibrated model would silently lack it, so a diagnosing run with a report refuses it first."""
+    (tmp_path / "parts").mkdir()
+    (tmp_path / "parts" / "store.bg").write_text("model Store\n  port a;\n  C s(c = 1.0);\n  bond a -> s;\nend Store;\n")
+    model = tmp_path / "m.bg"
+    model.write_text("model M\n  import parts.*;\n  input u = 0.0;\n  Sf src(f = u);\n  Store store;\n"
+                     "  bond src -> store.a;\n  output q = store.s.q;\nend M;\n")
+    data = tmp_path / "d.csv"
+    data.write_text("time,u,q\n0,1,0\n1,1,1\n2,1,2\n")
+    with pytest.raises(bgc.BgcError) as err:
+        calibrate(model, data, inputs={"u": "u"}, outputs={"q": "q"}, fit=["store.s.q0"], diagnose=True,
+                  report_dir=tmp_path / "rep")
+    assert err.value.message == "the fitted value of `store.s.q0` cannot be written into model `M`"
+    assert not (tmp_path / "rep").exists() or not any((tmp_path / "rep").iterdir())
+    cal = calibrate(model, data, inputs={"u": "u"}, outputs={"q": "q"}, fit=["store.s.q0"])   # no report: fitted
+    assert cal.after.fit.values["store.s.q0"] == pytest.approx(0.0, abs=1e-6)

@@ -1,0 +1,53 @@
+"""Linearisation: numeric and symbolic state-space matrices, transfer functions, and the linear model
+against the nonlinear simulation for a small step."""
+import math
+
+import numpy as np
+import pytest
+import sympy as sp
+from scipy.signal import StateSpace, lsim
+
+import bgc
+from bgc.tools.linearize import linearize, symbolic, transfer_functions
+
+from ..conftest import EXAMPLES
+from ..test_cli import bgc as run_cli
+
+G = 9.80665
+
+
+def test_mass_spring_damper_matrices_and_transfer_function():
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    lin = linearize(model, ["F"], ["x", "vel"])
+    m, k, b = 2.0, 200.0, 3.0
+    # states: mass.p, spring.q, v.x
+    assert np.allclose(lin.A, [[-b / m, -k, 0], [1 / m, 0, 0], [1 / m, 0, 0]], atol=1e-9)
+    assert np.allclose(lin.B[:, 0], [1, 0, 0]) and np.allclose(lin.C, [[0, 1, 0], [1 / m, 0, 0]], atol=1e-7)
+    A, B, C, D = symbolic(EXAMPLES / "mass_spring_damper.bg", ["F"], ["x"])
+    Gs = transfer_functions(A, B, C, D)[0, 0]
+    s, ms, ks, bs = sp.symbols("s"), *[sp.Symbol(n, real=True) for n in ("m", "k", "b")]
+    assert sp.simplify(Gs - 1 / (ms * s ** 2 + bs * s + ks)) == 0
+
+
+def test_linear_model_follows_the_nonlinear_tank_for_a_small_step():
+    model = bgc.compile(EXAMPLES / "orifice_tank.bg")
+    lin = linearize(model, ["Qin"], ["level"], t=2000.0, input_values={"Qin": 3e-4})
+    # at equilibrium Q = cq A0 sqrt(2 g h): dQ/dV = Q/(2 h area)
+    h = (3e-4 / (0.6 * 2e-4)) ** 2 / (2 * G)
+    assert lin.x0[0] == pytest.approx(0.05 * h, rel=1e-6)
+    assert lin.A[0, 0] == pytest.approx(-3e-4 / (2 * h * 0.05), rel=1e-5)
+    step = 3e-6                                          # +1 % inflow
+    t = np.linspace(0, 400, 401)
+    nonlinear = model.simulate(times=t, inputs={"Qin": 3e-4 + step}, x0={"tank.q": lin.x0[0]},
+                               rtol=1e-10, atol=1e-14)["level"] - h
+    _, y, _ = lsim(StateSpace(lin.A, lin.B, lin.C, lin.D), np.full(t.size, step), t)
+    assert np.max(np.abs(nonlinear - y)) < 0.01 * np.max(np.abs(nonlinear))
+
+
+def test_linearize_command(tmp_path):
+    r = run_cli("linearize", EXAMPLES / "mass_spring_damper.bg", "--inputs", "F", "--outputs", "x", "--symbolic",
+                "--bode", tmp_path / "b.png")
+    assert r.returncode == 0, r.stderr
+    assert "G[x <- F](s) = 1/(b*s + k + m*s**2)" in r.stdout and (tmp_path / "b.png").exists()
+    bad = run_cli("linearize", EXAMPLES / "mass_spring_damper.bg", "--inputs", "Q", "--outputs", "x")
+    assert bad.returncode == 1 and "no input `Q`" in bad.stderr
