@@ -290,9 +290,6 @@ class _Flattener:
     def instance(self, inst: Instance) -> None:
         """Flatten the declarations of one instance, then its children; each declaration on its own."""
         m = inst.model
-        for t in m.tables:
-            with self.declaration():
-                self.table(t, inst)
         for p in m.params:
             with self.declaration():
                 self.param(p, inst)
@@ -339,6 +336,17 @@ class _Flattener:
         if not v.is_number:
             raise BgcError(f"{what} must be a constant number", e.loc)
         return float(v)
+
+    def all_tables(self, top: Instance) -> None:
+        """The tables of every instance, parents first, before any expression: an element may read the
+        table of an instance below it (`interp(c.tab, x)`), and a table modifier names its parent's."""
+        todo = [top]
+        while todo:
+            inst = todo.pop(0)
+            for t in inst.model.tables:
+                with self.declaration():
+                    self.table(t, inst)
+            todo.extend(inst.children.values())
 
     def table(self, t: ast.Table, inst: Instance) -> None:
         """A table (or the parent's table given as a modifier); when it fails, readers are quiet."""
@@ -576,6 +584,7 @@ def flatten(top: Instance) -> FlatGraph:
     """The flat graph of an instance tree; all errors of its declarations are raised together."""
     f = _Flattener(top)
     f.typecheck()
+    f.all_tables(top)
     f.instance(top)
     f.raise_errors()
     g = f.finish()

@@ -597,3 +597,25 @@ def test_too_many_samples_are_refused_before_allocating():
                                          r"the limit is 1 KiB \(max_result_bytes\)"):
         model.simulate(times=np.linspace(0, 1, 300), max_result_bytes=1024)
     assert model.simulate(t_end=1.0, dt=0.5).time.tolist() == [0.0, 0.5, 1.0]
+
+
+def test_an_element_reads_the_table_of_an_instance_below_it():
+    """`interp(c.tab, e)` in the parent: the child's table is flattened before any expression reads it
+    (it gave `bgc: error: c.tab`, unlocated, for a valid model)."""
+    text = """model Child
+  port a;
+  table tab = [0, 0; 1, 2; 2, 3];
+  Se s(e = 1.5);
+  bond s -> a;
+end Child;
+model Top
+  Child c;
+  0 j;
+  R r(f = interp(c.tab, e));
+  bond c.a -> j;
+  bond j -> r;
+  output q = r.f;
+end Top;
+"""
+    r = bgc.compile(source=text).simulate(t_end=0.1, dt=0.1)
+    assert r["q"][-1] == pytest.approx(2.5, rel=1e-12)
