@@ -445,3 +445,10 @@ def test_syntax_errors_stop_at_the_limit():
     items = "".join(f"  parameter p{n} = ;\n" for n in range(ERROR_LIMIT + 1))
     e = error_of("model A\n" + items + "end A;\n")
     assert len(e.errors) == ERROR_LIMIT and e.truncated
+
+
+def test_top_level_output_named_time_is_refused():
+    """`time` is the results' time column: an output of that name gave two `time` columns in the CSV."""
+    text = "model A\n  Se s(e = 1);\n  C c(c = 1);\n  bond s -> c;\n  output time = c.q;\nend A;\n"
+    e = error_of(text, until="flatten")
+    assert "may not be named `time`" in e.message and (e.loc.line, e.loc.col) == (5, 10)

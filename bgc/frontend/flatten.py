@@ -326,6 +326,9 @@ class _Flattener:
 
     def output(self, o: ast.Output, inst: Instance) -> None:
         full = inst.prefix + o.name
+        if full == "time":
+            raise BgcError("an output of the top model may not be named `time`", o.loc,
+                           hint="`time` is the time column of every result (CSV, Result, DataFrame); rename it")
         value = self.output_value(full, o.name, o, inst, o.loc)
         self.check_finite(value, o.loc, f"output `{full}`")
         self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
