@@ -134,7 +134,7 @@ def mutate(text: str, rng: random.Random, edits: int) -> str:
 
 
 class _Timeout(Exception):
-    pass
+    """A check that did not answer within its time."""
 
 
 def _on_alarm(signum, frame):
