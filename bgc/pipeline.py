@@ -31,6 +31,7 @@ from .backend_c.record import BuildRecord
 from .middle.causality import assign_causality
 from .middle.equations import derive_equations
 from .frontend.ast import SourceFile
+from .middle import elements
 from .diagnostics import BgcError
 from .frontend.elaborate import elaborate
 from .frontend.flatten import flatten
@@ -77,12 +78,12 @@ def summary(cg, eq, jac=None) -> str:
     g = cg.graph
     kinds = {}
     for el in g.elements.values():
-        kind = f"{el.kind}-junction" if el.kind in ("0", "1") else el.kind
+        kind = f"{el.kind}-junction" if elements.kind(el.kind).ports == elements.JUNCTION else el.kind
         kinds[kind] = kinds.get(kind, 0) + 1
     lines = [f"model {g.name}: {len(eq.states)} states, {len(g.bonds)} bonds, "
              + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())),
              "states: " + (", ".join(s.name for s in eq.states) or "none")]
-    integral = [n for n, e in g.elements.items() if e.kind in ("I", "C") and n not in cg.derivative]
+    integral = [n for n, e in g.elements.items() if elements.kind(e.kind).is_storage and n not in cg.derivative]
     lines.append(f"causality: {len(integral)} storage in integral causality, "
                  f"{len(cg.derivative)} in derivative causality"
                  + (f" ({', '.join(cg.derivative)})" if cg.derivative else ""))

@@ -440,9 +440,9 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> lis
     for v in order:
         inline[v] = defs[v].xreplace(inline)
     residuals = [t - defs[t].xreplace(inline) for t in tears]
-    elements = _loop_elements(comp, owner, g)
-    r_elements = [n for n in elements if g.elements[n].kind == "R"]
-    deriv = [n for n in derivative_names if n in elements]
+    members = _loop_elements(comp, owner, g)
+    r_elements = [n for n in members if elements.kind(g.elements[n].kind).builder == "resistor"]
+    deriv = [n for n in derivative_names if n in members]
     blocks: list = []
     try:
         A, rhs = sp.linear_eq_to_matrix(residuals, tears)
@@ -463,7 +463,7 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> lis
             det = A.det(method="berkowitz")
             sol = None if sp.simplify(det) == 0 else list(A.LUsolve(rhs))
         if sol is None:
-            _unsolvable(elements, r_elements, g, "the loop equations are singular")
+            _unsolvable(members, r_elements, g, "the loop equations are singular")
         for t, s in zip(tears, sol):
             blocks.append(Assign(t, s))
         method = "linear"
@@ -473,7 +473,7 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> lis
         method = "newton"
     for v in order:
         blocks.append(Assign(v, defs[v]))
-    loops.append(Loop(elements, r_elements, method, [t.name for t in tears], deriv))
+    loops.append(Loop(members, r_elements, method, [t.name for t in tears], deriv))
     return blocks
 
 

@@ -6,6 +6,7 @@ a user's `BgcError`.  The pipeline runs them between passes when asked (`run(ver
 """
 from __future__ import annotations
 
+from . import elements
 from .causality import CausalGraph
 from .equations import Assign, Equations, NewtonBlock
 from .graph import FlatGraph
@@ -51,7 +52,7 @@ def verify_causal(cg: CausalGraph) -> None:
         elif setter not in (b.src, b.dst):
             problems.append(f"the effort of bond {b.name} ({b.src} -> {b.dst}) is set by `{setter}`, not an end")
     problems += [f"`{n}` in derivative causality is no I or C" for n in cg.derivative
-                 if n not in g.elements or g.elements[n].kind not in ("I", "C")]
+                 if n not in g.elements or not elements.kind(g.elements[n].kind).is_storage]
     _fail(f"causal graph of {g.name}", problems)
 
 
