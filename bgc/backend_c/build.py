@@ -56,11 +56,16 @@ _COMPILING = threading.Lock()     # cffi changes directory and we redirect fds 1
 OUT_DIR_HINT = "choose a new or empty folder (bgc replaces only a folder that holds a previous bgc build)"
 
 
+def header_declarations(header: str) -> str:
+    """The declarations of one of bgc's C headers, for cffi: without comments and preprocessor lines."""
+    text = re.sub(r"/\*.*?\*/", "", (HERE / header).read_text(), flags=re.S)
+    text = re.sub(r"^[ \t]*#(?:[^\n]*\\\n)*[^\n]*", "", text, flags=re.M)   # directives, continued lines too
+    return text
+
+
 def _cdef() -> str:
-    """The cffi declarations: the model/driver header without comments and preprocessor lines."""
-    text = re.sub(r"/\*.*?\*/", "", (HERE / "bgc_model.h").read_text(), flags=re.S)
-    decls = [line for line in text.splitlines() if not line.lstrip().startswith("#")]
-    return "\n".join(decls) + "\nchar *CVodeGetReturnFlagName(long flag);\nvoid free(void *);\n"
+    """The cffi declarations of a compiled model: the model/driver header, and what runtime.py calls."""
+    return header_declarations("bgc_model.h") + "\nchar *CVodeGetReturnFlagName(long flag);\nvoid free(void *);\n"
 
 
 def cache_root() -> Path:

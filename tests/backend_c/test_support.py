@@ -7,23 +7,7 @@ import pytest
 
 from bgc.backend_c import build
 
-CDEF = """
-typedef struct { int n; const double *x; const double *y; } bgc_table;
-double bgc_interp(const bgc_table *tab, double x);
-double bgc_interp_slope(const bgc_table *tab, double x);
-int bgc_dense_factor(int n, double *a, int *piv);
-void bgc_dense_backsolve(int n, const double *a, const int *piv, double *b);
-int bgc_dense_solve(int n, double *a, double *b);
-int bgc_band_factor(int n, int ml, int mu, int smu, double *const *cols, int *piv);
-void bgc_band_backsolve(int n, int ml, int smu, double *const *cols, const int *piv, double *b);
-typedef void (*bgc_residual_fn)(const double *z, double *r, void *ctx);
-typedef void (*bgc_jacobian_fn)(const double *z, double *J, void *ctx);
-enum { BGC_CONVERGED = 0, BGC_NOT_CONVERGED = 1, BGC_NOT_FINITE = 2 };
-int bgc_newton(int n, double *z, bgc_residual_fn f, bgc_jacobian_fn jac, void *ctx);
-int bgc_bracket(double *z, double start, bgc_residual_fn f, void *ctx);
-int bgc_newton_block(int n, double *slot, double *z, bgc_residual_fn f, bgc_jacobian_fn jac, void *ctx);
-int bgc_linear_block(int n, double *z, bgc_residual_fn f, bgc_jacobian_fn jac, void *ctx);
-"""
+CDEF = build.header_declarations("bgc_support.h")   # the header itself, so test and C cannot drift
 
 
 @pytest.fixture(scope="module")
