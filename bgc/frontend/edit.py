@@ -6,6 +6,8 @@ Expressions are given as AST nodes; `number`, `ref` and `call` build the common 
 """
 from __future__ import annotations
 
+import copy
+
 from . import ast
 from ..diagnostics import BgcError, Loc
 
@@ -184,3 +186,38 @@ def _expr(value, loc: Loc):
     if isinstance(value, str):
         return ref(value, loc)
     return value
+
+
+# ---- whole models -------------------------------------------------------------------------------
+def free_model_name(sf: ast.SourceFile, base: str) -> str:
+    """`base` if no model of `sf` has that name, else `base2`, `base3`, ... (the first free one)."""
+    taken = {m.name for m in sf.models}
+    name, k = base, 1
+    while name in taken:
+        k += 1
+        name = f"{base}{k}"
+    return name
+
+
+def copy_model(sf: ast.SourceFile, name: str, new_name: str, doc: str, before: str | None = None) -> ast.ModelDef:
+    """A deep copy of model `name` of `sf` named `new_name` with doc string `doc`, added to `sf` just
+    before model `before` (at the end without one).  The original is unchanged; the copy's declarations
+    keep their locations, so an error in it points at the text it was copied from."""
+    if any(m.name == new_name for m in sf.models):
+        raise BgcError(f"a model named `{new_name}` is already in {sf.path}", None,
+                       hint="choose another name for the copy (edit.free_model_name gives one)")
+    original = find_model(sf, name)
+    new = copy.deepcopy(original)
+    new.name, new.doc = new_name, doc
+    index = next((i for i, m in enumerate(sf.models) if m.name == before), len(sf.models))
+    sf.models.insert(index, new)
+    return new
+
+
+def set_type(m: ast.ModelDef, element: str, type_name: str) -> ast.Element:
+    """Make the instance `element` of `m` an instance of the model `type_name` (its modifiers stay)."""
+    el = next((e for e in m.elements if e.name == element), None)
+    if el is None:
+        raise BgcError(f"model `{m.name}` has no element `{element}`", m.loc)
+    el.type_name = type_name
+    return el

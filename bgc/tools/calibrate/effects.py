@@ -17,6 +17,7 @@ from ...middle.elements import EFFORT, FLOW, JUNCTION, ONE_PORT
 from ...frontend import ast, edit
 from ...diagnostics import BgcError, Loc
 from ...middle.graph import FlatGraph
+from . import scope
 
 
 @dataclass
@@ -46,11 +47,14 @@ class Candidate:
     params: list[EffectParam]
     fragment: Fragment = field(default_factory=Fragment)
     input_replacement: tuple[str, object] | None = None    # (input name, expression node replacing its uses)
-    instance: str | None = None      # the effect instance whose modifiers `params` are; None: top-level parameters
+    instance: str | None = None      # the effect instance whose modifiers `params` are; None: parameters
+    scope: str = ""                  # the instance path the fragment is written in (`a.b`); "": the top model
 
     def param_names(self) -> list[str]:
-        """The model's names of the candidate's parameters (`cal_load_coul.Fc`, `cal_u_tau`)."""
-        return [f"{self.instance}.{p.name}" if self.instance else p.name for p in self.params]
+        """The model's names of the candidate's parameters (`cal_load_coul.Fc`, `cal_u_tau`; inside
+        instance `a.b`: `a.b.cal_j_coul.Fc`)."""
+        prefix = f"{self.scope}." if self.scope else ""
+        return [f"{prefix}{self.instance}.{p.name}" if self.instance else prefix + p.name for p in self.params]
 
 
 FAMILIES = {
@@ -108,26 +112,44 @@ def _probed(entry: elements.ElementKind) -> tuple[str, ...]:
     return ("e", "f") if entry.ports == ONE_PORT else ()
 
 
+def _probe_name(name: str, var: str) -> str:
+    """The output that probes `name.var` (an output name has no dots: `a.b.j` -> `a__b__j`)."""
+    return f"_probe_{name.replace('.', '__')}_{var}"
+
+
 def probe_outputs(g: FlatGraph) -> dict[str, str]:
-    """Extra outputs that measure each top-level site: name -> expression."""
+    """Extra outputs that measure each place (top-level or inside an instance): name -> expression.
+    An output of the top model reads a variable deep down by its path (`a.b.j.f`)."""
     probes = {}
     for name, el in g.elements.items():
-        if "." in name:
+        if not scope.is_place(g, name):
             continue
         for var in _probed(elements.kind(el.kind)):
-            probes[f"_probe_{name}_{var}"] = f"{name}.{var}"
+            probes.setdefault(_probe_name(name, var), f"{name}.{var}")
     return probes
+
+
+def _by_place(g: FlatGraph, probe: dict) -> dict:
+    """The probed signals also under the flat names of their places (`_probe_a.b.j_f`)."""
+    out = dict(probe)
+    for name, el in g.elements.items():
+        for var in _probed(elements.kind(el.kind)) if "." in name else ():
+            if _probe_name(name, var) in probe:
+                out[f"_probe_{name}_{var}"] = probe[_probe_name(name, var)]
+    return out
 
 
 def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.ndarray],
                t_span: float, families=None) -> list[Candidate]:
-    """Every candidate effect at every admissible top-level place, with scales from the base run."""
+    """Every candidate effect at every admissible place, with scales from the base run.  A place inside an
+    instance (`a.b.j`) gives a candidate written in that instance (`scope.scoped`)."""
     families = set(families or FAMILIES)
+    probe = _by_place(g, probe)
     out: list[Candidate] = []
-    junctions = {n: el for n, el in g.elements.items() if "." not in n and _is_junction(elements.kind(el.kind))}
+    junctions = {n: el for n, el in g.elements.items() if scope.is_place(g, n) and _is_junction(elements.kind(el.kind))}
 
     def attached(j):
-        return [b.other(j) for b in g.bonds_of(j) if "." not in b.other(j) and b.other(j) in g.elements]
+        return [b.other(j) for b in g.bonds_of(j) if b.other(j) in g.elements]
 
     k = 0
     for j, el in junctions.items():
@@ -206,7 +228,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                                  input_replacement=(u, _dead_band(u, d))))
         if "input_lag" in families:
             out.append(_input_lag(u, float(values[0]), t_span))
-    return out
+    return [c for c in map(scope.scoped, out) if c is not None]
 
 
 def _instance(type_name: str, name: str, args: dict, a: str, b: str | None = None) -> dict:
@@ -237,11 +259,11 @@ def _input_lag(u: str, u0: float, t_span: float) -> Candidate:
 
 # ---- writing the augmented model (as a tree) ------------------------------------------------------
 def augment(tree: ast.SourceFile, model: str, cands: list[Candidate]) -> ast.SourceFile:
-    """A copy of `tree` with the candidates' fragments added to its model `model` (`tree` is kept)."""
+    """A copy of `tree` with the candidates' fragments added to its model `model`, or for a candidate
+    inside an instance to that instance's private copy of its model (scope.localise); `tree` is kept."""
     out = copy.deepcopy(tree)
-    m = edit.find_model(out, model)
     for c in cands:
-        attach(m, c)
+        attach(scope.localise(out, model, c.scope), c)
     return out
 
 
@@ -262,28 +284,29 @@ def attach(m: ast.ModelDef, c: Candidate) -> None:
         edit.add_bond(m, src, dst, loc)
 
 
-def set_value(m: ast.ModelDef, name: str, value: float) -> None:
-    """Write a fitted value into the top model `m`: `k` is the default of its parameter, `tank.q0` or
-    `cal_load_coul.Fc` a modifier of its element.  A name deeper down (`cyl.oil.q0`) has no place in
-    the top model (setting it in the instance's model would set it for every instance of that model)."""
+def set_value(tree: ast.SourceFile, model: str, name: str, value: float) -> None:
+    """Write a fitted value into `tree` (in place): `k` is the default of a parameter of the top model
+    `model`, `tank.q0` or `cal_load_coul.Fc` a modifier of its element.  A deeper name is a modifier of the
+    declaration that holds it, in the private copy of the model above it (scope.set_deep_value):
+    `a.b.k` is `b(k = ...)` in the copy of the model of `a`, so other instances keep their values."""
     head, _, attr = name.partition(".")
     if not attr:
-        edit.set_param_default(m, name, value)
-    elif "." not in attr:
-        edit.set_modifier(m, head, attr, value)
-    else:
-        raise BgcError(f"the fitted value of `{name}` cannot be written into model `{m.name}`", None,
-                       hint=f"only parameters of `{m.name}` and modifiers of its elements can carry a value; "
-                            f"give the model of `{head}` a parameter for it and fit that, or run without --report")
+        edit.set_param_default(edit.find_model(tree, model), name, value)
+        return
+    try:
+        scope.set_deep_value(tree, model, name, value)
+    except BgcError as err:
+        raise BgcError(f"the fitted value of `{name}` cannot be written into model `{model}`", None,
+                       hint=f"{err.message}; {err.hint}" if err.hint else err.message) from None
 
 
 def with_values(tree: ast.SourceFile, model: str, values: dict[str, float]) -> ast.SourceFile:
-    """A copy of `tree` whose model `model` carries `values` (fitted parameters, base and effects)."""
+    """A copy of `tree` whose model `model` (and the copies of models inside it that calibrate made, or
+    makes now, for one instance) carries `values` (fitted parameters, base and effects)."""
     out = copy.deepcopy(tree)
-    m = edit.find_model(out, model)
     for name, value in values.items():
         if not name.startswith("@"):          # data-side settings are not model parameters
-            set_value(m, name, value)
+            set_value(out, model, name, value)
     return out
 
 
