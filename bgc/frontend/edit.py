@@ -1,6 +1,8 @@
 """Small edits of a model's AST: what tools that change models (calibrate) do instead of editing text.
 
-Each function changes one `ModelDef` in place and returns the node it made.  New nodes carry the location
+Each function changes one `ModelDef` in place and returns the node it made (`copy_model` adds a model to
+the `SourceFile`; with `set_type` it lets a tool edit one instance of a model alone: copy the model under a
+new name, retarget the instance to the copy, edit the copy).  New nodes carry the location
 `loc` given (by default `<edit>`), so that an error in an added fragment says that it was added.
 Expressions are given as AST nodes; `number`, `ref` and `call` build the common ones.
 """

@@ -3,7 +3,8 @@
 Every candidate is a bond graph fragment: an instance of a model of `libraries/effects/` bonded to
 a junction of the model under calibration, or a change of how an input enters it (dead band, lag).
 `augment` adds the fragments to a copy of the parsed model (bgc/frontend/edit.py), never to its
-text; the printer (bgc/frontend/printer.py) writes the result as a plain .bg file.
+text; the printer (bgc/frontend/printer.py) writes the result as a plain .bg file.  A place inside a
+module instance (`a.b.j`) gets its fragment in a private copy of that instance's model (scope.py).
 """
 from __future__ import annotations
 
@@ -289,8 +290,7 @@ def set_value(tree: ast.SourceFile, model: str, name: str, value: float) -> None
     `model`, `tank.q0` or `cal_load_coul.Fc` a modifier of its element.  A deeper name is a modifier of the
     declaration that holds it, in the private copy of the model above it (scope.set_deep_value):
     `a.b.k` is `b(k = ...)` in the copy of the model of `a`, so other instances keep their values."""
-    head, _, attr = name.partition(".")
-    if not attr:
+    if "." not in name:
         edit.set_param_default(edit.find_model(tree, model), name, value)
         return
     try:

@@ -82,8 +82,9 @@ def _model_of(sf: ast.SourceFile, parent: ast.ModelDef, name: str, path: str) ->
 
 
 def set_deep_value(sf: ast.SourceFile, top: str, name: str, value: float) -> None:
-    """Write the value of a flat name with an instance path (`a.b.x`, `a.b.el.attr`) as a modifier of the
-    declaration that holds it, in the model of the path above it (localised; `a.k` needs no copy)."""
+    """Write the value of a dotted flat name (`a.k`, `a.b.x`, `a.b.el.attr`) as a modifier of the declaration
+    that holds it (`a`, `b`, `el`), in the model of the path above it: the top model for `a.k` (no copy),
+    else the private copy that `localise` makes or finds."""
     parts = name.split(".")
     holder = localise(sf, top, ".".join(parts[:-2]))
     edit.set_modifier(holder, parts[-2], parts[-1], value)
@@ -121,7 +122,8 @@ def scoped(c):
     try:
         fragment = dataclasses.replace(
             frag, params=[(local(n), default, doc) for n, default, doc in frag.params],
-            elements=[(t, local(n), {k: _local_value(v, local) for k, v in args.items()}) for t, n, args in frag.elements],
+            elements=[(t, local(n), {k: _local_value(v, local) for k, v in args.items()})
+                      for t, n, args in frag.elements],
             bonds=[(local(a), local(b)) for a, b in frag.bonds])
     except _Outside:
         return None                                   # the fragment reads something outside the instance

@@ -47,6 +47,20 @@ def test_candidates_reach_junctions_inside_instances_with_local_names():
     assert [name for _, name, _ in c.fragment.elements] == ["cal_j_coul"]
 
 
+def test_a_deep_candidate_reads_its_probes_and_local_variables():
+    """The probe outputs of a deep place (`_probe_rig__s2__j_x`) give its scales, and a modifier naming a
+    variable of the place (the end stop's `x = j.x`) names it locally."""
+    flat = run(tree=rig_tree(), model="RigTop", until="flatten")["flatten"]
+    probe = {"_probe_rig__s2__j_x": np.array([0.0, 0.05, 0.2]), "_probe_rig__s2__j_f": np.array([3.0, -3.0])}
+    stop = next(c for c in candidates(flat, probe, {}, 6.0, ["end_stop"]) if c.location == "rig.s2.j")
+    assert stop.fragment.elements == [("effects.EndStop", "cal_j_stop", {"x": "j.x"})]
+    assert stop.params[0].initial == pytest.approx(0.2) and stop.params[0].scale == pytest.approx(0.2)
+    visc = next(c for c in candidates(flat, probe, {}, 6.0, ["viscous_friction"]) if c.location == "rig.s2.j")
+    assert visc.params[0].scale == pytest.approx(1.0 / 3.0)      # F / v: no effort probed (1), v = 3
+    model = bgc.compile(tree=augment(rig_tree(), "RigTop", [stop]), model="RigTop")
+    assert {"rig.s2.cal_j_stop.x_max", "rig.s2.cal_j_stop.k"} <= set(model.parameters)
+
+
 def test_an_effect_in_one_instance_leaves_the_other_instance_of_its_model_unchanged():
     c = rig_candidates()[("coulomb_friction", "rig.s2.j")]
     tree = rig_tree()
