@@ -99,6 +99,8 @@ def scoped(c):
     frag = c.fragment
     declared = {name for _, name, _ in frag.elements} | {name for name, _, _ in frag.params}
     places = [n for bond in frag.bonds for n in bond if _declared_head(n, declared) is None]
+    if not places and "->" not in c.location and c.input_replacement is None:
+        places = [c.location]                         # a fragment without bonds: the element it changes
     scopes = {split(p)[0] for p in places}
     if len(scopes) > 1:
         return None

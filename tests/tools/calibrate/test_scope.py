@@ -161,6 +161,11 @@ def test_a_fragment_between_two_instances_is_no_candidate():
     inside = scoped(leak("a.b.p", "a.b.q"))
     assert inside.scope == "a.b" and inside.fragment.bonds == [("p", "cal_p_q_leak.a"), ("cal_p_q_leak.b", "q")]
     assert inside.param_names() == ["a.b.cal_p_q_leak.G"]
+    cubic = Candidate("hardening_spring", "a.b.spring", [EffectParam("cal_a.b.spring_k3", 0.0, 0.0, 1.0, 1.0)],
+                      Fragment(params=[("cal_a.b.spring_k3", 0.0, "N/m^3")]))
+    inside = scoped(cubic)                            # no bonds: its scope is its location's
+    assert inside.scope == "a.b" and inside.param_names() == ["a.b.cal_spring_k3"]
+    assert inside.fragment.params == [("cal_spring_k3", 0.0, "N/m^3")]
     top = leak("p", "q")
     assert scoped(top) is top and top.param_names() == ["cal_p_q_leak.G"]
 
