@@ -6,8 +6,10 @@ text is never edited and the environment never written: imports are found throug
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -17,12 +19,14 @@ from ...frontend.printer import format_source
 from .data import Dataset, load_data
 from .effects import Candidate, augment, candidates, probe_outputs, with_probes, with_values
 from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
+from .report import bias_test, stage_warnings, verdict
 from .residuals import analyse
 
 
 @dataclass
 class Stage:
-    """One model in the loop: its tree (as compiled), the effects it has, its fit."""
+    """One model in the loop: its tree (as compiled), the effects it has, its fit, and what the report
+    says of it (filled in when the stage is finished: residual analysis, validation, correlations)."""
 
     tree: ast.SourceFile
     top: str                         # the name of the model calibrated in `tree`
@@ -30,6 +34,11 @@ class Stage:
     fit: FitResult
     fit_params: list[FitParam]
     model: object = None             # the compiled model of `tree`
+    analysis: dict = field(default_factory=dict)        # residuals.analyse per channel, plus `bias_test`
+    validation: dict | None = None   # per channel errors on the validation record (with validate=)
+    validation_sim: dict | None = None                  # the simulated outputs on the validation record
+    correlation: dict = field(default_factory=dict)     # {name: {name: r}} of the fitted parameters
+    warnings: list[str] = field(default_factory=list)   # parameters at a bound, strongly correlated pairs
 
     def calibrated_tree(self) -> ast.SourceFile:
         """A copy of the tree that carries every fitted value (the base model's and each effect's)."""
@@ -43,12 +52,17 @@ class Stage:
 
 @dataclass
 class Calibration:
+    """The stages of one run (the plain model, then one per added effect), the ranked candidates of each
+    diagnosis round, the verdict, and whether the run finished (`complete`) or why it stopped early."""
+
     stages: list[Stage] = field(default_factory=list)
     rounds: list[list[dict]] = field(default_factory=list)     # ranked candidates per diagnosis round
-    analysis_before: dict = field(default_factory=dict)
-    analysis_after: dict = field(default_factory=dict)
-    validation: dict = field(default_factory=dict)
     verdict: str = ""
+    verdict_code: str | None = None  # no_missing_effect, effects_added, unexplained_residual, ...
+    complete: bool = False
+    stopped: str | None = None       # "timeout" or "interrupted" when the run did not finish
+    stop_reason: str | None = None   # why the diagnosis ended: "no_significant_candidate", "max_effects", ...
+    diagnosed: bool = False
 
     @property
     def before(self) -> Stage:
@@ -57,6 +71,21 @@ class Calibration:
     @property
     def after(self) -> Stage:
         return self.stages[-1]
+
+    @property
+    def analysis_before(self) -> dict:
+        return self.stages[0].analysis if self.stages else {}
+
+    @property
+    def analysis_after(self) -> dict:
+        return self.stages[-1].analysis if self.stages else {}
+
+    @property
+    def validation(self) -> dict:
+        """`{"before": per channel errors, "after": ...}` on the validation record; {} without one."""
+        if not self.stages or self.stages[0].validation is None:
+            return {}
+        return {"before": self.before.validation, "after": self.after.validation}
 
 
 def parse_fit(spec: str, model) -> FitParam:
@@ -107,14 +136,22 @@ def _sse(fit: FitResult, problem: Problem) -> float:
 def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
               validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
               max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
-              source: str | None = None, force: bool = False) -> Calibration:
+              source: str | None = None, force: bool = False, timeout: float | None = None,
+              progress: Callable[[str], None] | None = None) -> Calibration:
     """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
-    Calibration and, with report_dir, writes report.json/report.md/plots there.  A report_dir that
-    holds files already is refused unless `force` (checked before anything is compiled); the model
-    and the data files are never written over."""
+    Calibration and, with report_dir, writes report.json/report.md/plots and `<Model>_calibrated.bg`
+    there, again after every stage (atomically), so a run that stops early leaves a usable report.
+    A report_dir that holds files already is refused unless `force` (checked before anything is
+    compiled); the model and the data files are never written over.
+
+    `timeout` (seconds): stop after the candidate or round in progress once it is spent; the result
+    then has `complete` False and `stopped` "timeout".  A KeyboardInterrupt (Ctrl-C) is re-raised after
+    the report of the stages finished so far is written (`stopped` "interrupted").  `progress` is
+    called with a line per candidate tried (the CLI prints them on a terminal)."""
     from ...frontend.loader import select_model
     from ...frontend.parser import parse_source
 
+    watch = _Watch(_deadline(timeout), progress)
     text, src_file = _model_text(model_path, source)
     tree = parse_source(text, src_file)
     top = select_model(tree, model).name
@@ -123,50 +160,167 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
 
         check_report_dir(report_dir, force, top, outputs, _files_of_run(model_path, data, validate))
     data = data if isinstance(data, Dataset) else load_data(data)
+    vdata = None if validate is None else validate if isinstance(validate, Dataset) else load_data(validate)
     compiler = _Compiler(top, _search_path(model_path))
     base_model = compiler.compile(tree)
     fit_params = [parse_fit(s, base_model) for s in fit]
-    if report_dir is not None and diagnose:   # the calibrated model it writes carries every fitted value
+    if report_dir is not None:   # the calibrated model it writes carries every fitted value
         with_values(tree, top, {p.name: p.initial for p in fit_params})
-    cal = Calibration()
-    problem = Problem(base_model, data, inputs, outputs)
-    first = fit_model(problem, fit_params, multistart=multistart)
-    cal.stages.append(Stage(tree, top, [], first, fit_params, base_model))
-    measured = problem.measured
-    data_inputs = {u: data.column(c) for u, c in inputs.items()}
-    cal.analysis_before = analyse(data.time, first.residuals, measured, data_inputs)
-    current = cal.stages[0]
-    if diagnose:
-        for _ in range(max_effects):
-            ranked = _diagnose(current, compiler, data, inputs, outputs, families)
-            cal.rounds.append([r["summary"] for r in ranked])
-            if not ranked or ranked[0]["delta_bic"] > -significance:
-                break
-            best = ranked[0]
-            new_tree = augment(current.calibrated_tree(), top, [best["candidate"]])
-            new_model = compiler.compile(new_tree)
-            params = current.fit_params + [FitParam(n, v, p.lo, p.hi, p.scale) for n, v, p in
-                                           zip(best["candidate"].param_names(), best["values"], best["candidate"].params)]
-            warm = {**current.fit.values, **best["own_values"],
-                    **dict(zip(best["candidate"].param_names(), best["values"]))}
-            params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
-            refit = fit_model(Problem(new_model, data, inputs, outputs), params, multistart=multistart)
-            current = Stage(new_tree, top, current.effects + [best["candidate"]], refit, params, new_model)
-            cal.stages.append(current)
-        cal.verdict = ("no significant missing effect" if len(cal.stages) == 1 else
-                       "added: " + ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects))
-    after_problem = Problem(cal.after.model, data, inputs, outputs)
-    cal.analysis_after = analyse(data.time, cal.after.fit.residuals, after_problem.measured, data_inputs)
-    if validate is not None:
-        vdata = validate if isinstance(validate, Dataset) else load_data(validate)
-        cal.validation = {"before": _validation_errors(cal.before, base_model, vdata, inputs, outputs),
-                          "after": _validation_errors(cal.after, cal.after.model, vdata,
-                                                      inputs, outputs)}
-    if report_dir is not None:
-        from .report import write_report
-
-        write_report(cal, Path(report_dir), data, inputs, outputs, top, base_model)
+    run = _Run(top, data, inputs, outputs, vdata, watch, _writer(report_dir, top, data, vdata, inputs, outputs))
+    cal = Calibration(diagnosed=diagnose)
+    interrupted = False
+    try:
+        first = fit_model(Problem(base_model, data, inputs, outputs), fit_params, multistart=multistart)
+        current = _finish_stage(cal, run, Stage(tree, top, [], first, fit_params, base_model))
+        if diagnose:
+            _diagnosis_rounds(cal, run, current, compiler, max_effects, multistart, families, significance)
+        cal.complete = True
+    except _TimeUp as stop:
+        cal.stopped = "timeout"
+        if stop.partial is not None:          # the round in progress: the candidates tried so far
+            cal.rounds.append(stop.partial)
+    except KeyboardInterrupt:
+        cal.stopped, interrupted = "interrupted", True
+    cal.verdict_code, cal.verdict = verdict(cal)
+    if run.writer is not None:
+        run.writer.write(cal)
+    if interrupted:
+        raise KeyboardInterrupt
     return cal
+
+
+@dataclass
+class _Run:
+    """What every stage of one calibration is measured against, and where it is written."""
+
+    top: str
+    data: Dataset
+    inputs: dict
+    outputs: dict
+    vdata: Dataset | None
+    watch: "_Watch"
+    writer: object | None            # report.ReportWriter, None without report_dir
+
+
+class _TimeUp(Exception):
+    """The timeout is spent; `partial` holds the candidate summaries of the round it cut short."""
+
+    def __init__(self, partial: list | None = None):
+        super().__init__("timeout")
+        self.partial = partial
+
+
+def _now() -> float:
+    return time.monotonic()
+
+
+def _deadline(timeout) -> float | None:
+    if timeout is None:
+        return None
+    if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
+        raise BgcError(f"--timeout must be a finite number of seconds > 0, got {timeout}")
+    return _now() + float(timeout)
+
+
+@dataclass
+class _Watch:
+    """The run's clock (timeout) and its progress lines."""
+
+    deadline: float | None = None
+    progress: Callable[[str], None] | None = None
+
+    def check(self, partial: list | None = None) -> None:
+        """Raise _TimeUp when the timeout is spent (between rounds, between candidates)."""
+        if self.deadline is not None and _now() >= self.deadline:
+            raise _TimeUp(partial)
+
+    def candidate(self, round_no: int, k: int, n: int, summary: dict) -> None:
+        if self.progress is not None:
+            self.progress(f"round {round_no}: candidate {k}/{n} {summary['effect']} at {summary['location']}: "
+                          f"ΔBIC {summary['delta_bic']:.1f}")
+
+
+def _writer(report_dir, top, data, vdata, inputs, outputs):
+    if report_dir is None:
+        return None
+    from .report import ReportWriter
+
+    return ReportWriter(Path(report_dir), top, data, vdata, inputs, outputs)
+
+
+def _diagnosis_rounds(cal: Calibration, run: _Run, current: Stage, compiler, max_effects: int, multistart: int,
+                      families, significance: float) -> None:
+    """Diagnose, add the best candidate, refit; until no candidate passes or max_effects are added."""
+    for round_no in range(1, max_effects + 1):
+        run.watch.check()
+        ranked = _diagnose(current, compiler, run.data, run.inputs, run.outputs, families, run.watch, round_no)
+        cal.rounds.append([r["summary"] for r in ranked])
+        if not ranked or ranked[0]["delta_bic"] > -significance:
+            cal.stop_reason = "no_candidates" if not ranked else "no_significant_candidate"
+            return
+        current = _finish_stage(cal, run, _augmented(current, ranked[0], compiler, run, multistart))
+    cal.stop_reason = "max_effects"
+
+
+def _augmented(current: Stage, best: dict, compiler, run: _Run, multistart: int) -> Stage:
+    """The next stage: `current` plus the best candidate, all parameters refitted (warm-started)."""
+    new_tree = augment(current.calibrated_tree(), current.top, [best["candidate"]])
+    new_model = compiler.compile(new_tree)
+    params = current.fit_params + [FitParam(n, v, p.lo, p.hi, p.scale) for n, v, p in
+                                   zip(best["candidate"].param_names(), best["values"], best["candidate"].params)]
+    warm = {**current.fit.values, **best["own_values"],
+            **dict(zip(best["candidate"].param_names(), best["values"]))}
+    params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
+    refit = fit_model(Problem(new_model, run.data, run.inputs, run.outputs), params, multistart=multistart)
+    return Stage(new_tree, current.top, current.effects + [best["candidate"]], refit, params, new_model)
+
+
+def _finish_stage(cal: Calibration, run: _Run, stage: Stage) -> Stage:
+    """Measure a fitted stage (residual analysis, validation error, correlations, warnings), add it to
+    the calibration and write the report as it stands."""
+    problem = Problem(stage.model, run.data, run.inputs, run.outputs)
+    data_inputs = {u: run.data.column(c) for u, c in run.inputs.items()}
+    stage.analysis = analyse(run.data.time, stage.fit.residuals, problem.measured, data_inputs)
+    for m, a in stage.analysis.items():
+        a["bias_test"] = bias_test(stage.fit.residuals[m])
+    if run.vdata is not None:
+        stage.validation, stage.validation_sim = _validation(stage, run.vdata, run.inputs, run.outputs)
+    stage.correlation = _correlation(stage, problem)
+    stage.warnings = stage_warnings(stage.fit, stage.fit_params, stage.correlation)
+    cal.stages.append(stage)
+    if run.writer is not None:
+        cal.verdict_code, cal.verdict = verdict(cal)
+        run.writer.write(cal)
+    return stage
+
+
+def _correlation(stage: Stage, problem: Problem) -> dict:
+    """The fitted parameters' correlation matrix {name: {name: r}}: the fit's own where it has one, else
+    from a forward-difference Jacobian of the scaled residual at the optimum (one simulation each)."""
+    own = getattr(stage.fit, "correlation", None)
+    if own:
+        return own
+    names = [p.name for p in stage.fit_params]
+    if not names:
+        return {}
+    values = dict(stage.fit.values)
+    r0 = problem.scaled_residual(values)
+    columns = []
+    for p in stage.fit_params:
+        v = values[p.name]
+        h = 1e-4 * (abs(v) or p.scale or 1.0)
+        h = h if v + h <= p.hi else -h               # step into the box
+        columns.append((problem.scaled_residual({**values, p.name: v + h}) - r0) / h)
+    return correlation_from_jacobian(names, np.column_stack(columns))
+
+
+def correlation_from_jacobian(names: list[str], J: np.ndarray) -> dict:
+    """Correlations r_ij = C_ij / sqrt(C_ii C_jj) of the covariance C ~ (J^T J)^-1 (pseudo-inverse: an
+    unidentifiable direction gives r = ±1 there instead of an error)."""
+    cov = np.linalg.pinv(J.T @ J)
+    d = np.sqrt(np.maximum(np.diag(cov), 1e-300))
+    r = np.clip(cov / np.outer(d, d), -1.0, 1.0)
+    return {a: {b: float(r[i, j]) for j, b in enumerate(names)} for i, a in enumerate(names)}
 
 
 def _files_of_run(model_path, data, validate) -> list[tuple]:
@@ -195,13 +349,15 @@ def _search_path(model_path) -> list[str]:
     return []
 
 
-def _validation_errors(stage: Stage, model, vdata: Dataset, inputs, outputs) -> dict:
-    problem = Problem(model, vdata, inputs, outputs)
+def _validation(stage: Stage, vdata: Dataset, inputs, outputs) -> tuple[dict, dict]:
+    """The stage's errors per channel on the validation record, and its simulated outputs there."""
+    problem = Problem(stage.model, vdata, inputs, outputs)
     sim = problem.simulate(stage.fit.values)
-    return {m: channel_errors(problem.measured[m], np.nan_to_num(sim[m])) for m in outputs}
+    return {m: channel_errors(problem.measured[m], np.nan_to_num(sim[m])) for m in outputs}, sim
 
 
-def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families) -> list[dict]:
+def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families, watch: _Watch | None = None,
+              round_no: int = 1) -> list[dict]:
     """Rank every candidate at every place by a short refit of its own parameters (the others fixed):
     the score is the fraction of the residual it explains, the test a BIC difference."""
     base = stage.calibrated_tree()
@@ -222,9 +378,10 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
     sse0 = _sse(stage.fit, base_problem)
     n = stage.fit.n_samples
     ranked = []
-    for c in cands:
-        if (c.effect, c.location) in taken:
-            continue
+    cands = [c for c in cands if (c.effect, c.location) not in taken]
+    watch = watch or _Watch()
+    for k, c in enumerate(cands, 1):
+        watch.check([r["summary"] for r in sorted(ranked, key=lambda r: r["delta_bic"])])
         try:
             m = compiler.compile(augment(base, stage.top, [c]))
         except BgcError:
@@ -256,6 +413,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
                        "own_values": {fp.name: best.values[fp.name] for fp in own},
                        "summary": {"effect": c.effect, "location": c.location, "score": score,
                                    "delta_bic": delta_bic, "params": {nm: best.values[nm] for nm in names}}})
+        watch.candidate(round_no, k, len(cands), ranked[-1]["summary"])
     ranked.sort(key=lambda r: r["delta_bic"])
     return ranked
 

@@ -1,12 +1,28 @@
-"""The calibration report: report.json, report.md and PNG plots in one folder."""
+"""The calibration report: report.json, report.md, PNG plots and `<Model>_calibrated.bg` in one folder.
+
+The report is rewritten after every stage of the loop (each file written to a temporary name and
+renamed, so a killed run never leaves half a file), so an interrupted run leaves the stages it finished.
+Also here: the verdict (which never contradicts the residual analysis), the test of a significant bias,
+the warnings of a stage (a parameter on a bound, strongly correlated parameters) and the progress lines.
+"""
 from __future__ import annotations
 
 import json
+import math
+import os
+import sys
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
 from ...output_paths import check_output_folder
+
+#: a bias is significant when |mean| > BIAS_Z standard errors of the mean (0.3 % false alarms on white noise)
+BIAS_Z = 3.0
+#: a pair of fitted parameters with |r| above this is reported: the data hardly tell them apart
+CORRELATION_LIMIT = 0.95
 
 
 def _json_safe(x):
@@ -23,33 +39,161 @@ def _json_safe(x):
     return x
 
 
+# ----------------------------------------------------------------------------------------- statistics
+
+def bias_test(residual) -> dict:
+    """Is the residual's mean more than its noise would give?  The mean of N samples of spread σ whose
+    lag-1 autocorrelation is ρ has the standard error σ/√N_eff, N_eff = N(1 − ρ)/(1 + ρ) (the AR(1)
+    approximation: a coloured residual holds fewer independent samples than it has rows).  The bias
+    is significant when |mean| > 3 σ/√N_eff: white noise passes 99.7 % of the time, and a slow
+    drift is not mistaken for an offset (that is the whiteness test's to see)."""
+    r = np.nan_to_num(np.asarray(residual, float))
+    n = r.size
+    sigma = float(r.std())
+    centred = r - r.mean()
+    denom = float(np.dot(centred, centred))
+    rho = float(np.dot(centred[:-1], centred[1:]) / denom) if n > 2 and denom > 0 else 0.0
+    rho = min(max(rho, 0.0), 1.0)
+    n_eff = max(n * (1.0 - rho) / (1.0 + rho), 1.0)
+    limit = BIAS_Z * sigma / math.sqrt(n_eff)
+    bias = float(r.mean())
+    return {"significant": bool(abs(bias) > limit and bias != 0.0), "limit": limit, "n_eff": n_eff, "lag1": rho}
+
+
+def _residual_problems(analysis: dict) -> str:
+    """What is wrong with a stage's residual, channel by channel ('' when every channel is white and
+    unbiased)."""
+    problems = []
+    for m, a in analysis.items():
+        parts = []
+        if not a["whiteness"]["white"]:
+            parts.append(f"{100 * a['whiteness']['fraction_outside']:.0f} % of the autocorrelation lags outside "
+                         "the 95 % band")
+        if a.get("bias_test", {}).get("significant"):
+            parts.append(f"bias {a['bias']:.3g} beyond ±{a['bias_test']['limit']:.3g}")
+        if parts:
+            problems.append(f"{m}: " + ", ".join(parts))
+    return "; ".join(problems)
+
+
+def verdict(cal) -> tuple[str | None, str]:
+    """(verdict_code, verdict) of a calibration, from its last stage's residual analysis: 'no missing
+    effect' only where that residual is white and unbiased on every channel."""
+    if not cal.stages:
+        return None, f"stopped ({cal.stopped}) before the first fit finished"
+    problems = _residual_problems(cal.after.analysis)
+    residual = "the residual is white and unbiased" if not problems else f"the residual is coloured ({problems})"
+    if not cal.diagnosed:
+        return None, f"fit only (no diagnosis): {residual}"
+    added = ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects)
+    code = {(False, False): "no_missing_effect", (False, True): "unexplained_residual",
+            (True, False): "effects_added", (True, True): "effects_added_unexplained_residual"}[(bool(added), bool(problems))]
+    if cal.stopped:
+        so_far = f"added so far: {added}" if added else "no effect added yet"
+        return code, f"stopped ({cal.stopped}) before the diagnosis finished; {so_far}; {residual}"
+    if not added:
+        if not problems:
+            return code, "no significant missing effect"
+        return code, (f"no candidate in the library explains the rest; the residual is still coloured ({problems}): "
+                      "the model lacks something the library does not have")
+    if not problems:
+        return code, f"added: {added}; the residual is now white"
+    if cal.stop_reason == "max_effects":
+        return code, (f"added: {added}; the residual is still coloured ({problems}): --max-effects was reached, "
+                      "another round may find more")
+    return code, (f"added: {added}; the residual is still coloured ({problems}): no further candidate in the "
+                  "library explains the rest; the model lacks something the library does not have")
+
+
+def _on_bound(value: float, p) -> str | None:
+    """'lower' or 'upper' when a fitted value sits on that bound of its FitParam (to 1e-6 of its scale)."""
+    for side, bound in (("lower", p.lo), ("upper", p.hi)):
+        if math.isfinite(bound):
+            tol = 1e-6 * max(abs(bound), abs(p.scale) or 1.0)
+            if math.isfinite(p.hi - p.lo):
+                tol = min(tol, 1e-6 * (p.hi - p.lo))
+            if abs(value - bound) <= tol:
+                return side
+    return None
+
+
+def stage_warnings(fit, fit_params, correlation: dict) -> list[str]:
+    """One warning per parameter at a bound (the fit's `at_bound` where it has one) and one per pair of
+    parameters whose |correlation| exceeds CORRELATION_LIMIT."""
+    by_name = {p.name: p for p in fit_params}
+    at_bound = getattr(fit, "at_bound", None)
+    if at_bound is None:
+        at_bound = [p.name for p in fit_params if _on_bound(fit.values[p.name], p)]
+    out = []
+    for name in at_bound:
+        p, v = by_name.get(name), fit.values.get(name)
+        if p is None or v is None:
+            continue
+        side = _on_bound(v, p) or ("lower" if abs(v - p.lo) <= abs(v - p.hi) else "upper")
+        bound = p.lo if side == "lower" else p.hi
+        out.append(f"{name} = {v:.4g} sits on its {side} bound {bound:.4g}: widen the bound or fix it")
+    names = list(correlation)
+    for i, a in enumerate(names):
+        for b in names[i + 1:]:
+            r = correlation[a].get(b)
+            if r is not None and abs(r) > CORRELATION_LIMIT:
+                out.append(f"{a} and {b} are correlated (r = {r:+.3f}): the data hardly tell them apart; "
+                           "fix one of them or use data that excite them differently")
+    return out
+
+
+# ----------------------------------------------------------------------------------------- report.json
+
+def stage_dict(stage, index: int) -> dict:
+    """One stage of the loop as the report gives it."""
+    fit = stage.fit
+    return {
+        "stage": index,
+        "model": [{"effect": c.effect, "location": c.location} for c in stage.effects],
+        "params": {k: {"value": v, "stderr": fit.stderr.get(k)} for k, v in fit.values.items()},
+        "error": fit.errors,
+        "validation": stage.validation,
+        "residual": stage.analysis,
+        "optimizer": {"status": getattr(fit, "status", None), "success": fit.success, "message": fit.message,
+                      "nfev": getattr(fit, "nfev", None), "njev": getattr(fit, "njev", None)},
+        "correlation": stage.correlation,
+        "warnings": stage.warnings,
+    }
+
+
 def report_dict(cal) -> dict:
+    run = {"complete": cal.complete, "stopped": cal.stopped, "verdict": cal.verdict,
+           "verdict_code": cal.verdict_code, "stop_reason": cal.stop_reason, "rounds": cal.rounds,
+           "candidates": cal.rounds[0] if cal.rounds else []}
+    if not cal.stages:
+        return _json_safe({**run, "stages": []})
     after = cal.after
     params = {k: {"value": v, "stderr": after.fit.stderr.get(k)} for k, v in after.fit.values.items()}
     return _json_safe({
+        **run,
         "error_before": cal.before.fit.errors,
         "error_after": after.fit.errors,
         "validation": cal.validation or None,
         "effects_added": [{"effect": c.effect, "location": c.location,
                            "params": {n: after.fit.values.get(n) for n in c.param_names()}} for c in after.effects],
-        "candidates": cal.rounds[0] if cal.rounds else [],
-        "rounds": cal.rounds,
         "params": params,
         "params_before": {k: {"value": v, "stderr": cal.before.fit.stderr.get(k)} for k, v in cal.before.fit.values.items()},
-        "verdict": cal.verdict,
         "residual_before": cal.analysis_before,
         "residual_after": cal.analysis_after,
+        "warnings": after.warnings,
+        "stages": [stage_dict(s, i) for i, s in enumerate(cal.stages)],
         "sensitivities": "finite differences of whole simulations (scipy least_squares, 2-point)",
     })
 
 
-def _plot_name(output: str) -> str:
-    return f"fit_{output.replace('.', '_')}.png"
+def _plot_name(output: str, kind: str = "fit") -> str:
+    return f"{kind}_{output.replace('.', '_')}.png"
 
 
 def report_files(top: str, outputs) -> list[str]:
-    """The names a report writes into its folder (the calibrated model only after a diagnosis added effects)."""
-    return ["report.json", "report.md", f"{top}_calibrated.bg"] + [_plot_name(m) for m in outputs]
+    """The names a report writes into its folder."""
+    return (["report.json", "report.md", f"{top}_calibrated.bg"] + [_plot_name(m) for m in outputs]
+            + [_plot_name(m, "validation") for m in outputs])
 
 
 def check_report_dir(folder, force: bool, top: str, outputs, protected) -> None:
@@ -58,64 +202,160 @@ def check_report_dir(folder, force: bool, top: str, outputs, protected) -> None:
     check_output_folder("report folder", folder, force, report_files(top, outputs), protected)
 
 
-def write_report(cal, folder: Path, data, inputs, outputs, top: str, base_model) -> None:
-    folder.mkdir(parents=True, exist_ok=True)
-    rep = report_dict(cal)
-    (folder / "report.json").write_text(json.dumps(rep, indent=1))
-    if len(cal.stages) > 1:
-        (folder / f"{top}_calibrated.bg").write_text(cal.after.source)
-    _plots(cal, folder, data, outputs)
-    (folder / "report.md").write_text(_markdown(cal, rep, top))
+def _atomic_write(path: Path, text: str | None = None, save=None) -> None:
+    """Write `text` (or call `save(tmp_path)`) to a temporary file beside `path`, then rename it over
+    `path`: a reader, or a run killed meanwhile, sees the old file or the new one, never half of one."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        if save is not None:
+            save(tmp)
+        else:
+            tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
 
 
-def _plots(cal, folder: Path, data, outputs) -> None:
+@dataclass
+class ReportWriter:
+    """Writes the report of a calibration into `folder`, again each time it is called (after each stage)."""
+
+    folder: Path
+    top: str
+    data: object
+    vdata: object
+    inputs: dict
+    outputs: dict
+    _plotted: tuple = field(default=(), repr=False)   # the stages the plots on disk show
+
+    def write(self, cal) -> None:
+        """The calibrated model of the last finished stage, the plots, report.md, then report.json (last:
+        the record of what the other files hold)."""
+        self.folder.mkdir(parents=True, exist_ok=True)
+        rep = report_dict(cal)
+        if cal.stages:
+            _atomic_write(self.folder / f"{self.top}_calibrated.bg", cal.after.source)
+            shown = (id(cal.before), id(cal.after))
+            if shown != self._plotted:
+                _plots(cal, self.folder, self.data, self.vdata, self.outputs)
+                self._plotted = shown
+        _atomic_write(self.folder / "report.md", _markdown(cal, rep, self.top, self.outputs, self.vdata is not None))
+        _atomic_write(self.folder / "report.json", json.dumps(rep, indent=1))
+
+
+def _plots(cal, folder: Path, data, vdata, outputs) -> None:
+    """fit_<output>.png (estimation record: measured vs the first and last stage, and the residuals) and,
+    with a validation record, validation_<output>.png (the same on it)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    for m, col in outputs.items():
-        fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
-        a1.plot(data.time, data.column(col), "k.", ms=2, label=f"measured {col}")
-        a1.plot(data.time, cal.before.fit.simulated[m], label="before")
-        a1.plot(data.time, cal.after.fit.simulated[m], label="after")
-        a1.legend()
-        a1.set_ylabel(m)
-        a2.plot(data.time, cal.before.fit.residuals[m], label="residual before")
-        a2.plot(data.time, cal.after.fit.residuals[m], label="residual after")
-        a2.legend()
-        a2.set_xlabel("time")
-        for a in (a1, a2):
-            a.grid(True, alpha=0.3)
-        fig.tight_layout()
-        fig.savefig(folder / _plot_name(m), dpi=100)
-        plt.close(fig)
+    records = [("fit", data, lambda s: s.fit.simulated)]
+    if vdata is not None:
+        records.append(("validation", vdata, lambda s: s.validation_sim))
+    stages = [("before", cal.before)] + ([("after", cal.after)] if len(cal.stages) > 1 else [])
+    for kind, record, simulated in records:
+        for m, col in outputs.items():
+            measured = record.column(col)
+            fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
+            a1.plot(record.time, measured, "k.", ms=2, label=f"measured {col}")
+            for label, stage in stages:
+                a1.plot(record.time, simulated(stage)[m], label=label)
+                a2.plot(record.time, measured - simulated(stage)[m], label=f"residual {label}")
+            a1.set_title(f"{m}: {'estimation' if kind == 'fit' else 'validation'} record")
+            a1.legend()
+            a1.set_ylabel(m)
+            a2.legend()
+            a2.set_xlabel("time")
+            for a in (a1, a2):
+                a.grid(True, alpha=0.3)
+            fig.tight_layout()
+            _atomic_write(folder / _plot_name(m, kind), save=lambda tmp: fig.savefig(tmp, dpi=100, format="png"))
+            plt.close(fig)
 
 
-def _markdown(cal, rep: dict, top: str) -> str:
-    out = [f"# Calibration of `{top}`", "", f"**Verdict:** {cal.verdict or 'fit only (no diagnosis)'}", ""]
+# ----------------------------------------------------------------------------------------- report.md
+
+def _fmt(x, spec: str = ".4g") -> str:
+    return "–" if x is None else format(x, spec)
+
+
+def _stage_title(s: dict) -> str:
+    if not s["model"]:
+        return f"Stage {s['stage']}: the plain model"
+    return f"Stage {s['stage']}: + " + ", ".join(f"{e['effect']} at {e['location']}" for e in s["model"])
+
+
+def _stage_markdown(s: dict) -> list[str]:
+    out = ["", f"### {_stage_title(s)}", "", "| channel | RMSE | NRMSE % | fit % | validation RMSE |", "|---|---|---|---|---|"]
+    for m, e in s["error"].items():
+        v = (s["validation"] or {}).get(m)
+        out.append(f"| {m} | {_fmt(e['rmse'])} | {_fmt(e['nrmse'], '.3g')} | {_fmt(e['fit'], '.3g')} | "
+                   f"{_fmt(v['rmse']) if v else '–'} |")
+    out += ["", "| parameter | value | standard error |", "|---|---|---|"]
+    for k, p in s["params"].items():
+        out.append(f"| {k} | {_fmt(p['value'], '.6g')} | {_fmt(p['stderr'], '.3g')} |")
+    o = s["optimizer"]
+    out += ["", f"Optimizer: status {_fmt(o['status'], '')}, {o['message'] or '–'} "
+                f"({_fmt(o['nfev'], '')} evaluations, {_fmt(o['njev'], '')} Jacobians)."]
+    for m, a in s["residual"].items():
+        where = ", ".join(f"{w['condition']} (x{w['ms_ratio']:.2f})" for w in a["concentrates_where"])
+        bias = a.get("bias_test", {})
+        out.append(f"- residual {m}: bias {_fmt(a['bias'], '.3g')} ({'significant' if bias.get('significant') else 'not significant'}, "
+                   f"limit ±{_fmt(bias.get('limit'), '.3g')}), std {_fmt(a['std'], '.3g')}, "
+                   f"{'white' if a['whiteness']['white'] else 'not white'} "
+                   f"({100 * a['whiteness']['fraction_outside']:.0f} % of lags outside the band); concentrates where {where}")
+    out += [f"- **warning:** {w}" for w in s["warnings"]]
+    return out
+
+
+def _markdown(cal, rep: dict, top: str, outputs, validated: bool) -> str:
+    out = [f"# Calibration of `{top}`", "", f"**Verdict:** {cal.verdict}", ""]
+    if not cal.complete:
+        state = f"stopped: {cal.stopped}" if cal.stopped else "still running, or killed"
+        out += [f"**Incomplete run** ({state}): this report holds the {len(cal.stages)} stage(s) finished; "
+                f"`{top}_calibrated.bg` is the last of them.", ""]
+    if not cal.stages:
+        return "\n".join(out)
     out += ["## Error", "", "| channel | RMSE before | RMSE after | NRMSE before % | NRMSE after % | fit before % | fit after % |",
             "|---|---|---|---|---|---|---|"]
     for m in rep["error_before"]:
         b, a = rep["error_before"][m], rep["error_after"][m]
-        out.append(f"| {m} | {b['rmse']:.4g} | {a['rmse']:.4g} | {b['nrmse']:.3g} | {a['nrmse']:.3g} | "
-                   f"{b['fit']:.3g} | {a['fit']:.3g} |")
+        out.append(f"| {m} | {_fmt(b['rmse'])} | {_fmt(a['rmse'])} | {_fmt(b['nrmse'], '.3g')} | {_fmt(a['nrmse'], '.3g')} | "
+                   f"{_fmt(b['fit'], '.3g')} | {_fmt(a['fit'], '.3g')} |")
     if rep.get("validation"):
         out += ["", "Validation data:", "", "| channel | RMSE before | RMSE after |", "|---|---|---|"]
         for m in rep["validation"]["before"]:
-            out.append(f"| {m} | {rep['validation']['before'][m]['rmse']:.4g} | {rep['validation']['after'][m]['rmse']:.4g} |")
-    out += ["", "## Parameters", "", "| parameter | value | standard error |", "|---|---|---|"]
-    for k, v in rep["params"].items():
-        se = v["stderr"]
-        out.append(f"| {k} | {v['value']:.6g} | {se:.3g} |" if se is not None else f"| {k} | {v['value']:.6g} | – |")
+            out.append(f"| {m} | {_fmt(rep['validation']['before'][m]['rmse'])} | "
+                       f"{_fmt(rep['validation']['after'][m]['rmse'])} |")
+    out += ["", "## Stages"]
+    for s in rep["stages"]:
+        out += _stage_markdown(s)
     for i, rnd in enumerate(cal.rounds, 1):
         out += ["", f"## Candidates, round {i}", "", "| effect | location | score | ΔBIC |", "|---|---|---|---|"]
         for c in rnd[:12]:
             out.append(f"| {c['effect']} | {c['location']} | {c['score']:.3f} | {c['delta_bic']:.1f} |")
-    out += ["", "## Residual before", ""]
-    for m, a in rep["residual_before"].items():
-        where = ", ".join(f"{w['condition']} (x{w['ms_ratio']:.2f})" for w in a["concentrates_where"])
-        out.append(f"- {m}: bias {a['bias']:.3g}, std {a['std']:.3g}, "
-                   f"{'white' if a['whiteness']['white'] else 'not white'}; concentrates where {where}")
-    out += ["", "Plots: " + ", ".join(f"`{_plot_name(m)}`" for m in rep["error_before"]), ""]
+    plots = [_plot_name(m) for m in outputs] + ([_plot_name(m, "validation") for m in outputs] if validated else [])
+    out += ["", "Plots: " + ", ".join(f"`{p}`" for p in plots), ""]
     return "\n".join(out)
+
+
+# ----------------------------------------------------------------------------------------- progress
+
+def progress_printer(stream=None) -> Callable[[str], None]:
+    """A progress callback that writes each line to `stream` (stderr) at once; through tqdm's `write`
+    where tqdm is installed, so the lines and any bar of another tool share the terminal cleanly."""
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        tqdm = None
+
+    def show(line: str) -> None:
+        target = stream if stream is not None else sys.stderr
+        if tqdm is not None:
+            tqdm.write(line, file=target)
+        else:
+            print(line, file=target, flush=True)
+    return show
