@@ -2,9 +2,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import math
 import os
+import signal
 import sys
 
 import numpy as np
@@ -207,6 +209,7 @@ def _mapping(items: list[str], what: str) -> dict[str, str]:
 def cmd_calibrate(args) -> int:
     from .tools.calibrate import calibrate
     from .tools.calibrate.effects import FAMILIES
+    from .tools.calibrate.report import progress_printer
 
     if not args.output:
         raise BgcError("calibrate needs at least one --output MODEL_OUTPUT=DATA_COLUMN")
@@ -216,10 +219,18 @@ def cmd_calibrate(args) -> int:
         unknown = [f for f in families if f not in FAMILIES]
         if unknown:
             raise BgcError(f"--effects: unknown effect `{unknown[0]}`", hint="effects: " + ", ".join(FAMILIES))
-    cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"), outputs=_mapping(args.output, "output"),
-                    fit=args.fit, validate=args.validate, diagnose=args.diagnose, report_dir=args.report,
-                    force=args.force, model=args.model, max_effects=args.max_effects, multistart=args.multistart,
-                    families=families)
+    show_progress = not args.quiet and (args.progress or sys.stderr.isatty())
+    try:
+        with _sigterm_as_interrupt():
+            cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"),
+                            outputs=_mapping(args.output, "output"), fit=args.fit, validate=args.validate,
+                            diagnose=args.diagnose, report_dir=args.report, force=args.force, model=args.model,
+                            max_effects=args.max_effects, multistart=args.multistart, families=families,
+                            timeout=args.timeout, progress=progress_printer() if show_progress else None)
+    except KeyboardInterrupt:
+        where = f"; the report in {args.report} holds the stages finished so far" if args.report else ""
+        print(f"bgc: calibrate interrupted{where}", file=sys.stderr)
+        return 130
     for m, before in cal.before.fit.errors.items():
         after = cal.after.fit.errors[m]
         print(f"{m}: RMSE {before['rmse']:.4g} -> {after['rmse']:.4g}, fit {before['fit']:.1f}% -> {after['fit']:.1f}%")
@@ -235,9 +246,29 @@ def cmd_calibrate(args) -> int:
                             for c in rnd[:3])
             print(f"round {i}: {top or 'no candidates'}")
         print(cal.verdict)
+    if cal.stopped == "timeout":
+        print(f"stopped by --timeout after {len(cal.stages)} stage(s)", file=sys.stderr)
     if args.report:
         print(f"report: {args.report}/report.md")
     return 0
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt():
+    """SIGTERM (a `kill`, a batch system's time limit) stops a calibration as Ctrl-C does: its report of the
+    stages finished so far is written before it exits."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        previous = signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:               # not the main thread: leave the signal alone
+        yield
+        return
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def cmd_linearize(args) -> int:
@@ -368,6 +399,12 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-effects", type=int, default=3)
     c.add_argument("--multistart", type=int, default=0, help="extra random starts for the first fit")
     c.add_argument("--effects", help="restrict the candidate families (comma-separated)")
+    c.add_argument("--timeout", type=float, metavar="SECONDS",
+                   help="stop after the candidate or round in progress once SECONDS have passed (the report "
+                        "holds the stages finished)")
+    c.add_argument("--progress", action="store_true",
+                   help="a line per candidate on stderr also when it is not a terminal")
+    c.add_argument("--quiet", action="store_true", help="no progress lines, not even on a terminal")
     c.set_defaults(func=cmd_calibrate)
     return p
 

@@ -218,7 +218,7 @@ def _deadline(timeout) -> float | None:
     if timeout is None:
         return None
     if not (isinstance(timeout, (int, float)) and math.isfinite(timeout) and timeout > 0):
-        raise BgcError(f"--timeout must be a finite number of seconds > 0, got {timeout}")
+        raise BgcError(f"timeout must be a finite number of seconds > 0, got {timeout}")
     return _now() + float(timeout)
 
 

@@ -105,13 +105,18 @@ def verdict(cal) -> tuple[str | None, str]:
                   "library explains the rest; the model lacks something the library does not have")
 
 
+#: a fitted value this close to a bound (a share of the bounds' width, or of the bound's size where the
+#: other side is open) sits on it: the trust-region fit keeps its iterates strictly inside, so a fit that
+#: the bound stopped ends a little short of it, not exactly on it
+BOUND_TOLERANCE = 1e-3
+
+
 def _on_bound(value: float, p) -> str | None:
-    """'lower' or 'upper' when a fitted value sits on that bound of its FitParam (to 1e-6 of its scale)."""
+    """'lower' or 'upper' when a fitted value sits on that bound of its FitParam."""
+    width = p.hi - p.lo
     for side, bound in (("lower", p.lo), ("upper", p.hi)):
         if math.isfinite(bound):
-            tol = 1e-6 * max(abs(bound), abs(p.scale) or 1.0)
-            if math.isfinite(p.hi - p.lo):
-                tol = min(tol, 1e-6 * (p.hi - p.lo))
+            tol = BOUND_TOLERANCE * (width if math.isfinite(width) else max(abs(bound), abs(p.scale) or 1.0))
             if abs(value - bound) <= tol:
                 return side
     return None
