@@ -380,7 +380,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
     ranked = []
     cands = [c for c in cands if (c.effect, c.location) not in taken]
     watch = watch or _Watch()
-    for k, c in enumerate(cands, 1):
+    for number, c in enumerate(cands, 1):
         watch.check([r["summary"] for r in sorted(ranked, key=lambda r: r["delta_bic"])])
         try:
             m = compiler.compile(augment(base, stage.top, [c]))
@@ -413,7 +413,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
                        "own_values": {fp.name: best.values[fp.name] for fp in own},
                        "summary": {"effect": c.effect, "location": c.location, "score": score,
                                    "delta_bic": delta_bic, "params": {nm: best.values[nm] for nm in names}}})
-        watch.candidate(round_no, k, len(cands), ranked[-1]["summary"])
+        watch.candidate(round_no, number, len(cands), ranked[-1]["summary"])
     ranked.sort(key=lambda r: r["delta_bic"])
     return ranked
 

@@ -303,8 +303,11 @@ def _stage_markdown(s: dict) -> list[str]:
     for k, p in s["params"].items():
         out.append(f"| {k} | {_fmt(p['value'], '.6g')} | {_fmt(p['stderr'], '.3g')} |")
     o = s["optimizer"]
-    out += ["", f"Optimizer: status {_fmt(o['status'], '')}, {o['message'] or '–'} "
-                f"({_fmt(o['nfev'], '')} evaluations, {_fmt(o['njev'], '')} Jacobians)."]
+    counts = [f"status {o['status']}" if o["status"] is not None else "",
+              f"{o['nfev']} evaluations" if o["nfev"] is not None else "",
+              f"{o['njev']} Jacobians" if o["njev"] is not None else ""]
+    counts = ", ".join(c for c in counts if c)
+    out += ["", f"Optimizer: {o['message'] or '–'}" + (f" ({counts})" if counts else "")]
     for m, a in s["residual"].items():
         where = ", ".join(f"{w['condition']} (x{w['ms_ratio']:.2f})" for w in a["concentrates_where"])
         bias = a.get("bias_test", {})

@@ -84,9 +84,13 @@ def test_a_timeout_after_round_one_leaves_every_finished_stage_and_its_calibrate
             clock["now"] += 1000.0
         return out
     monkeypatch.setattr(loop, "_finish_stage", finish_and_tick)
+    lines = []
     cal = calibrate(folder / "tank.bg", tmp_path / "d.csv", inputs={"Qin": "pump"}, outputs={"level": "h"},
                     fit=LEAK_FIT, validate=validation_csv(tmp_path, folder), diagnose=True, max_effects=3,
-                    families=["external_leakage", "input_lag"], report_dir=tmp_path / "rep", timeout=100)
+                    families=["external_leakage", "input_lag"], report_dir=tmp_path / "rep", timeout=100,
+                    progress=lines.append)
+    assert [line.split(": ΔBIC")[0] for line in lines] == ["round 1: candidate 1/2 external_leakage at tank_node",
+                                                          "round 1: candidate 2/2 input_lag at Qin"]
     rep = json.loads((tmp_path / "rep" / "report.json").read_text())
     assert (cal.complete, cal.stopped) == (False, "timeout")
     assert rep["complete"] is False and rep["stopped"] == "timeout" and len(rep["rounds"]) == 1
