@@ -245,7 +245,9 @@ def cmd_calibrate(args) -> int:
             top = ", ".join(f"{c['effect']} at {c['location']} (score {c['score']:.2f}, dBIC {c['delta_bic']:.0f})"
                             for c in rnd[:3])
             print(f"round {i}: {top or 'no candidates'}")
-        print(cal.verdict)
+    for warning in cal.after.warnings:
+        print(f"warning: {warning}")
+    print(cal.verdict)
     if cal.stopped == "timeout":
         print(f"stopped by --timeout after {len(cal.stages)} stage(s)", file=sys.stderr)
     if args.report:

@@ -88,9 +88,11 @@ def verdict(cal) -> tuple[str | None, str]:
     added = ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects)
     code = {(False, False): "no_missing_effect", (False, True): "unexplained_residual",
             (True, False): "effects_added", (True, True): "effects_added_unexplained_residual"}[(bool(added), bool(problems))]
-    if cal.stopped:
+    if not cal.complete:
         so_far = f"added so far: {added}" if added else "no effect added yet"
-        return code, f"stopped ({cal.stopped}) before the diagnosis finished; {so_far}; {residual}"
+        when = (f"stopped ({cal.stopped}) before the diagnosis finished" if cal.stopped else
+                "the diagnosis had not finished when this was written (it is still running, or was killed)")
+        return code, f"{when}; {so_far}; {residual}"
     if not added:
         if not problems:
             return code, "no significant missing effect"
@@ -284,7 +286,10 @@ def _plots(cal, folder: Path, data, vdata, outputs) -> None:
 # ----------------------------------------------------------------------------------------- report.md
 
 def _fmt(x, spec: str = ".4g") -> str:
-    return "–" if x is None else format(x, spec)
+    """A number in `spec`, '–' for none, anything else as text (a table never fails on a new key's type)."""
+    if x is None:
+        return "–"
+    return format(x, spec) if isinstance(x, (int, float, np.number)) else str(x)
 
 
 def _stage_title(s: dict) -> str:
@@ -319,6 +324,21 @@ def _stage_markdown(s: dict) -> list[str]:
     return out
 
 
+def _candidates_table(summaries: list[dict]) -> list[str]:
+    """The ranked candidates of a round; with the acceptance columns where the loop gives them."""
+    judged = any("accepted" in c for c in summaries)
+    head = "| effect | location | score | ΔBIC |" + (" accepted | reason | held-out error before → after |" if judged else "")
+    out = [head, "|" + "---|" * (head.count("|") - 1)]
+    for c in summaries:
+        row = f"| {c['effect']} | {c['location']} | {c['score']:.3f} | {c['delta_bic']:.1f} |"
+        if judged:
+            held = (f"{_fmt(c.get('holdout_before'))} → {_fmt(c.get('holdout_after'))}"
+                    if c.get("holdout_before") is not None else "–")
+            row += f" {'yes' if c.get('accepted') else 'no'} | {c.get('reason') or '–'} | {held} |"
+        out.append(row)
+    return out
+
+
 def _markdown(cal, rep: dict, top: str, outputs, validated: bool) -> str:
     out = [f"# Calibration of `{top}`", "", f"**Verdict:** {cal.verdict}", ""]
     if not cal.complete:
@@ -342,9 +362,7 @@ def _markdown(cal, rep: dict, top: str, outputs, validated: bool) -> str:
     for s in rep["stages"]:
         out += _stage_markdown(s)
     for i, rnd in enumerate(cal.rounds, 1):
-        out += ["", f"## Candidates, round {i}", "", "| effect | location | score | ΔBIC |", "|---|---|---|---|"]
-        for c in rnd[:12]:
-            out.append(f"| {c['effect']} | {c['location']} | {c['score']:.3f} | {c['delta_bic']:.1f} |")
+        out += ["", f"## Candidates, round {i}", ""] + _candidates_table(rnd[:12])
     plots = [_plot_name(m) for m in outputs] + ([_plot_name(m, "validation") for m in outputs] if validated else [])
     out += ["", "Plots: " + ", ".join(f"`{p}`" for p in plots), ""]
     return "\n".join(out)

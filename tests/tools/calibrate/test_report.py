@@ -227,11 +227,13 @@ def test_a_bias_is_significant_against_the_residual_s_own_colour():
     assert bias_test(coloured + 0.6)["significant"]  # beyond 3/√51 = 0.42
 
 
-def fake_cal(effects=(), white=True, biased=False, diagnosed=True, stopped=None, stop_reason="no_significant_candidate"):
+def fake_cal(effects=(), white=True, biased=False, diagnosed=True, stopped=None, stop_reason="no_significant_candidate",
+             complete=True):
     analysis = {"y": {"bias": 0.05, "whiteness": {"white": white, "fraction_outside": 0.0 if white else 0.64},
                       "bias_test": {"significant": biased, "limit": 0.01}}}
     stage = SimpleNamespace(analysis=analysis, effects=[SimpleNamespace(effect=e, location=p) for e, p in effects])
-    return SimpleNamespace(stages=[stage], after=stage, diagnosed=diagnosed, stopped=stopped, stop_reason=stop_reason)
+    return SimpleNamespace(stages=[stage], after=stage, diagnosed=diagnosed, stopped=stopped, stop_reason=stop_reason,
+                           complete=complete)
 
 
 def test_the_verdict_follows_the_last_residual():
@@ -251,6 +253,10 @@ def test_the_verdict_follows_the_last_residual():
     assert verdict(fake_cal(added, white=False, stop_reason="max_effects"))[1].endswith(
         "--max-effects was reached, another round may find more")
     assert verdict(fake_cal(diagnosed=False))[0] is None
+    # a report written while the diagnosis runs claims nothing it has not tested yet
+    assert verdict(fake_cal(complete=False)) == (
+        "no_missing_effect", "the diagnosis had not finished when this was written (it is still running, or was "
+        "killed); no effect added yet; the residual is white and unbiased")
 
 
 def test_warnings_name_each_parameter_on_a_bound_and_each_correlated_pair():
@@ -271,3 +277,17 @@ def test_correlation_from_the_jacobian():
     r = correlation_from_jacobian(["a", "b", "c"], J)
     assert abs(r["a"]["b"]) > 0.99 and r["a"]["c"] == pytest.approx(0.0, abs=1e-9)
     assert r["c"]["c"] == pytest.approx(1.0)
+
+
+def test_the_candidate_table_shows_the_acceptance_of_each_candidate_where_the_loop_gives_it():
+    from bgc.tools.calibrate.report import _candidates_table
+
+    plain = [{"effect": "overflow", "location": "upper", "score": 0.5, "delta_bic": -40.0}]
+    assert _candidates_table(plain) == ["| effect | location | score | ΔBIC |", "|---|---|---|---|",
+                                        "| overflow | upper | 0.500 | -40.0 |"]
+    judged = [{**plain[0], "accepted": False, "reason": "the held-out error rose", "holdout_before": 0.2,
+               "holdout_after": 0.25}, {**plain[0], "accepted": True, "reason": None, "holdout_before": None}]
+    table = _candidates_table(judged)
+    assert table[1] == "|---|---|---|---|---|---|---|"
+    assert table[2:] == ["| overflow | upper | 0.500 | -40.0 | no | the held-out error rose | 0.2 → 0.25 |",
+                         "| overflow | upper | 0.500 | -40.0 | yes | – | – |"]
