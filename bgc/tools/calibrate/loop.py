@@ -177,7 +177,7 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
         cal.complete = True
     except _TimeUp as stop:
         cal.stopped = "timeout"
-        if stop.partial is not None:          # the round in progress: the candidates tried so far
+        if stop.partial:                      # the round in progress: the candidates tried so far
             cal.rounds.append(stop.partial)
     except KeyboardInterrupt:
         cal.stopped, interrupted = "interrupted", True
