@@ -169,6 +169,7 @@ def run_cli(args):
     return subprocess.run(args, capture_output=True, text=True, env=env, timeout=300)   # stderr: a pipe, not a tty
 
 
+@pytest.mark.slow
 def test_progress_lines_only_with_progress_and_never_with_quiet(tmp_path):
     folder, *_ = write_case(tmp_path)
     plain = run_cli(cli_args(tmp_path, folder, tmp_path / "a"))
@@ -183,6 +184,7 @@ def test_progress_lines_only_with_progress_and_never_with_quiet(tmp_path):
     assert "added: external_leakage at tank_node" in quiet.stdout
 
 
+@pytest.mark.slow
 def test_sigterm_stops_the_cli_with_the_report_of_the_finished_stages(tmp_path):
     """`kill PID` while round 1 runs: exit code 130, the report of the plain stage on disk."""
     folder, t, q, level = write_case(tmp_path)
