@@ -105,6 +105,54 @@ def set_modifier(m: ast.ModelDef, element: str, name: str, value, loc: Loc = EDI
     return arg
 
 
+def find_element(m: ast.ModelDef, name: str) -> ast.Element:
+    el = next((e for e in m.elements if e.name == name), None)
+    if el is None:
+        raise BgcError(f"model `{m.name}` has no element `{name}`", m.loc)
+    return el
+
+
+def set_law(m: ast.ModelDef, element: str, law: str, expr, replaces: tuple[str, ...] = (), loc: Loc = EDIT) -> ast.Arg:
+    """Give `element` the law `law = expr` instead of the one it has: the modifiers named in `replaces`
+    (the element kind's law attributes, `r`, `e`, `f` of an R) are removed first, the others
+    (a start value `q0`) are kept."""
+    el = find_element(m, element)
+    el.args = [a for a in el.args if a.name not in replaces and a.name != law]
+    arg = ast.Arg(law, _expr(expr, loc), loc)
+    el.args.append(arg)
+    return arg
+
+
+def find_output(m: ast.ModelDef, name: str) -> ast.Output:
+    out = next((o for o in m.outputs if o.name == name), None)
+    if out is None:
+        raise BgcError(f"model `{m.name}` has no output `{name}`", m.loc)
+    return out
+
+
+def replace_output(m: ast.ModelDef, name: str, template, placeholder: str) -> ast.Output:
+    """The output `name`'s expression y becomes `template` with each use of the bare name `placeholder`
+    replaced by a copy of y (`y + off`: template `_y + off`, placeholder `_y`)."""
+    out = find_output(m, name)
+    out.expr = substitute(template, placeholder, out.expr)
+    return out
+
+
+def substitute(template, name: str, replacement):
+    """A fresh copy of the expression `template` with each use of the bare name `name` replaced by a
+    copy of `replacement` (neither argument is changed)."""
+    new, _ = _substitute(copy_tree(_expr(template, EDIT)), name, _expr(replacement, EDIT))
+    return new
+
+
+def remove_bond(m: ast.ModelDef, src: str, dst: str) -> ast.Bond:
+    """Remove the bond `src -> dst` (and return it)."""
+    for i, b in enumerate(m.bonds):
+        if b.src.name == src and b.dst.name == dst:
+            return m.bonds.pop(i)
+    raise BgcError(f"model `{m.name}` has no bond `{src} -> {dst}`", m.loc)
+
+
 def set_param_default(m: ast.ModelDef, name: str, value) -> ast.Param:
     p = next((p for p in m.params if p.name == name), None)
     if p is None:

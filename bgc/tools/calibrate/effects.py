@@ -11,6 +11,7 @@ import copy
 from dataclasses import dataclass, field
 
 import numpy as np
+import sympy as sp
 
 from ...middle import elements
 from ...middle.elements import EFFORT, FLOW, JUNCTION, ONE_PORT
@@ -46,6 +47,9 @@ class Candidate:
     params: list[EffectParam]
     fragment: Fragment = field(default_factory=Fragment)
     input_replacement: tuple[str, object] | None = None    # (input name, expression node replacing its uses)
+    output_replacement: tuple[str, object] | None = None   # (output name, its new expression; `OLD` = the present one)
+    law_replacement: tuple[str, str, object] | None = None  # (element, law attribute, new law; `OLD` = the present one)
+    raw_output: str | None = None    # an added output that keeps the present expression of the replaced output
     instance: str | None = None      # the effect instance whose modifiers `params` are; None: top-level parameters
 
     def param_names(self) -> list[str]:
@@ -65,7 +69,26 @@ FAMILIES = {
     "overflow_split": "a store spills above e_max and a fraction frac reaches another store (effects.OverflowSplit)",
     "dead_band": "dead band of width d on an input: u -> 0 for |u| < d, u - d*sign(u) beyond",
     "input_lag": "first-order lag tau on an input: tau*du_eff/dt = u - u_eff (Se-1-R-C fragment)",
+    "constant_effort": "a constant effort e0 (signed) into a 1-junction: a bias force or torque (effects.ConstantEffort)",
+    "constant_flow": "a constant flow f0 (signed) into a 0-junction: a leak from or to atmosphere (effects.ConstantFlow)",
+    "coulomb_asymmetric": "Coulomb friction Fc_pos moving forward, Fc_neg moving back, on a 1-junction "
+                          "(effects.AsymmetricCoulombFriction)",
+    "power_law_outlet": "an R of the model whose law gives f from e becomes f = k*|e/e_ref|^alpha*sign(e) (regularised at 0)",
+    "hardening_spring": "a C of the model gets a cubic term: e = (its law) + k3*q^3 (k3 > 0 hardening, < 0 softening)",
+    "input_offset": "an offset on an input: its uses become u + off",
+    "input_gain": "a gain on an input: its uses become g*u",
+    "input_delay": "a pure transport delay on an input: its uses become delay(u, tau) (exact: u is a known signal)",
+    "output_offset": "a sensor offset on a measured output: y becomes y + off",
+    "output_gain": "a sensor gain on a measured output: y becomes g*y",
+    "output_saturation": "a sensor that saturates: y is clipped (C1 smooth) between y_lo and y_hi",
 }
+THRESHOLD_FAMILIES = ("overflow", "overflow_split", "end_stop", "dead_band", "output_saturation")
+"""Families whose first parameter is a threshold: the cost is far from convex in it, their fit starts
+from the best point of a grid."""
+OLD = "OLD"
+"""The name that stands for the present expression in an output or law replacement."""
+CALIBRATE_PREFIX = "cal_"
+"""Every name calibrate adds (instances, elements, parameters, outputs) starts with this prefix."""
 
 
 def _rms(x) -> float:
@@ -102,83 +125,106 @@ def _is_junction(entry: elements.ElementKind, common: str | None = None) -> bool
 
 
 def _probed(entry: elements.ElementKind) -> tuple[str, ...]:
-    """The variables probed at an element: a junction's own variables, a one-port's e and f."""
-    if entry.ports == JUNCTION:
-        return entry.variables
-    return ("e", "f") if entry.ports == ONE_PORT else ()
+    """The variables probed at an element: a junction's own variables, a one-port's e, f and state."""
+    return entry.variables
 
 
-def probe_outputs(g: FlatGraph) -> dict[str, str]:
-    """Extra outputs that measure each top-level site: name -> expression."""
+def added_by_calibrate(name: str) -> bool:
+    """Was the element, instance or parameter `name` added by a calibration round?  The one fact used:
+    calibrate names everything it adds `cal_...` (a dotted name is added when any part of it is:
+    `cal_load_coul.friction`, `cal_u_lagj`)."""
+    return any(part.startswith(CALIBRATE_PREFIX) for part in name.split("."))
+
+
+def _tag(name: str) -> str:
+    """The part of an added name that names its place (`circuit.boom.load` -> `circuit_boom_load`)."""
+    return name.replace(".", "_")
+
+
+def _user_place(name: str) -> bool:
+    """A place of the user's model where a candidate may attach: top level, not added by calibrate."""
+    return "." not in name and not added_by_calibrate(name)
+
+
+def probe_outputs(g: FlatGraph, measured_outputs=()) -> dict[str, str]:
+    """Extra outputs that measure each top-level site (`_probe_<element>_<var>`) and each measured
+    output (`_probe_output_<name>`): name -> expression."""
     probes = {}
     for name, el in g.elements.items():
         if "." in name:
             continue
         for var in _probed(elements.kind(el.kind)):
             probes[f"_probe_{name}_{var}"] = f"{name}.{var}"
+    for o in measured_outputs:
+        probes[f"_probe_output_{o}"] = o
     return probes
 
 
+def _is_linear_in(expr, var: str, params) -> bool:
+    """Is `expr` = a*var with a a constant of parameters (the law of a linear R)?"""
+    x = sp.Symbol(var)
+    if expr.subs(x, 0) != 0:
+        return False
+    slope = sp.diff(expr, x)
+    return all(str(s) in params for s in slope.free_symbols)
+
+
+def present_families(g: FlatGraph, junction: str) -> set[str]:
+    """The families the model has already at `junction`: a linear R of the user's on a 1-junction is
+    viscous friction (on a 0-junction a leak), a constant Se (Sf) a constant effort (flow); an added
+    fragment of a family is that family."""
+    present = set()
+    one = _is_junction(elements.kind(g.elements[junction].kind), FLOW)
+    for b in g.bonds_of(junction):
+        n = b.other(junction)
+        el = g.elements.get(n)
+        if el is None:
+            continue
+        law = el.law()
+        if el.kind == "R" and (law == "linear" or (law == ("e" if one else "f") and
+                                                 _is_linear_in(el.attrs[law], f"{n}.{'f' if one else 'e'}", g.params))):
+            present.add("viscous_friction" if one else "external_leakage")
+        source = {"Se": ("e", "constant_effort"), "Sf": ("f", "constant_flow")}.get(el.kind)
+        if source and source[0] in el.attrs and all(str(s) in g.params for s in el.attrs[source[0]].free_symbols):
+            present.add(source[1])
+    added = {n.split(".")[0] for n in g.elements if added_by_calibrate(n)}
+    present |= {family for family, suffix in _SUFFIX.items() if f"cal_{_tag(junction)}_{suffix}" in added}
+    return present
+
+
+_SUFFIX = {"viscous_friction": "visc", "coulomb_friction": "coul", "stribeck_friction": "strib",
+           "end_stop": "stop", "external_leakage": "leak", "entrained_air": "air", "overflow": "spill",
+           "constant_effort": "bias", "constant_flow": "inflow", "coulomb_asymmetric": "acoul"}
+"""The suffix of the instance a junction family adds: `cal_<junction>_<suffix>`."""
+
+
 def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.ndarray],
-               t_span: float, families=None) -> list[Candidate]:
-    """Every candidate effect at every admissible top-level place, with scales from the base run."""
+               t_span: float, families=None, measured_outputs=()) -> list[Candidate]:
+    """Every candidate effect at every admissible place of the user's model (never inside what an
+    earlier round added; never a family already present at the place), with scales from the base
+    run's probes.  `measured_outputs`: the model outputs that the data measures (sensor effects)."""
     families = set(families or FAMILIES)
     out: list[Candidate] = []
-    junctions = {n: el for n, el in g.elements.items() if "." not in n and _is_junction(elements.kind(el.kind))}
+    junctions = {n: el for n, el in g.elements.items() if _user_place(n) and _is_junction(elements.kind(el.kind))}
 
     def attached(j):
         return [b.other(j) for b in g.bonds_of(j) if "." not in b.other(j) and b.other(j) in g.elements]
 
-    k = 0
     for j, el in junctions.items():
-        k += 1
-        tag = f"cal_{j}"
         near = attached(j)
+        present = present_families(g, j)
+        offer = families - present
         if _is_junction(elements.kind(el.kind), FLOW):
-            v = _rms(probe.get(f"_probe_{j}_f", [])) or 1.0
-            F = max([_rms(probe.get(f"_probe_{n}_e", [])) for n in near] + [0.0]) or 1.0
-            x = np.asarray(probe.get(f"_probe_{j}_x", [0.0]), float)
-            if "viscous_friction" in families:
-                out.append(Candidate("viscous_friction", j, [EffectParam("b", 0.0, 0.0, 1e3 * F / v, F / v)],
-                                     **_instance("effects.ViscousFriction", f"{tag}_visc", {}, j)))
-            if "coulomb_friction" in families:
-                out.append(Candidate("coulomb_friction", j, [EffectParam("Fc", 0.0, 0.0, 10 * F, F)],
-                                     **_instance("effects.CoulombFriction", f"{tag}_coul", {"v_eps": 0.01 * v}, j)))
-            if "stribeck_friction" in families:
-                out.append(Candidate("stribeck_friction", j,
-                                     [EffectParam("Fc", 0.0, 0.0, 10 * F, F), EffectParam("Fs", 0.0, 0.0, 20 * F, F),
-                                      EffectParam("vs", 0.1 * v, 1e-3 * v, 10 * v, v)],
-                                     **_instance("effects.StribeckFriction", f"{tag}_strib", {"v_eps": 0.01 * v}, j)))
-            if "end_stop" in families and x.size > 1 and np.ptp(x) > 0:
-                span = float(np.ptp(x))
-                out.append(Candidate("end_stop", j, [EffectParam("x_max", float(x.max()), float(x.min()),
-                                                                 float(x.max()) + span, span),
-                                                    EffectParam("k", 0.0, 0.0, 1e4 * F / span, F / span)],
-                                     **_instance("effects.EndStop", f"{tag}_stop", {"x": f"{j}.x"}, j)))
+            out += _one_junction_candidates(j, near, probe, offer)
         else:
-            p = _rms(probe.get(f"_probe_{j}_e", [])) or 1.0
-            Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in near] + [0.0]) or 1.0
-            e = np.asarray(probe.get(f"_probe_{j}_e", [0.0]), float)
-            if "external_leakage" in families:
-                out.append(Candidate("external_leakage", j, [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
-                                     **_instance("effects.ExternalLeakage", f"{tag}_leak", {}, j)))
-            if "entrained_air" in families and _reaches_capacitance(g, j):
-                V = max(1e-3 * Q * t_span, 1e-9)        # air volume scale: a fraction of what flows
-                out.append(Candidate("entrained_air", j, [EffectParam("V_air", 0.0, 0.0, 1e3 * V, V)],
-                                     **_instance("effects.EntrainedAir", f"{tag}_air", {}, j)))
-            if "overflow" in families and e.size > 1 and np.ptp(e) > 0:
-                span = float(np.ptp(e))
-                out.append(Candidate("overflow", j, [EffectParam("e_max", float(e.max()), float(e.min()),
-                                                                 float(e.max()) + span, span),
-                                                    EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span)],
-                                     **_instance("effects.Overflow", f"{tag}_spill", {"w": 1e-3 * span}, j)))
+            out += _zero_junction_candidates(g, j, near, probe, offer, t_span)
     zeros = [j for j, el in junctions.items() if _is_junction(elements.kind(el.kind), EFFORT)]
     if "internal_leakage" in families:
         for i, a in enumerate(zeros):
             for b in zeros[i + 1:]:
                 p = max(_rms(probe.get(f"_probe_{a}_e", [])), _rms(probe.get(f"_probe_{b}_e", []))) or 1.0
                 Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a) + attached(b)] + [0.0]) or 1.0
-                tag = f"cal_{a}_{b}"
+                tag = f"cal_{_tag(a)}_{_tag(b)}"
                 out.append(Candidate("internal_leakage", f"{a}->{b}", [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
                                      **_instance("effects.InternalLeakage", f"{tag}_leak", {}, a, b)))
     if "overflow_split" in families:
@@ -191,28 +237,225 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
             for b in zeros:
                 if b == a:
                     continue
-                tag = f"cal_{a}_{b}_split"
+                tag = f"cal_{_tag(a)}_{_tag(b)}_split"
                 out.append(Candidate("overflow_split", f"{a}->{b}",
                                      [EffectParam("e_max", float(e.max()), float(e.min()), float(e.max()) + span, span),
                                       EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span),
                                       EffectParam("frac", 0.5, 0.0, 1.0, 1.0)],
                                      **_instance("effects.OverflowSplit", tag, {"w": 1e-3 * span}, a, b)))
+    out += _element_candidates(g, probe, families)
     for u, values in inputs.items():
-        span = float(np.ptp(values)) or 1.0
-        if "dead_band" in families:
-            d = f"cal_{u}_deadband"
-            out.append(Candidate("dead_band", u, [EffectParam(d, 0.0, 0.0, span, 0.1 * span)],
-                                 Fragment(params=[(d, 0.0, f"dead band of input {u}")]),
-                                 input_replacement=(u, _dead_band(u, d))))
-        if "input_lag" in families:
-            out.append(_input_lag(u, float(values[0]), t_span))
+        out += _input_candidates(u, np.asarray(values, float), t_span, families)
+    for o in measured_outputs:
+        if o in g.outputs:
+            out += _output_candidates(o, probe.get(f"_probe_output_{o}"), families)
+    return [c for c in out if not _already_there(g, c)]
+
+
+def _already_there(g: FlatGraph, c: Candidate) -> bool:
+    """Does the model declare a name the candidate would add (the same family at the same place,
+    added by an earlier round)?"""
+    names = {n.split(".")[0] for n in g.elements} | set(g.params) | set(g.outputs)
+    added = {name for _, name, _ in c.fragment.elements} | {name for name, _, _ in c.fragment.params}
+    return bool(added & names)
+
+
+def _one_junction_candidates(j: str, near: list[str], probe: dict, families: set[str]) -> list[Candidate]:
+    """Friction, an end stop, a bias effort at the 1-junction `j` (v: its RMS flow, F: the largest
+    RMS effort of the elements on it)."""
+    tag, out = f"cal_{_tag(j)}", []
+    v = _rms(probe.get(f"_probe_{j}_f", [])) or 1.0
+    F = max([_rms(probe.get(f"_probe_{n}_e", [])) for n in near] + [0.0]) or 1.0
+    x = np.asarray(probe.get(f"_probe_{j}_x", [0.0]), float)
+    if "viscous_friction" in families:
+        out.append(Candidate("viscous_friction", j, [EffectParam("b", 0.0, 0.0, 1e3 * F / v, F / v)],
+                             **_instance("effects.ViscousFriction", f"{tag}_visc", {}, j)))
+    if "coulomb_friction" in families:
+        out.append(Candidate("coulomb_friction", j, [EffectParam("Fc", 0.0, 0.0, 10 * F, F)],
+                             **_instance("effects.CoulombFriction", f"{tag}_coul", {"v_eps": 0.01 * v}, j)))
+    if "coulomb_asymmetric" in families:
+        out.append(Candidate("coulomb_asymmetric", j,
+                             [EffectParam("Fc_pos", 0.0, 0.0, 10 * F, F), EffectParam("Fc_neg", 0.0, 0.0, 10 * F, F)],
+                             **_instance("effects.AsymmetricCoulombFriction", f"{tag}_acoul", {"v_eps": 0.01 * v}, j)))
+    if "stribeck_friction" in families:
+        out.append(Candidate("stribeck_friction", j,
+                             [EffectParam("Fc", 0.0, 0.0, 10 * F, F), EffectParam("Fs", 0.0, 0.0, 20 * F, F),
+                              EffectParam("vs", 0.1 * v, 1e-3 * v, 10 * v, v)],
+                             **_instance("effects.StribeckFriction", f"{tag}_strib", {"v_eps": 0.01 * v}, j)))
+    if "constant_effort" in families:
+        out.append(Candidate("constant_effort", j, [EffectParam("e0", 0.0, -10 * F, 10 * F, 0.1 * F)],
+                             **_instance("effects.ConstantEffort", f"{tag}_bias", {}, j, into=True)))
+    if "end_stop" in families and x.size > 1 and np.ptp(x) > 0:
+        span = float(np.ptp(x))
+        out.append(Candidate("end_stop", j, [EffectParam("x_max", float(x.max()), float(x.min()),
+                                                         float(x.max()) + span, span),
+                                             EffectParam("k", 0.0, 0.0, 1e4 * F / span, F / span)],
+                             **_instance("effects.EndStop", f"{tag}_stop", {"x": f"{j}.x"}, j)))
     return out
 
 
-def _instance(type_name: str, name: str, args: dict, a: str, b: str | None = None) -> dict:
+def _zero_junction_candidates(g: FlatGraph, j: str, near: list[str], probe: dict, families: set[str],
+                              t_span: float) -> list[Candidate]:
+    """Leakage, a constant flow, entrained air, an overflow at the 0-junction `j` (p: its RMS effort,
+    Q: the largest RMS flow of the elements on it)."""
+    tag, out = f"cal_{_tag(j)}", []
+    p = _rms(probe.get(f"_probe_{j}_e", [])) or 1.0
+    Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in near] + [0.0]) or 1.0
+    e = np.asarray(probe.get(f"_probe_{j}_e", [0.0]), float)
+    if "external_leakage" in families:
+        out.append(Candidate("external_leakage", j, [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
+                             **_instance("effects.ExternalLeakage", f"{tag}_leak", {}, j)))
+    if "constant_flow" in families:
+        out.append(Candidate("constant_flow", j, [EffectParam("f0", 0.0, -10 * Q, 10 * Q, 0.1 * Q)],
+                             **_instance("effects.ConstantFlow", f"{tag}_inflow", {}, j, into=True)))
+    if "entrained_air" in families and _reaches_capacitance(g, j):
+        V = max(1e-3 * Q * t_span, 1e-9)        # air volume scale: a fraction of what flows
+        out.append(Candidate("entrained_air", j, [EffectParam("V_air", 0.0, 0.0, 1e3 * V, V)],
+                             **_instance("effects.EntrainedAir", f"{tag}_air", {}, j)))
+    if "overflow" in families and e.size > 1 and np.ptp(e) > 0:
+        span = float(np.ptp(e))
+        out.append(Candidate("overflow", j, [EffectParam("e_max", float(e.max()), float(e.min()),
+                                                         float(e.max()) + span, span),
+                                             EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span)],
+                             **_instance("effects.Overflow", f"{tag}_spill", {"w": 1e-3 * span}, j)))
+    return out
+
+
+def _element_candidates(g: FlatGraph, probe: dict, families: set[str]) -> list[Candidate]:
+    """Changes of the law of an R or a C of the user's model: a power-law outlet, a cubic spring."""
+    out = []
+    for name, el in g.elements.items():
+        if not _user_place(name):
+            continue
+        e = np.asarray(probe.get(f"_probe_{name}_e", []), float)
+        if el.kind == "R" and el.law() in ("linear", "f") and "power_law_outlet" in families:
+            out.append(_power_law_outlet(name, e, np.asarray(probe.get(f"_probe_{name}_f", []), float)))
+        if el.kind == "C" and "hardening_spring" in families:
+            out.append(_hardening_spring(name, e, np.asarray(probe.get(f"_probe_{name}_q", []), float)))
+    return out
+
+
+def _power_law_outlet(name: str, e: np.ndarray, f: np.ndarray) -> Candidate:
+    """f = k*(e/e_ref)*((e^2 + e_eps^2)/e_ref^2)^((alpha - 1)/2): k*|e/e_ref|^alpha*sign(e) away from 0,
+    finite slope at e = 0 (e_eps = 1e-3 e_ref).  e_ref (the probed RMS effort) makes k a flow of the
+    probed size whatever alpha; k and alpha start at the log-log least-squares line through the
+    probed (e, f) of the element, so that the start is almost the element's present law."""
+    tag = f"cal_{_tag(name)}"
+    k_name, a_name = f"{tag}_k", f"{tag}_alpha"
+    e_ref = _rms(e) or 1.0
+    k0, alpha0 = _log_log_fit(e / e_ref, f)
+    law = edit.binop("*", edit.binop("*", k_name, edit.binop("/", "e", e_ref)),
+                     edit.binop("^", edit.binop("/", edit.binop("+", edit.binop("^", "e", 2.0), (1e-3 * e_ref) ** 2),
+                                                e_ref ** 2),
+                                edit.binop("/", edit.binop("-", a_name, 1.0), 2.0)))
+    fragment = Fragment(params=[(k_name, k0, f"flow of {name} at the effort {e_ref:.6g} (its probed RMS)"),
+                                (a_name, alpha0, f"exponent of the law of {name} (1: linear, 0.5: sharp orifice)")])
+    return Candidate("power_law_outlet", name,
+                     [EffectParam(k_name, k0, 0.0, 100 * abs(k0), abs(k0)), EffectParam(a_name, alpha0, 0.1, 3.0, 0.5)],
+                     fragment, law_replacement=(name, "f", law))
+
+
+def _log_log_fit(e: np.ndarray, f: np.ndarray) -> tuple[float, float]:
+    """k, alpha of |f| = k*|e|^alpha by least squares in log-log (k = RMS ratio, alpha = 1 when the
+    probes do not span a range of e)."""
+    keep = (np.abs(e) > 1e-6 * (np.max(np.abs(e)) if e.size else 1.0)) & (np.abs(f) > 0) & (e * f > 0)
+    if keep.sum() < 3 or np.ptp(np.log(np.abs(e[keep]))) < 1e-3:
+        k = (_rms(f) / _rms(e)) if _rms(e) > 0 and _rms(f) > 0 else 1.0
+        return float(k), 1.0
+    alpha, logk = np.polyfit(np.log(np.abs(e[keep])), np.log(np.abs(f[keep])), 1)
+    return float(np.exp(logk)), float(np.clip(alpha, 0.1, 3.0))
+
+
+def _hardening_spring(name: str, e: np.ndarray, q: np.ndarray) -> Candidate:
+    """e = (the C's present law) + k3*q^3; k3 signed, scaled so that k3*q^3 is the probed effort at
+    the probed RMS displacement."""
+    k3 = f"cal_{_tag(name)}_k3"
+    scale = (_rms(e) or 1.0) / (_rms(q) or 1.0) ** 3
+    law = edit.binop("+", OLD, edit.binop("*", k3, edit.binop("^", "q", 3.0)))
+    return Candidate("hardening_spring", name, [EffectParam(k3, 0.0, -100 * scale, 100 * scale, 0.1 * scale)],
+                     Fragment(params=[(k3, 0.0, f"cubic stiffness of {name} (effort per displacement^3; "
+                                                f"> 0 hardening, < 0 softening)")]),
+                     law_replacement=(name, "e", law))
+
+
+def _input_candidates(u: str, values: np.ndarray, t_span: float, families: set[str]) -> list[Candidate]:
+    """Dead band, lag, offset, gain, delay of the input `u` (scales from the recorded signal)."""
+    span = float(np.ptp(values)) or 1.0
+    size = max(span, float(np.max(np.abs(values)))) if values.size else 1.0
+    out = []
+    if "dead_band" in families:
+        d = f"cal_{u}_deadband"
+        out.append(Candidate("dead_band", u, [EffectParam(d, 0.0, 0.0, span, 0.1 * span)],
+                             Fragment(params=[(d, 0.0, f"dead band of input {u}")]),
+                             input_replacement=(u, _dead_band(u, d))))
+    if "input_lag" in families:
+        out.append(_input_lag(u, float(values[0]), t_span))
+    if "input_offset" in families:
+        off = f"cal_{u}_offset"
+        out.append(Candidate("input_offset", u, [EffectParam(off, 0.0, -size, size, 0.1 * span)],
+                             Fragment(params=[(off, 0.0, f"offset of input {u}, in its units")]),
+                             input_replacement=(u, edit.binop("+", u, off))))
+    if "input_gain" in families:
+        g = f"cal_{u}_gain"
+        out.append(Candidate("input_gain", u, [EffectParam(g, 1.0, 0.1, 10.0, 0.1)],
+                             Fragment(params=[(g, 1.0, f"gain of input {u} (1: none)")]),
+                             input_replacement=(u, edit.binop("*", g, u))))
+    if "input_delay" in families:
+        tau = f"cal_{u}_delay"
+        out.append(Candidate("input_delay", u, [EffectParam(tau, 0.0, 0.0, 0.2 * t_span, 0.01 * t_span)],
+                             Fragment(params=[(tau, 0.0, f"s, transport delay of input {u}")]),
+                             input_replacement=(u, edit.call("delay", edit.ref(u), edit.ref(tau)))))
+    return out
+
+
+def _output_candidates(o: str, y, families: set[str]) -> list[Candidate]:
+    """Offset, gain, saturation of the sensor of the measured output `o` (scales from its simulated
+    values in the probe run)."""
+    y = np.asarray(y if y is not None else [0.0, 1.0], float)
+    span = float(np.ptp(y)) or (abs(float(np.mean(y))) or 1.0)
+    size = 10 * max(span, float(np.max(np.abs(y))))
+    tag, out = f"cal_{_tag(o)}", []
+    if "output_offset" in families:
+        off = f"{tag}_offset"
+        out.append(Candidate("output_offset", o, [EffectParam(off, 0.0, -size, size, 0.1 * span)],
+                             Fragment(params=[(off, 0.0, f"offset of the sensor of {o}, in its units")]),
+                             output_replacement=(o, edit.binop("+", OLD, off))))
+    if "output_gain" in families:
+        g = f"{tag}_gain"
+        out.append(Candidate("output_gain", o, [EffectParam(g, 1.0, 0.1, 10.0, 0.1)],
+                             Fragment(params=[(g, 1.0, f"gain of the sensor of {o} (1: none)")]),
+                             output_replacement=(o, edit.binop("*", g, OLD))))
+    if "output_saturation" in families and y.size > 1 and np.ptp(y) > 0:
+        hi, lo, raw = f"{tag}_y_hi", f"{tag}_y_lo", f"{tag}_raw"
+        top, bottom = float(y.max()), float(y.min())
+        out.append(Candidate("output_saturation", o,
+                             [EffectParam(hi, top, bottom, top + span, span),
+                              EffectParam(lo, bottom - 0.01 * span, bottom - span, top, span)],
+                             Fragment(params=[(hi, 1e30, f"upper limit of the sensor of {o}, in its units"),
+                                              (lo, -1e30, f"lower limit of the sensor of {o}, in its units")]),
+                             output_replacement=(o, _saturation(raw, lo, hi, 1e-3 * span)), raw_output=raw))
+    return out
+
+
+def _saturation(y: str, lo: str, hi: str, w: float):
+    """`y - above(y) + below(y)`: y between lo + w and hi - w exactly, lo below lo - w, hi above hi + w,
+    quadratic (C1) blends of width 2w between."""
+    above = edit.if_expr(edit.binop("<=", y, edit.binop("-", hi, w)), 0.0,
+                         edit.if_expr(edit.binop(">=", y, edit.binop("+", hi, w)), edit.binop("-", y, hi),
+                                      edit.binop("/", edit.binop("^", edit.binop("+", edit.binop("-", y, hi), w), 2.0),
+                                                 4 * w)))
+    below = edit.if_expr(edit.binop(">=", y, edit.binop("+", lo, w)), 0.0,
+                         edit.if_expr(edit.binop("<=", y, edit.binop("-", lo, w)), edit.binop("-", lo, y),
+                                      edit.binop("/", edit.binop("^", edit.binop("-", edit.binop("+", lo, w), y), 2.0),
+                                                 4 * w)))
+    return edit.binop("+", edit.binop("-", y, above), below)
+
+
+def _instance(type_name: str, name: str, args: dict, a: str, b: str | None = None, into: bool = False) -> dict:
     """The Candidate fields of an effect instance `name` bonded from junction `a` to its port `a`
-    (and from its port `b` to junction `b`): its fragment, and that its parameters are its modifiers."""
-    bonds = [(a, f"{name}.a")] + ([(f"{name}.b", b)] if b else [])
+    (from its port `a` into the junction when `into`: a source; and from its port `b` to junction `b`):
+    its fragment, and that its parameters are its modifiers."""
+    bonds = [(f"{name}.a", a) if into else (a, f"{name}.a")] + ([(f"{name}.b", b)] if b else [])
     return {"fragment": Fragment(elements=[(type_name, name, args)], bonds=bonds), "instance": name}
 
 
@@ -254,12 +497,37 @@ def attach(m: ast.ModelDef, c: Candidate) -> None:
     if c.input_replacement:
         u, expr = c.input_replacement
         edit.replace_uses(m, u, expr)
+    if c.output_replacement:
+        o, template = c.output_replacement
+        if c.raw_output:
+            edit.add_output(m, c.raw_output, edit.copy_tree(edit.find_output(m, o).expr),
+                            f"{o} before its sensor; {note}", loc)
+        edit.replace_output(m, o, template, OLD)
+    if c.law_replacement:
+        name, law, template = c.law_replacement
+        el = edit.find_element(m, name)
+        edit.set_law(m, name, law, edit.substitute(template, OLD, _present_law(el, law)),
+                     replaces=elements.kind(el.type_name).laws, loc=loc)
     for name, default, doc in c.fragment.params:
         edit.add_param(m, name, edit.number(default, loc), f"{doc}; {note}" if doc else note, loc)
     for type_name, name, args in c.fragment.elements:
         edit.add_element(m, type_name, name, args, note, loc)
     for src, dst in c.fragment.bonds:
         edit.add_bond(m, src, dst, loc)
+
+
+def _present_law(el: ast.Element, law: str):
+    """The expression of the law `law` (`e` of a C) that the element `el` has now: its modifier
+    `law`, or for a linear C (`c = ...`) q/c, a linear R (`r = ...`) e/r for f and r*f for e."""
+    args = {a.name: a.expr for a in el.args}
+    if law in args:
+        return args[law]
+    linear = {("C", "e"): lambda c: edit.binop("/", "q", c), ("R", "f"): lambda r: edit.binop("/", "e", r),
+              ("R", "e"): lambda r: edit.binop("*", r, "f")}
+    coefficient = args.get("c" if el.type_name == "C" else "r")
+    if (el.type_name, law) not in linear or coefficient is None:
+        raise BgcError(f"`{el.name}` has no law `{law}` that calibrate can extend", el.loc)
+    return linear[(el.type_name, law)](edit.copy_tree(coefficient))
 
 
 def set_value(m: ast.ModelDef, name: str, value: float) -> None:

@@ -15,7 +15,7 @@ from ...frontend import ast
 from ...diagnostics import BgcError, Loc
 from ...frontend.printer import format_source
 from .data import Dataset, load_data
-from .effects import Candidate, augment, candidates, probe_outputs, with_probes, with_values
+from .effects import THRESHOLD_FAMILIES, Candidate, augment, candidates, probe_outputs, with_probes, with_values
 from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
 from .residuals import analyse
 
@@ -206,7 +206,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
     the score is the fraction of the residual it explains, the test a BIC difference."""
     base = stage.calibrated_tree()
     flat = compiler.flatten(base)
-    probe_model = compiler.compile(with_probes(base, stage.top, probe_outputs(flat)))
+    probe_model = compiler.compile(with_probes(base, stage.top, probe_outputs(flat, list(outputs))))
     fixed_values = dict(stage.fit.values)
     probe = {}
     try:
@@ -216,7 +216,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
     except Exception:   # a probe that fails to simulate gives no scales; the defaults apply
         probe = {}
     cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
-                       float(data.time[-1] - data.time[0]), families)
+                       float(data.time[-1] - data.time[0]), families, measured_outputs=list(outputs))
     taken = {(c.effect, c.location) for c in stage.effects}
     base_problem = Problem(stage.model, data, inputs, outputs)
     sse0 = _sse(stage.fit, base_problem)
@@ -236,7 +236,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
         names = c.param_names()
         alone = Problem(m, data, inputs, outputs, fixed=fixed_values)
         starts = [[p.initial for p in c.params]]
-        if c.effect in ("overflow", "overflow_split", "end_stop", "dead_band"):
+        if c.effect in THRESHOLD_FAMILIES:
             starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
         own = [FitParam(fp.name, fixed_values.get(fp.name, fp.initial), fp.lo, fp.hi, fp.scale) for fp in stage.fit_params]
         # first the effect alone (the model's parameters fixed: cheap), then everything from there
