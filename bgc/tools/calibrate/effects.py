@@ -162,8 +162,8 @@ def probe_outputs(g: FlatGraph, measured_outputs=()) -> dict[str, str]:
 
 def _is_linear_in(expr, var: str, params) -> bool:
     """Is `expr` = a*var with a a constant of parameters (the law of a linear R)?"""
-    x = sp.Symbol(var)
-    if expr.subs(x, 0) != 0:
+    x = next((s for s in expr.free_symbols if str(s) == var), None)
+    if x is None or expr.subs(x, 0) != 0:
         return False
     slope = sp.diff(expr, x)
     return all(str(s) in params for s in slope.free_symbols)

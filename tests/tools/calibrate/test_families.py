@@ -1,0 +1,239 @@
+"""The candidate families of issue 11 §3: each one's tree edit, that candidates attach only at places
+of the user's model (never inside what a round added) and never twice, and for every new family a
+synthetic recovery: the truth = a base model plus the effect at known parameters (written by hand,
+not by the candidate's own edit), noise and quantisation, fixed seed; the loop gets only the base
+model and must rank the family first at the right place with its parameters within 10 %."""
+import numpy as np
+import pytest
+
+import bgc
+from bgc.frontend.parser import parse_source
+from bgc.frontend.printer import format_source
+from bgc.pipeline import run
+from bgc.tools.calibrate import calibrate
+from bgc.tools.calibrate.data import Dataset
+from bgc.tools.calibrate.effects import (FAMILIES, added_by_calibrate, augment, candidates, present_families,
+                                         with_values)
+
+from .synthetic import FIXTURES, NOISE, QUANTUM
+
+OSC = (FIXTURES / "oscillator.bg").read_text()
+TANK = (FIXTURES / "tank.bg").read_text()
+T_OSC = np.linspace(0.0, 10.0, 400)
+T_TANK = np.linspace(0.0, 400.0, 400)
+U_OSC = 5 * np.sin(2 * np.pi * T_OSC / 4) + 3 * np.sin(2 * np.pi * T_OSC / 1.3 + 0.5)
+U_TANK = 3 + 2 * np.sin(2 * np.pi * T_TANK / 120) + 0.8 * np.sign(np.sin(2 * np.pi * T_TANK / 45))
+
+
+def flat(text):
+    return run(source=text, until="flatten")["flatten"]
+
+
+def probe_run(text, t, u, outputs):
+    """The probes the loop takes (a simulation of the model with an output per site)."""
+    from bgc.tools.calibrate.effects import probe_outputs, with_probes
+    g = flat(text)
+    tree = parse_source(text)
+    m = bgc.compile(tree=with_probes(tree, tree.models[-1].name, probe_outputs(g, outputs)))
+    r = m.simulate(times=t, inputs={"u": (t, u)})
+    return g, {n: r[n] for n in r.names if n.startswith("_probe_")}
+
+
+def candidate(text, family, t, u, outputs=("x",), location=None):
+    g, probe = probe_run(text, t, u, list(outputs))
+    found = [c for c in candidates(g, probe, {"u": u}, float(t[-1]), [family], measured_outputs=list(outputs))
+             if location in (None, c.location)]
+    assert found, f"no {family} candidate"
+    return found[0]
+
+
+# ---- places ---------------------------------------------------------------------------------------
+def test_a_second_round_attaches_nothing_inside_what_the_first_added():
+    """Issue 11: round 2 attached friction to `cal_u_lagj` (the lag fragment's junction), naming its
+    parameter `cal_cal_u_lagj_coul.Fc`, and offered coulomb friction again where round 1 had put it."""
+    g, probe = probe_run(OSC, T_OSC, U_OSC, ["x"])
+    first = candidates(g, probe, {"u": U_OSC}, 10.0, measured_outputs=["x"])
+    lag = next(c for c in first if c.effect == "input_lag")
+    coul = next(c for c in first if c.effect == "coulomb_friction" and c.location == "body")
+    stage = augment(parse_source(OSC), "Oscillator", [lag, coul])
+    text = format_source(stage)
+    g2, probe2 = probe_run(text, T_OSC, U_OSC, ["x"])
+    assert "cal_u_lagj" in g2.elements and "cal_body_coul.friction" in g2.elements
+    second = candidates(g2, probe2, {"u": U_OSC}, 10.0, measured_outputs=["x"])
+    assert second and all(not added_by_calibrate(c.location) for c in second)
+    assert not any(n.startswith("cal_cal_") for c in second for n in c.param_names())
+    places = {(c.effect, c.location) for c in second}
+    assert ("coulomb_friction", "body") not in places and ("input_lag", "u") not in places
+    assert {("stribeck_friction", "body"), ("constant_effort", "body"), ("dead_band", "u")} <= places
+    assert ("coulomb_friction", "body") in {(c.effect, c.location) for c in first}
+
+
+def test_a_family_the_user_model_has_is_not_offered_again():
+    """A linear R on a 1-junction is viscous friction already (e = b*f too); on a 0-junction a leak."""
+    g, probe = probe_run(OSC, T_OSC, U_OSC, ["x"])
+    assert "viscous_friction" in present_families(g, "body")
+    effects = {c.effect for c in candidates(g, probe, {"u": U_OSC}, 10.0) if c.location == "body"}
+    assert "viscous_friction" not in effects and "coulomb_friction" in effects
+    as_law = OSC.replace("R damp(r = b);", "R damp(e = b*f);")
+    assert "viscous_friction" not in {c.effect for c in candidates(flat(as_law), {}, {"u": U_OSC}, 10.0)}
+    nonlinear = OSC.replace("R damp(r = b);", "R damp(e = b*f^3);")
+    assert "viscous_friction" in {c.effect for c in candidates(flat(nonlinear), {}, {"u": U_OSC}, 10.0)}
+    tank = flat(TANK)
+    assert present_families(tank, "node") == {"external_leakage"}
+    assert "external_leakage" not in {c.effect for c in candidates(tank, {}, {"u": U_TANK}, 400.0)}
+
+
+def test_every_family_is_offered_somewhere():
+    offered = {c.effect for c in candidates(flat(OSC), {}, {"u": U_OSC}, 10.0, measured_outputs=["x"])}
+    offered |= {c.effect for c in candidates(flat(TANK), {}, {"u": U_TANK}, 400.0, measured_outputs=["h"])}
+    two = (FIXTURES / "two_tanks.bg").read_text()
+    offered |= {c.effect for c in candidates(flat(two), {"_probe_upper_e": np.array([1.0, 2.0])}, {"u": U_TANK}, 400.0)}
+    without_damper = OSC.replace("R damp(r = b);", "").replace("bond body -> damp;", "")
+    offered |= {c.effect for c in candidates(flat(without_damper), {"_probe_body_x": np.array([0.0, 1.0])},
+                                             {"u": U_OSC}, 10.0)}
+    assert offered == set(FAMILIES)
+
+
+# ---- the tree edits ---------------------------------------------------------------------------------
+EDITED = {   # family: (base, location, measured outputs, parameter values away from "no effect")
+    "constant_effort": (OSC, "body", {"cal_body_bias.e0": 0.7}),
+    "coulomb_asymmetric": (OSC, "body", {"cal_body_acoul.Fc_pos": 1.0, "cal_body_acoul.Fc_neg": 0.4}),
+    "hardening_spring": (OSC, "spring", {"cal_spring_k3": 300.0}),
+    "input_offset": (OSC, "u", {"cal_u_offset": 0.5}),
+    "input_gain": (OSC, "u", {"cal_u_gain": 1.3}),
+    "output_offset": (OSC, "x", {"cal_x_offset": 0.02}),
+    "output_gain": (OSC, "x", {"cal_x_gain": 0.8}),
+    "output_saturation": (OSC, "x", {"cal_x_y_hi": 0.15, "cal_x_y_lo": -0.2}),
+    "constant_flow": (TANK, "node", {"cal_node_inflow.f0": -2e-5}),
+    "power_law_outlet": (TANK, "outlet", {"cal_outlet_alpha": 0.6}),
+}
+
+
+@pytest.mark.parametrize("family", sorted(EDITED))
+def test_an_edit_prints_to_text_that_simulates_like_the_tree(family):
+    """The augmented tree, printed as .bg text and compiled from that text, gives the same numbers as
+    the tree compiled in memory, and away from "no effect" it differs from the base model."""
+    base, location, values = EDITED[family]
+    t, u, out = (T_OSC, U_OSC, "x") if base is OSC else (T_TANK, U_TANK, "h")
+    c = candidate(base, family, t, u, [out], location)
+    top = parse_source(base).models[0].name
+    tree = augment(parse_source(base), top, [c])
+    assert set(values) <= set(c.param_names())
+    r_tree = bgc.compile(tree=tree).simulate(times=t, inputs={"u": (t, u)}, params=values, rtol=1e-10)
+    r_text = bgc.compile(source=format_source(tree)).simulate(times=t, inputs={"u": (t, u)}, params=values, rtol=1e-10)
+    r_base = bgc.compile(source=base).simulate(times=t, inputs={"u": (t, u)}, rtol=1e-10)
+    assert np.array_equal(r_tree[out], r_text[out])
+    assert np.max(np.abs(r_tree[out] - r_base[out])) > 1e-3 * np.ptp(r_base[out])
+
+
+def test_sensor_edits_do_what_they_say():
+    """y + off, g*y, and the saturation: exactly y inside the limits, the limit beyond them."""
+    base = bgc.compile(source=OSC).simulate(times=T_OSC, inputs={"u": (T_OSC, U_OSC)}, rtol=1e-10)["x"]
+    for family, values, expect in (("output_offset", {"cal_x_offset": 0.02}, base + 0.02),
+                                   ("output_gain", {"cal_x_gain": 0.8}, 0.8 * base),
+                                   ("output_saturation", {"cal_x_y_hi": 0.15, "cal_x_y_lo": -0.2},
+                                    np.clip(base, -0.2, 0.15))):
+        c = candidate(OSC, family, T_OSC, U_OSC)
+        m = bgc.compile(tree=augment(parse_source(OSC), "Oscillator", [c]))
+        y = m.simulate(times=T_OSC, inputs={"u": (T_OSC, U_OSC)}, params=values, rtol=1e-10)["x"]
+        w = 1e-3 * np.ptp(base)           # the saturation's C1 blend half-width
+        far = (base < 0.15 - w) & (base > -0.2 + w) | (base > 0.15 + w) | (base < -0.2 - w)
+        assert np.max(np.abs(y - expect)[far]) < 1e-12, family
+        neutral = m.simulate(times=T_OSC, inputs={"u": (T_OSC, U_OSC)}, rtol=1e-10)["x"]
+        assert np.max(np.abs(neutral - base)) < 1e-12, family       # the defaults are "no effect"
+
+
+def test_power_law_starts_at_the_law_it_replaces():
+    """k and alpha start on the log-log line through the probed (e, f) of the R: for a linear outlet
+    alpha = 1, and the augmented model at its start values simulates like the base model."""
+    c = candidate(TANK, "power_law_outlet", T_TANK, U_TANK, ["h"])
+    start = {p.name: p.initial for p in c.params}
+    assert start["cal_outlet_alpha"] == pytest.approx(1.0, abs=1e-6)
+    m = bgc.compile(tree=augment(parse_source(TANK), "Tank", [c]))
+    h = m.simulate(times=T_TANK, inputs={"u": (T_TANK, U_TANK)}, params=start, rtol=1e-10)["h"]
+    h0 = bgc.compile(source=TANK).simulate(times=T_TANK, inputs={"u": (T_TANK, U_TANK)}, rtol=1e-10)["h"]
+    assert np.max(np.abs(h - h0)) < 1e-4 * np.ptp(h0)
+    text = format_source(augment(parse_source(TANK), "Tank", [c]))
+    assert "R outlet(f = cal_outlet_k" in text and "r = R_out" not in text
+
+
+def test_input_delay_edit_replaces_the_inputs_uses():
+    c = candidate(OSC, "input_delay", T_OSC, U_OSC)
+    text = format_source(augment(parse_source(OSC), "Oscillator", [c]))
+    assert "Se force(e = delay(u, cal_u_delay)" in text
+    assert c.param_names() == ["cal_u_delay"] and c.params[0].lo == 0.0
+
+
+# ---- recovery on synthetic data ---------------------------------------------------------------------
+def measure(truth: str, t, u, output: str, params=None, seed=0) -> Dataset:
+    """The truth simulated with sensor noise (0.5 % of the range) and quantisation (1/2000)."""
+    y = bgc.compile(source=truth).simulate(times=t, inputs={"u": (t, u)}, params=params or {},
+                                           rtol=1e-10)[output]
+    span = float(np.ptp(y))
+    y = y + np.random.default_rng(seed).normal(0.0, NOISE * span, y.size)
+    return Dataset("<synthetic>", t, {"u": u, "y": np.round(y / (QUANTUM * span)) * QUANTUM * span})
+
+
+def delay_available() -> bool:
+    """The language function `delay(u, tau)` (issue 11, another branch): does a tiny model compile?"""
+    try:
+        bgc.compile(source="model D\n  input u = 0.0;\n  Sf s(f = delay(u, 0.1));\n  C c(c = 1.0);\n"
+                           "  bond s -> c;\nend D;\n")
+        return True
+    except bgc.BgcError:
+        return False
+
+
+OSC_FIT, TANK_FIT = ["M=0.2:20", "k=5:500", "b=0.3:30"], ["kp=1e-6:1e-2", "R_out=1e6:1e9"]
+CASES = {
+    # family: (truth text, location, {parameter: true value}, families offered, fit)
+    "constant_effort": (OSC.replace("bond force -> body;", "Se push(e = 2.0);\n  bond push -> body;\n  bond force -> body;"),
+                        "body", {"cal_body_bias.e0": 2.0},
+                        ["constant_effort", "coulomb_friction", "output_offset", "hardening_spring"], OSC_FIT),
+    "coulomb_asymmetric": (OSC.replace("R damp(r = b);", "R damp(r = b);\n  R fr(e = if f > 0 then 1.5*tanh(f/0.005) "
+                                       "else 0.5*tanh(f/0.005));\n  bond body -> fr;"),
+                           "body", {"cal_body_acoul.Fc_pos": 1.5, "cal_body_acoul.Fc_neg": 0.5},
+                           ["coulomb_asymmetric", "coulomb_friction", "constant_effort", "hardening_spring"], OSC_FIT),
+    "hardening_spring": (OSC.replace("C spring(c = 1/k);", "C spring(e = k*q + 400*q^3);"), "spring",
+                         {"cal_spring_k3": 400.0},
+                         ["hardening_spring", "coulomb_friction", "constant_effort", "output_gain"], OSC_FIT),
+    "input_offset": (OSC.replace("Se force(e = u);", "Se force(e = u + 1.5);"), "u", {"cal_u_offset": 1.5},
+                     ["input_offset", "coulomb_friction", "output_offset", "input_gain"], OSC_FIT),
+    "input_gain": (OSC.replace("Se force(e = u);", "Se force(e = 1.4*u);"), "u", {"cal_u_gain": 1.4},
+                   ["input_gain", "input_offset", "coulomb_friction", "hardening_spring"], ["k=5:500", "b=0.3:30"]),
+    "output_offset": (OSC.replace('output x = spring.q "m";', 'output x = spring.q + 0.05 "m";'), "x",
+                      {"cal_x_offset": 0.05}, ["output_offset", "constant_effort", "coulomb_friction", "output_gain"],
+                      OSC_FIT),
+    "output_gain": (OSC.replace('output x = spring.q "m";', 'output x = 0.7*spring.q "m";'), "x",
+                    {"cal_x_gain": 0.7}, ["output_gain", "output_offset", "coulomb_friction", "hardening_spring"],
+                    ["k=5:500", "b=0.3:30"]),
+    "output_saturation": (OSC.replace('output x = spring.q "m";', 'output x = min(spring.q, 0.18) "m";'), "x",
+                          {"cal_x_y_hi": 0.18}, ["output_saturation", "output_gain", "coulomb_friction",
+                                                 "hardening_spring"], OSC_FIT),
+    "constant_flow": (TANK.replace("bond pump -> node;", "Sf drain(f = -3e-5);\n  bond drain -> node;\n  bond pump -> node;"),
+                      "node", {"cal_node_inflow.f0": -3e-5}, ["constant_flow", "output_offset", "input_lag",
+                                                             "power_law_outlet"], TANK_FIT),
+    "power_law_outlet": (TANK.replace("R outlet(r = R_out);", "R outlet(f = 8e-6*sign(e)*abs(e)^0.55);"), "outlet",
+                         {"cal_outlet_alpha": 0.55}, ["power_law_outlet", "constant_flow", "output_offset", "input_lag"],
+                         TANK_FIT),
+    "input_delay": (OSC.replace("Se force(e = u);", "Se force(e = delay(u, 0.12));"), "u", {"cal_u_delay": 0.12},
+                    ["input_delay", "input_lag", "coulomb_friction", "output_offset"], OSC_FIT),
+}
+SLOW = {"power_law_outlet", "coulomb_asymmetric"}
+
+
+@pytest.mark.parametrize("family", [pytest.param(f, marks=[pytest.mark.slow] if f in SLOW else []) for f in sorted(CASES)])
+def test_a_new_family_is_recovered(family):
+    if family == "input_delay" and not delay_available():
+        pytest.skip("the language function delay(u, tau) is not in this build (issue 11, another branch)")
+    truth, location, true_values, families, fit = CASES[family]
+    base, (t, u) = (OSC, (T_OSC, U_OSC)) if "Oscillator" in truth else (TANK, (T_TANK, U_TANK))
+    out = "x" if base is OSC else "h"
+    data = measure(truth, t, u, out)
+    cal = calibrate(None, data, inputs={"u": "u"}, outputs={out: "y"}, fit=fit, diagnose=True, max_effects=1,
+                    families=families, source=base)
+    first = cal.rounds[0][0]
+    assert (first["effect"], first["location"]) == (family, location), cal.rounds[0]
+    assert [(c.effect, c.location) for c in cal.after.effects] == [(family, location)]
+    for name, value in true_values.items():
+        assert cal.after.fit.values[name] == pytest.approx(value, rel=0.10), name
