@@ -85,6 +85,10 @@ FAMILIES = {
 THRESHOLD_FAMILIES = ("overflow", "overflow_split", "end_stop", "dead_band", "output_saturation")
 """Families whose first parameter is a threshold: the cost is far from convex in it, their fit starts
 from the best point of a grid."""
+_OFF_ZERO = 0.01
+"""A signed parameter's fit starts this many scales off its "no effect" 0: scipy's finite-difference
+step is relative to the parameter's value, and at exactly 0 it falls to 1e-8 of a scale, far below
+the simulation's own error (the fit then never moves)."""
 OLD = "OLD"
 """The name that stands for the present expression in an output or law replacement."""
 CALIBRATE_PREFIX = "cal_"
@@ -283,7 +287,7 @@ def _one_junction_candidates(j: str, near: list[str], probe: dict, families: set
                               EffectParam("vs", 0.1 * v, 1e-3 * v, 10 * v, v)],
                              **_instance("effects.StribeckFriction", f"{tag}_strib", {"v_eps": 0.01 * v}, j)))
     if "constant_effort" in families:
-        out.append(Candidate("constant_effort", j, [EffectParam("e0", 0.0, -10 * F, 10 * F, 0.1 * F)],
+        out.append(Candidate("constant_effort", j, [EffectParam("e0", _OFF_ZERO * F, -10 * F, 10 * F, F)],
                              **_instance("effects.ConstantEffort", f"{tag}_bias", {}, j, into=True)))
     if "end_stop" in families and x.size > 1 and np.ptp(x) > 0:
         span = float(np.ptp(x))
@@ -306,7 +310,7 @@ def _zero_junction_candidates(g: FlatGraph, j: str, near: list[str], probe: dict
         out.append(Candidate("external_leakage", j, [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
                              **_instance("effects.ExternalLeakage", f"{tag}_leak", {}, j)))
     if "constant_flow" in families:
-        out.append(Candidate("constant_flow", j, [EffectParam("f0", 0.0, -10 * Q, 10 * Q, 0.1 * Q)],
+        out.append(Candidate("constant_flow", j, [EffectParam("f0", _OFF_ZERO * Q, -10 * Q, 10 * Q, Q)],
                              **_instance("effects.ConstantFlow", f"{tag}_inflow", {}, j, into=True)))
     if "entrained_air" in families and _reaches_capacitance(g, j):
         V = max(1e-3 * Q * t_span, 1e-9)        # air volume scale: a fraction of what flows
@@ -368,11 +372,12 @@ def _log_log_fit(e: np.ndarray, f: np.ndarray) -> tuple[float, float]:
 
 def _hardening_spring(name: str, e: np.ndarray, q: np.ndarray) -> Candidate:
     """e = (the C's present law) + k3*q^3; k3 signed, scaled so that k3*q^3 is the probed effort at
-    the probed RMS displacement."""
+    the probed RMS displacement (bounds: 3x that each way.  Signed parameters get bounds of 10 scales
+    each way: the trust-region fit stalls when it starts in the middle of a far wider box)."""
     k3 = f"cal_{_tag(name)}_k3"
     scale = (_rms(e) or 1.0) / (_rms(q) or 1.0) ** 3
     law = edit.binop("+", OLD, edit.binop("*", k3, edit.binop("^", "q", 3.0)))
-    return Candidate("hardening_spring", name, [EffectParam(k3, 0.0, -100 * scale, 100 * scale, 0.1 * scale)],
+    return Candidate("hardening_spring", name, [EffectParam(k3, _OFF_ZERO * 0.3 * scale, -3 * scale, 3 * scale, 0.3 * scale)],
                      Fragment(params=[(k3, 0.0, f"cubic stiffness of {name} (effort per displacement^3; "
                                                 f"> 0 hardening, < 0 softening)")]),
                      law_replacement=(name, "e", law))
@@ -392,7 +397,7 @@ def _input_candidates(u: str, values: np.ndarray, t_span: float, families: set[s
         out.append(_input_lag(u, float(values[0]), t_span))
     if "input_offset" in families:
         off = f"cal_{u}_offset"
-        out.append(Candidate("input_offset", u, [EffectParam(off, 0.0, -size, size, 0.1 * span)],
+        out.append(Candidate("input_offset", u, [EffectParam(off, _OFF_ZERO * 0.1 * size, -size, size, 0.1 * size)],
                              Fragment(params=[(off, 0.0, f"offset of input {u}, in its units")]),
                              input_replacement=(u, edit.binop("+", u, off))))
     if "input_gain" in families:
@@ -417,7 +422,7 @@ def _output_candidates(o: str, y, families: set[str]) -> list[Candidate]:
     tag, out = f"cal_{_tag(o)}", []
     if "output_offset" in families:
         off = f"{tag}_offset"
-        out.append(Candidate("output_offset", o, [EffectParam(off, 0.0, -size, size, 0.1 * span)],
+        out.append(Candidate("output_offset", o, [EffectParam(off, _OFF_ZERO * 0.1 * size, -size, size, 0.1 * size)],
                              Fragment(params=[(off, 0.0, f"offset of the sensor of {o}, in its units")]),
                              output_replacement=(o, edit.binop("+", OLD, off))))
     if "output_gain" in families:
