@@ -38,6 +38,7 @@ class Fragment:
     params: list[tuple[str, float, str]] = field(default_factory=list)
     elements: list[tuple[str, str, dict]] = field(default_factory=list)
     bonds: list[tuple[str, str]] = field(default_factory=list)
+    removed_bonds: list[tuple[str, str]] = field(default_factory=list)   # bonds of the model it replaces
 
 
 @dataclass
@@ -81,8 +82,10 @@ FAMILIES = {
     "output_offset": "a sensor offset on a measured output: y becomes y + off",
     "output_gain": "a sensor gain on a measured output: y becomes g*y",
     "output_saturation": "a sensor that saturates: y is clipped (C1 smooth) between y_lo and y_hi",
+    "backlash": "a gap in a transmission (a bond 1-1 or TF-1): the bond is broken and a 0-junction with a "
+                "dead-zone contact C put in (effects.Backlash)",
 }
-THRESHOLD_FAMILIES = ("overflow", "overflow_split", "end_stop", "dead_band", "output_saturation")
+THRESHOLD_FAMILIES = ("overflow", "overflow_split", "end_stop", "dead_band", "output_saturation", "backlash")
 """Families whose first parameter is a threshold: the cost is far from convex in it, their fit starts
 from the best point of a grid."""
 _OFF_ZERO = 0.01
@@ -248,6 +251,8 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                                       EffectParam("frac", 0.5, 0.0, 1.0, 1.0)],
                                      **_instance("effects.OverflowSplit", tag, {"w": 1e-3 * span}, a, b)))
     out += _element_candidates(g, probe, families)
+    if "backlash" in families:
+        out += _backlash_candidates(g, probe)
     for u, values in inputs.items():
         out += _input_candidates(u, np.asarray(values, float), t_span, families)
     for o in measured_outputs:
@@ -336,6 +341,43 @@ def _element_candidates(g: FlatGraph, probe: dict, families: set[str]) -> list[C
             out.append(_power_law_outlet(name, e, np.asarray(probe.get(f"_probe_{name}_f", []), float)))
         if el.kind == "C" and "hardening_spring" in families:
             out.append(_hardening_spring(name, e, np.asarray(probe.get(f"_probe_{name}_q", []), float)))
+    return out
+
+
+def _transmissions(g: FlatGraph) -> list[tuple[str, str, str]]:
+    """The bonds `src -> dst` of the user's model that carry motion from one body to another: between
+    two 1-junctions, or from a TF (whose other side is a 1-junction) into a 1-junction; with the
+    1-junction whose motion the gap is measured in (dst)."""
+    def one(n):
+        return n in g.elements and _is_junction(elements.kind(g.elements[n].kind), FLOW)
+
+    out = []
+    for b in g.bonds:
+        if not (_user_place(b.src) and _user_place(b.dst)) or not one(b.dst):
+            continue
+        src = g.elements.get(b.src)
+        if one(b.src) or (src is not None and src.kind == "TF" and
+                          all(one(x.other(b.src)) for x in g.bonds_of(b.src))):
+            out.append((b.src, b.dst, b.dst))
+    return out
+
+
+def _backlash_candidates(g: FlatGraph, probe: dict) -> list[Candidate]:
+    """A gap in each transmission: the bond is replaced by effects.Backlash.  The contact is stiff
+    (its deflection under the probed RMS effort is 1e-3 of the probed displacement span); the gap
+    starts at 0.3 of the span, its scale 0.5 span, so that the threshold grid (from the start down by
+    up to 0.6 scales) covers the gaps from 0 to 0.3 span."""
+    out = []
+    for src, dst, body in _transmissions(g):
+        near = [b.other(body) for b in g.bonds_of(body) if b.other(body) in g.elements]
+        F = max([_rms(probe.get(f"_probe_{n}_e", [])) for n in near] + [0.0]) or 1.0
+        x = np.asarray(probe.get(f"_probe_{body}_x", [0.0, 1.0]), float)
+        span = float(np.ptp(x)) or 1.0
+        name = f"cal_{_tag(src)}_{_tag(dst)}_gap"
+        fields = _instance("effects.Backlash", name, {"k": F / (1e-3 * span), "w": 1e-4 * span}, src, dst)
+        fields["fragment"].removed_bonds.append((src, dst))
+        out.append(Candidate("backlash", f"{src}->{dst}", [EffectParam("gap", 0.3 * span, 0.0, 0.6 * span, 0.5 * span)],
+                             **fields))
     return out
 
 
@@ -513,6 +555,8 @@ def attach(m: ast.ModelDef, c: Candidate) -> None:
         el = edit.find_element(m, name)
         edit.set_law(m, name, law, edit.substitute(template, OLD, _present_law(el, law)),
                      replaces=elements.kind(el.type_name).laws, loc=loc)
+    for src, dst in c.fragment.removed_bonds:
+        edit.remove_bond(m, src, dst)
     for name, default, doc in c.fragment.params:
         edit.add_param(m, name, edit.number(default, loc), f"{doc}; {note}" if doc else note, loc)
     for type_name, name, args in c.fragment.elements:

@@ -23,6 +23,15 @@ T_OSC = np.linspace(0.0, 10.0, 400)
 T_TANK = np.linspace(0.0, 400.0, 400)
 U_OSC = 5 * np.sin(2 * np.pi * T_OSC / 4) + 3 * np.sin(2 * np.pi * T_OSC / 1.3 + 0.5)
 U_TANK = 3 + 2 * np.sin(2 * np.pi * T_TANK / 120) + 0.8 * np.sign(np.sin(2 * np.pi * T_TANK / 45))
+GEARED = (FIXTURES / "geared_load.bg").read_text()
+U_GEARED = 0.1 * U_OSC
+BASES = {"Oscillator": (OSC, T_OSC, U_OSC, "x"), "Tank": (TANK, T_TANK, U_TANK, "h"),
+         "GearedLoad": (GEARED, T_OSC, U_GEARED, "x")}
+"""model name -> (base text, times, input, the measured output)"""
+
+
+def base_of(text: str):
+    return next(v for name, v in BASES.items() if f"model {name}\n" in text)
 
 
 def flat(text):
@@ -91,6 +100,7 @@ def test_every_family_is_offered_somewhere():
     without_damper = OSC.replace("R damp(r = b);", "").replace("bond body -> damp;", "")
     offered |= {c.effect for c in candidates(flat(without_damper), {"_probe_body_x": np.array([0.0, 1.0])},
                                              {"u": U_OSC}, 10.0)}
+    offered |= {c.effect for c in candidates(flat(GEARED), {}, {"u": U_GEARED}, 10.0)}
     assert offered == set(FAMILIES)
 
 
@@ -106,6 +116,7 @@ EDITED = {   # family: (base, location, measured outputs, parameter values away 
     "output_saturation": (OSC, "x", {"cal_x_y_hi": 0.15, "cal_x_y_lo": -0.2}),
     "constant_flow": (TANK, "node", {"cal_node_inflow.f0": -2e-5}),
     "power_law_outlet": (TANK, "outlet", {"cal_outlet_alpha": 0.6}),
+    "backlash": (GEARED, "gear->load", {"cal_gear_load_gap.gap": 0.01}),
 }
 
 
@@ -114,7 +125,7 @@ def test_an_edit_prints_to_text_that_simulates_like_the_tree(family):
     """The augmented tree, printed as .bg text and compiled from that text, gives the same numbers as
     the tree compiled in memory, and away from "no effect" it differs from the base model."""
     base, location, values = EDITED[family]
-    t, u, out = (T_OSC, U_OSC, "x") if base is OSC else (T_TANK, U_TANK, "h")
+    _, t, u, out = base_of(base)
     c = candidate(base, family, t, u, [out], location)
     top = parse_source(base).models[0].name
     tree = augment(parse_source(base), top, [c])
@@ -218,15 +229,23 @@ CASES = {
     "power_law_outlet": (TANK.replace("R outlet(r = R_out);", "R outlet(f = 8e-6*sign(e)*abs(e)^0.55);"), "outlet",
                          {"cal_outlet_alpha": 0.55}, ["power_law_outlet", "constant_flow", "output_offset", "input_lag"],
                          TANK_FIT),
+    "backlash": (GEARED.replace("bond gear -> load;", "0 gap;\n  C play(e = 5e4*(if q > 0.02 then q - 0.02 else if q < "
+                                "-0.02 then q + 0.02 else 0));\n  bond gear -> gap;\n  bond gap -> load;\n  bond gap -> play;"),
+                 "gear->load", {"cal_gear_load_gap.gap": 0.04},
+                 ["backlash", "coulomb_friction", "hardening_spring", "output_gain"], ["M=0.2:20", "k=20:2000", "b=0.8:80"]),
     "input_delay": (OSC.replace("Se force(e = u);", "Se force(e = delay(u, 0.12));"), "u", {"cal_u_delay": 0.12},
                     ["input_delay", "input_lag", "coulomb_friction", "output_offset"], OSC_FIT),
 }
-SLOW = {"power_law_outlet", "coulomb_asymmetric"}
+SLOW = {"power_law_outlet", "coulomb_asymmetric", "backlash"}
 
 
 KNOWN = {"constant_flow": pytest.mark.xfail(strict=True, reason=(
     "the loop's short joint refit (25 evaluations, loop.py) stays in the valley where kp and R_out absorb the "
-    "drain, and output_offset is ranked first: issue 11 section 2 (fit convergence), another branch"))}
+    "drain, and output_offset is ranked first: issue 11 section 2 (fit convergence), another branch")),
+         "backlash": pytest.mark.xfail(strict=True, reason=(
+             "the base fit absorbs the gap (a softer spring, a heavier load); from the base fit's values no gap of "
+             "the threshold grid lowers the error, although at the truth's the gap is clearly best: the candidate "
+             "fit needs a joint refit per grid point (loop.py, another branch)"))}
 
 
 def _marks(family):
@@ -238,8 +257,7 @@ def test_a_new_family_is_recovered(family):
     if family == "input_delay" and not delay_available():
         pytest.skip("the language function delay(u, tau) is not in this build (issue 11, another branch)")
     truth, location, true_values, families, fit = CASES[family]
-    base, (t, u) = (OSC, (T_OSC, U_OSC)) if "Oscillator" in truth else (TANK, (T_TANK, U_TANK))
-    out = "x" if base is OSC else "h"
+    base, t, u, out = base_of(truth)
     data = measure(truth, t, u, out)
     cal = calibrate(None, data, inputs={"u": "u"}, outputs={out: "y"}, fit=fit, diagnose=True, max_effects=1,
                     families=families, source=base)
