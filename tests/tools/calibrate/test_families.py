@@ -223,8 +223,8 @@ CASES = {
                                                  "hardening_spring"], OSC_FIT),
     # (a power-law outlet is not among its rivals here: over this record's range of levels it mimics
     # a linear outlet plus a constant drain closely, and the two are not told apart)
-    "constant_flow": (TANK.replace("bond pump -> node;", "Sf drain(f = -8e-5);\n  bond drain -> node;\n  bond pump -> node;"),
-                      "node", {"cal_node_inflow.f0": -8e-5}, ["constant_flow", "output_offset", "input_lag",
+    "constant_flow": (TANK.replace("bond pump -> node;", "Sf drain(f = 8e-5);\n  bond drain -> node;\n  bond pump -> node;"),
+                      "node", {"cal_node_inflow.f0": 8e-5}, ["constant_flow", "output_offset", "input_lag",
                                                              "input_gain"], TANK_FIT),
     "power_law_outlet": (TANK.replace("R outlet(r = R_out);", "R outlet(f = 8e-6*sign(e)*abs(e)^0.55);"), "outlet",
                          {"cal_outlet_alpha": 0.55}, ["power_law_outlet", "constant_flow", "output_offset", "input_lag"],
@@ -240,8 +240,10 @@ SLOW = {"power_law_outlet", "coulomb_asymmetric", "backlash"}
 
 
 KNOWN = {"constant_flow": pytest.mark.xfail(strict=True, reason=(
-    "the loop's short joint refit (25 evaluations, loop.py) stays in the valley where kp and R_out absorb the "
-    "drain, and output_offset is ranked first: issue 11 section 2 (fit convergence), another branch")),
+    "fit.py's finite-difference step is diff_step*|z| (scipy with diff_step given): once the effect-alone fit "
+    "has brought f0 near 0 the joint refit's step is below the simulation error and f0 never moves (kp and "
+    "R_out keep absorbing the inflow). With a step of 1e-4*max(1, |z|) it is found: f0 = 8.04e-5 (truth 8e-5). "
+    "Issue 11 section 2 (fit), another branch")),
          "backlash": pytest.mark.xfail(strict=True, reason=(
              "the base fit absorbs the gap (a softer spring, a heavier load); from the base fit's values no gap of "
              "the threshold grid lowers the error, although at the truth's the gap is clearly best: the candidate "
