@@ -162,8 +162,8 @@ def probe_outputs(g: FlatGraph, measured_outputs=()) -> dict[str, str]:
             continue
         for var in _probed(elements.kind(el.kind)):
             probes[f"_probe_{name}_{var}"] = f"{name}.{var}"
-    for o in measured_outputs:
-        probes[f"_probe_output_{o}"] = o
+    for o in measured_outputs:            # an output, or a state (`tank.q`) that the data measures
+        probes[f"_probe_output_{_tag(o)}"] = o
     return probes
 
 
@@ -257,7 +257,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
         out += _input_candidates(u, np.asarray(values, float), t_span, families)
     for o in measured_outputs:
         if o in g.outputs:
-            out += _output_candidates(o, probe.get(f"_probe_output_{o}"), families)
+            out += _output_candidates(o, probe.get(f"_probe_output_{_tag(o)}"), families)
     return [c for c in out if not _already_there(g, c)]
 
 

@@ -168,6 +168,16 @@ def test_power_law_starts_at_the_law_it_replaces():
     assert "R outlet(f = cal_outlet_k" in text and "r = R_out" not in text
 
 
+def test_a_measured_state_gets_a_probe_and_no_sensor_candidate():
+    """The data may measure a state (`spring.q`) rather than an output: its probe has a plain name, and
+    the sensor families, which edit an output's declaration, are not offered for it."""
+    from bgc.tools.calibrate.effects import probe_outputs
+    g = flat(OSC)
+    assert probe_outputs(g, ["spring.q"])["_probe_output_spring_q"] == "spring.q"
+    cands = candidates(g, {}, {"u": U_OSC}, 10.0, measured_outputs=["spring.q", "x"])
+    assert {c.location for c in cands if c.effect.startswith("output_")} == {"x"}
+
+
 def test_input_delay_edit_replaces_the_inputs_uses():
     c = candidate(OSC, "input_delay", T_OSC, U_OSC)
     text = format_source(augment(parse_source(OSC), "Oscillator", [c]))
@@ -251,13 +261,17 @@ KNOWN = {"constant_flow": pytest.mark.xfail(strict=True, reason=(
 
 
 def _marks(family):
-    return ([pytest.mark.slow] if family in SLOW else []) + ([KNOWN[family]] if family in KNOWN else [])
+    marks = [pytest.mark.slow] if family in SLOW else []
+    if family in KNOWN:
+        marks.append(KNOWN[family])
+    if family == "input_delay":
+        marks.append(pytest.mark.skipif(not delay_available(), reason=(
+            "the language function delay(u, tau) is not in this build (issue 11, another branch)")))
+    return marks
 
 
 @pytest.mark.parametrize("family", [pytest.param(f, marks=_marks(f)) for f in sorted(CASES)])
 def test_a_new_family_is_recovered(family):
-    if family == "input_delay" and not delay_available():
-        pytest.skip("the language function delay(u, tau) is not in this build (issue 11, another branch)")
     truth, location, true_values, families, fit = CASES[family]
     base, t, u, out = base_of(truth)
     data = measure(truth, t, u, out)
