@@ -195,7 +195,7 @@ def present_families(g: FlatGraph, junction: str) -> set[str]:
         if source and source[0] in el.attrs and all(str(s) in g.params for s in el.attrs[source[0]].free_symbols):
             present.add(source[1])
     added = {n.split(".")[0] for n in g.elements if added_by_calibrate(n)}
-    present |= {family for family, suffix in _SUFFIX.items() if f"cal_{_tag(junction)}_{suffix}" in added}
+    present |= {family for family in _SUFFIX if _instance_name(junction, family) in added}
     return present
 
 
@@ -203,6 +203,11 @@ _SUFFIX = {"viscous_friction": "visc", "coulomb_friction": "coul", "stribeck_fri
            "end_stop": "stop", "external_leakage": "leak", "entrained_air": "air", "overflow": "spill",
            "constant_effort": "bias", "constant_flow": "inflow", "coulomb_asymmetric": "acoul"}
 """The suffix of the instance a junction family adds: `cal_<junction>_<suffix>`."""
+
+
+def _instance_name(junction: str, family: str) -> str:
+    """The name of the instance that `family` adds at `junction` (`cal_load_coul`)."""
+    return f"{CALIBRATE_PREFIX}{_tag(junction)}_{_SUFFIX[family]}"
 
 
 def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.ndarray],
@@ -272,34 +277,34 @@ def _already_there(g: FlatGraph, c: Candidate) -> bool:
 def _one_junction_candidates(j: str, near: list[str], probe: dict, families: set[str]) -> list[Candidate]:
     """Friction, an end stop, a bias effort at the 1-junction `j` (v: its RMS flow, F: the largest
     RMS effort of the elements on it)."""
-    tag, out = f"cal_{_tag(j)}", []
+    out = []
     v = _rms(probe.get(f"_probe_{j}_f", [])) or 1.0
     F = max([_rms(probe.get(f"_probe_{n}_e", [])) for n in near] + [0.0]) or 1.0
     x = np.asarray(probe.get(f"_probe_{j}_x", [0.0]), float)
     if "viscous_friction" in families:
         out.append(Candidate("viscous_friction", j, [EffectParam("b", 0.0, 0.0, 1e3 * F / v, F / v)],
-                             **_instance("effects.ViscousFriction", f"{tag}_visc", {}, j)))
+                             **_instance("effects.ViscousFriction", _instance_name(j, "viscous_friction"), {}, j)))
     if "coulomb_friction" in families:
         out.append(Candidate("coulomb_friction", j, [EffectParam("Fc", 0.0, 0.0, 10 * F, F)],
-                             **_instance("effects.CoulombFriction", f"{tag}_coul", {"v_eps": 0.01 * v}, j)))
+                             **_instance("effects.CoulombFriction", _instance_name(j, "coulomb_friction"), {"v_eps": 0.01 * v}, j)))
     if "coulomb_asymmetric" in families:
         out.append(Candidate("coulomb_asymmetric", j,
                              [EffectParam("Fc_pos", 0.0, 0.0, 10 * F, F), EffectParam("Fc_neg", 0.0, 0.0, 10 * F, F)],
-                             **_instance("effects.AsymmetricCoulombFriction", f"{tag}_acoul", {"v_eps": 0.01 * v}, j)))
+                             **_instance("effects.AsymmetricCoulombFriction", _instance_name(j, "coulomb_asymmetric"), {"v_eps": 0.01 * v}, j)))
     if "stribeck_friction" in families:
         out.append(Candidate("stribeck_friction", j,
                              [EffectParam("Fc", 0.0, 0.0, 10 * F, F), EffectParam("Fs", 0.0, 0.0, 20 * F, F),
                               EffectParam("vs", 0.1 * v, 1e-3 * v, 10 * v, v)],
-                             **_instance("effects.StribeckFriction", f"{tag}_strib", {"v_eps": 0.01 * v}, j)))
+                             **_instance("effects.StribeckFriction", _instance_name(j, "stribeck_friction"), {"v_eps": 0.01 * v}, j)))
     if "constant_effort" in families:
         out.append(Candidate("constant_effort", j, [EffectParam("e0", _OFF_ZERO * F, -10 * F, 10 * F, F)],
-                             **_instance("effects.ConstantEffort", f"{tag}_bias", {}, j, into=True)))
+                             **_instance("effects.ConstantEffort", _instance_name(j, "constant_effort"), {}, j, into=True)))
     if "end_stop" in families and x.size > 1 and np.ptp(x) > 0:
         span = float(np.ptp(x))
         out.append(Candidate("end_stop", j, [EffectParam("x_max", float(x.max()), float(x.min()),
                                                          float(x.max()) + span, span),
                                              EffectParam("k", 0.0, 0.0, 1e4 * F / span, F / span)],
-                             **_instance("effects.EndStop", f"{tag}_stop", {"x": f"{j}.x"}, j)))
+                             **_instance("effects.EndStop", _instance_name(j, "end_stop"), {"x": f"{j}.x"}, j)))
     return out
 
 
@@ -307,26 +312,26 @@ def _zero_junction_candidates(g: FlatGraph, j: str, near: list[str], probe: dict
                               t_span: float) -> list[Candidate]:
     """Leakage, a constant flow, entrained air, an overflow at the 0-junction `j` (p: its RMS effort,
     Q: the largest RMS flow of the elements on it)."""
-    tag, out = f"cal_{_tag(j)}", []
+    out = []
     p = _rms(probe.get(f"_probe_{j}_e", [])) or 1.0
     Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in near] + [0.0]) or 1.0
     e = np.asarray(probe.get(f"_probe_{j}_e", [0.0]), float)
     if "external_leakage" in families:
         out.append(Candidate("external_leakage", j, [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
-                             **_instance("effects.ExternalLeakage", f"{tag}_leak", {}, j)))
+                             **_instance("effects.ExternalLeakage", _instance_name(j, "external_leakage"), {}, j)))
     if "constant_flow" in families:
         out.append(Candidate("constant_flow", j, [EffectParam("f0", _OFF_ZERO * Q, -10 * Q, 10 * Q, Q)],
-                             **_instance("effects.ConstantFlow", f"{tag}_inflow", {}, j, into=True)))
+                             **_instance("effects.ConstantFlow", _instance_name(j, "constant_flow"), {}, j, into=True)))
     if "entrained_air" in families and _reaches_capacitance(g, j):
         V = max(1e-3 * Q * t_span, 1e-9)        # air volume scale: a fraction of what flows
         out.append(Candidate("entrained_air", j, [EffectParam("V_air", 0.0, 0.0, 1e3 * V, V)],
-                             **_instance("effects.EntrainedAir", f"{tag}_air", {}, j)))
+                             **_instance("effects.EntrainedAir", _instance_name(j, "entrained_air"), {}, j)))
     if "overflow" in families and e.size > 1 and np.ptp(e) > 0:
         span = float(np.ptp(e))
         out.append(Candidate("overflow", j, [EffectParam("e_max", float(e.max()), float(e.min()),
                                                          float(e.max()) + span, span),
                                              EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span)],
-                             **_instance("effects.Overflow", f"{tag}_spill", {"w": 1e-3 * span}, j)))
+                             **_instance("effects.Overflow", _instance_name(j, "overflow"), {"w": 1e-3 * span}, j)))
     return out
 
 
