@@ -92,7 +92,7 @@ def set_deep_value(sf: ast.SourceFile, top: str, name: str, value: float) -> Non
 
 # ---- candidates inside instances --------------------------------------------------------------------
 def scoped(c):
-    """The candidate `c` (built with flat names: places `a.b.j`, fragment names `cal_a.b.j_coul`) written
+    """The candidate `c` (built with flat names: places `a.b.j`, fragment names `cal_a_b_j_coul`) written
     for the model of its places' instance: `scope` is that instance's path, the fragment's bonds name the
     local junctions and its declarations get local names (`cal_j_coul`).  A candidate whose places lie in
     different instances cannot be one fragment (no bond reaches into an instance): None."""
@@ -109,7 +109,8 @@ def scoped(c):
         return c
     if c.input_replacement is not None:
         return None                                   # inputs are the top model's
-    renamed = {d: d.replace(f"{scope}.", "").replace(".", "_") for d in declared}
+    tagged = scope.replace(".", "_") + "_"          # the place's path inside a fragment name: cal_a_b_j_coul
+    renamed = {d: d.replace(f"{scope}.", "").replace(tagged, "", 1).replace(".", "_") for d in declared}
 
     def local(name: str) -> str:
         head = _declared_head(name, declared)

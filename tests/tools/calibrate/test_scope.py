@@ -39,7 +39,8 @@ def models_of(tree):
 
 def test_candidates_reach_junctions_inside_instances_with_local_names():
     cands = rig_candidates()
-    assert set(cands) == {(f, f"rig.{s}.j") for f in FAMILIES for s in ("s1", "s2")}
+    # the stages' damper is viscous friction already: that family is not offered again there
+    assert set(cands) == {(f, f"rig.{s}.j") for f in FAMILIES if f != "viscous_friction" for s in ("s1", "s2")}
     c = cands[("coulomb_friction", "rig.s2.j")]
     assert c.scope == "rig.s2" and c.instance == "cal_j_coul"
     assert c.param_names() == ["rig.s2.cal_j_coul.Fc"]
@@ -55,8 +56,9 @@ def test_a_deep_candidate_reads_its_probes_and_local_variables():
     stop = next(c for c in candidates(flat, probe, {}, 6.0, ["end_stop"]) if c.location == "rig.s2.j")
     assert stop.fragment.elements == [("effects.EndStop", "cal_j_stop", {"x": "j.x"})]
     assert stop.params[0].initial == pytest.approx(0.2) and stop.params[0].scale == pytest.approx(0.2)
-    visc = next(c for c in candidates(flat, probe, {}, 6.0, ["viscous_friction"]) if c.location == "rig.s2.j")
-    assert visc.params[0].scale == pytest.approx(1.0 / 3.0)      # F / v: no effort probed (1), v = 3
+    coul = next(c for c in candidates(flat, probe, {}, 6.0, ["coulomb_friction"]) if c.location == "rig.s2.j")
+    assert coul.params[0].scale == pytest.approx(1.0)            # F: no effort probed (1)
+    assert coul.fragment.elements[0][2]["v_eps"] == pytest.approx(0.03)   # 1 % of the probed v = 3
     model = bgc.compile(tree=augment(rig_tree(), "RigTop", [stop]), model="RigTop")
     assert {"rig.s2.cal_j_stop.x_max", "rig.s2.cal_j_stop.k"} <= set(model.parameters)
 
@@ -85,14 +87,14 @@ def test_an_effect_in_one_instance_leaves_the_other_instance_of_its_model_unchan
 
 
 def test_effects_and_values_of_one_path_share_one_set_of_copies():
-    cands = rig_candidates()
+    cands = rig_candidates(["coulomb_friction", "stribeck_friction"])
     tree = augment(rig_tree(), "RigTop", [cands[("coulomb_friction", "rig.s2.j")]])
-    tree = augment(tree, "RigTop", [cands[("viscous_friction", "rig.s2.j")]])
+    tree = augment(tree, "RigTop", [cands[("stribeck_friction", "rig.s2.j")]])
     tree = with_values(tree, "RigTop", {"rig.s2.spring.q0": 0.01, "rig.s2.cal_j_coul.Fc": 1.5})
     models = models_of(tree)
     assert sorted(models) == ["Rig", "RigTop", "Rig_cal", "Stage", "Stage_cal"]
     added = {e.name: {a.name for a in e.args} for e in models["Stage_cal"].elements}
-    assert added["cal_j_coul"] >= {"Fc"} and "cal_j_visc" in added and "q0" in added["spring"]
+    assert added["cal_j_coul"] >= {"Fc"} and "cal_j_strib" in added and "q0" in added["spring"]
 
 
 def test_a_copy_gets_a_name_no_model_of_the_file_has():
