@@ -97,8 +97,8 @@ def test_silverbox_linear_fit_and_duffing_on_the_arrow():
 
     duffing = bgc.compile(str(MACHINES / "silverbox.bg"), model="Silverbox")   # fitted values as defaults
     err = simulation_error(duffing, arrow, {})
-    assert rms(err) == pytest.approx(1.03e-3, abs=0.03e-3)
-    assert rms(err[:32000]) == pytest.approx(0.82e-3, abs=0.03e-3)
+    assert rms(err) == pytest.approx(0.959e-3, abs=0.02e-3)         # below 1 mV
+    assert rms(err[:32000]) == pytest.approx(0.756e-3, abs=0.02e-3)
 
 
 def first_rows(path: Path, n: int = 3) -> list[str]:
