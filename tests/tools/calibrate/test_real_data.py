@@ -33,7 +33,8 @@ def records(benchmark: str) -> tuple[Dataset, Dataset]:
     folder = DATA / benchmark
     if not (folder / "estimation.csv").exists() or not (folder / "test.csv").exists():
         pytest.skip(f"the {benchmark} records are not in {folder} (estimation.csv, test.csv: "
-                    "see docs/calibration.md, 'Real data', for where to get them)")
+                    "see docs/calibration.md, 'Real data', for where to get them; "
+                    "BGC_SHARED_DATA names another folder that holds them)")
     return load_data(folder / "estimation.csv"), load_data(folder / "test.csv")
 
 
