@@ -3,7 +3,8 @@
 (machines/cascaded_tanks.bg CascadedTanksGreyBox, machines/silverbox.bg Silverbox) reach theirs.
 
 The records are not ours to redistribute: they are read from ../shared/data/ beside the repository
-(or the folder $BGC_SHARED_DATA) and these tests skip where it is absent.  The test records are used only to report the error."""
+(or the folder $BGC_SHARED_DATA) and these tests skip where it is absent.  The test records are
+used only to report the error."""
 import os
 import subprocess
 from pathlib import Path
@@ -22,7 +23,7 @@ MACHINES = REPO / "machines"
 
 # The best hand-written Cascaded Tanks variant (docs/calibration.md, variant G4: free-jet power-law
 # outlets, the upper tank's overflow split, the lower tank's overflow, the sensor's offset and
-# quadratic term), fitted to the estimation record by `bgc calibrate --fit` with the bounds there.
+# quadratic term), fitted to the estimation record by calibrate's fit (fit_model) with the bounds there.
 TANKS_GREY_BOX = {"kp": 0.31028, "a1": 0.0089178, "a2": 0.65111, "A2": 6.6089, "tank1.q0": 118.55,
                   "tank2.q0": 20.383, "y_off": 1.7254, "h1_max": 145.56, "k1_of": 4.9735, "frac": 0.5728,
                   "h2_max": 6.6342, "k2_of": 12.598, "alpha1": 0.95533, "alpha2": 0.24786, "y_quad": 0.037162}
@@ -56,7 +57,8 @@ def rms(x: np.ndarray) -> float:
 def arx_start(data: Dataset) -> dict:
     """m, d, k1 of m y'' + d y' + k1 y = u from a least-squares ARX(2,3) model: its pole pair gives
     the resonance and damping, its static gain 1/k1.  The simulation-error fit of this lightly
-    damped oscillator needs a start this close (its cost has local minima in m and k1)."""
+    damped oscillator needs a start near its resonance: from 55-159 Hz it converges, from 16 Hz
+    it ends on its bounds (docs/calibration.md)."""
     u, y = data.column("u"), data.column("y")
     fs = 1.0 / float(data.time[1] - data.time[0])
     regressors = np.column_stack([y[1:-1], y[:-2], u[2:], u[1:-1], u[:-2]])
@@ -75,7 +77,7 @@ def test_cascaded_tanks_plain_fit_and_best_grey_box():
               "tank1.q0": (0, 100), "tank2.q0": (0, 400), "y_off": (-3, 3)}
     params = [FitParam(n, plain.parameters[n], lo, hi, abs(plain.parameters[n]) or 1.0)
               for n, (lo, hi) in bounds.items()]
-    fit = fit_model(Problem(plain, est, {"u": "u"}, {"y": "y"}), params)
+    fit = fit_model(Problem(plain, est, {"u": "u"}, {"y": "y"}), params)   # one start: 0.573 / 0.652 V
     assert fit.errors["y"]["rmse"] == pytest.approx(0.57, abs=0.01)                     # V
     assert rms(simulation_error(plain, test, fit.values)) == pytest.approx(0.65, abs=0.01)
 
@@ -118,6 +120,7 @@ def test_no_measured_record_in_the_repository():
                or (f.lower().endswith(".csv") and ("cascaded" in f.lower() or "silverbox" in f.lower()))]
     assert not by_name, f"measured data files tracked in the repository: {by_name}"
     fingerprints = {tuple(first_rows(r)): r for r in DATA.glob("*/*.csv")}
-    copies = [(f, fingerprints[tuple(first_rows(REPO / f))]) for f in tracked
-              if f.lower().endswith(".csv") and tuple(first_rows(REPO / f)) in fingerprints]
+    csv_files = [f for f in tracked if f.lower().endswith(".csv") and (REPO / f).is_file()]
+    copies = [(f, fingerprints[tuple(first_rows(REPO / f))]) for f in csv_files
+              if tuple(first_rows(REPO / f)) in fingerprints]
     assert not copies, f"copies of the benchmark records tracked in the repository: {copies}"
