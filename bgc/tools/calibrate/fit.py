@@ -4,6 +4,13 @@ compiled model with runtime parameters (no recompile per evaluation).
 Each output channel is scaled by its measured spread, so channels in Pa and in rad weigh alike.
 Sensitivities are finite differences of whole simulations (scipy's '2-point' Jacobian); standard
 errors come from that Jacobian at the optimum: cov = s^2 (J^T J)^-1.
+
+Convergence: the stop is on the cost's relative change at the noise level (ftol = 0.1/N: a tenth of
+one unit of chi^2, well below what moves a parameter by one standard error), never on a small step
+(xtol, gtol tiny), with variables scaled by the Jacobian's columns (x_scale='jac'), so a badly scaled
+parameter does not end the search; a fit that ends with a parameter on a bound is restarted from
+points inside.  Multiple shooting (`shooting=K`): the record is cut into K segments, each started
+from its own fitted state, for outputs that integrate (position from force) and drift open loop.
 """
 from __future__ import annotations
 
@@ -38,6 +45,12 @@ class FitResult:
     success: bool = True
     message: str = ""
     extra: dict = field(default_factory=dict)
+    status: int = 0                  # scipy least_squares' status (1 gtol, 2 ftol, 3 xtol, 4 both, 0 max_nfev)
+    nfev: int = 0                    # residual evaluations, over all starts
+    njev: int = 0                    # Jacobian evaluations, over all starts
+    at_bound: list[str] = field(default_factory=list)      # parameters within a small fraction of a bound
+    correlation: dict[str, dict[str, float]] = field(default_factory=dict)   # from the covariance
+    segment_starts: dict[str, float] = field(default_factory=dict)   # with shooting: `@seg<k>.<state>` values
 
 
 def channel_errors(measured: np.ndarray, simulated: np.ndarray) -> dict:
@@ -49,11 +62,20 @@ def channel_errors(measured: np.ndarray, simulated: np.ndarray) -> dict:
     return {"rmse": rmse, "nrmse": 100.0 * rmse / span, "fit": 100.0 * (1.0 - float(np.linalg.norm(err)) / denom)}
 
 
+SEGMENT_PREFIX = "@seg"
+
+
 class Problem:
-    """Model + data + the mapping of inputs and outputs to columns."""
+    """Model + data + the mapping of inputs and outputs to columns.
+
+    `fit_samples`: only the first so many samples count in the residual (the rest is a held-out
+    block, scored by `holdout_error`).  `shooting`: K >= 2 cuts the fitted samples into K segments;
+    segment k >= 1 starts from the states `@seg<k>.<state>`, extra parameters that `fit_model` fits
+    (their values in FitResult.segment_starts)."""
 
     def __init__(self, model: Model, data: Dataset, inputs: dict[str, str], outputs: dict[str, str],
-                 fixed: dict | None = None, input_transform=None, rtol: float = 1e-8, atol: float | None = None):
+                 fixed: dict | None = None, input_transform=None, rtol: float = 1e-8, atol: float | None = None,
+                 fit_samples: int | None = None, shooting: int = 1):
         self.model, self.data = model, data
         # tight tolerances: finite-difference sensitivities need the integration error well below
         # the effect of a parameter step
@@ -70,51 +92,171 @@ class Problem:
             if name not in model.outputs and name not in model.states:
                 raise BgcError(f"--output: the model has no output or state `{name}`",
                                hint="outputs: " + ", ".join(o for o in model.outputs if "." not in o))
+        n = data.time.size
+        self.fit_samples = n if fit_samples is None else int(min(max(fit_samples, 3), n))
+        if int(shooting) < 1 or self.fit_samples < 3 * int(shooting):
+            raise BgcError(f"--shooting {shooting}: needs 1 <= K and at least 3 samples per segment "
+                           f"({self.fit_samples} samples)")
+        self.shooting = int(shooting)
         self.measured = {m: data.column(c) for m, c in self.outputs.items()}
-        self.spread = {m: (float(np.std(y)) or 1.0) for m, y in self.measured.items()}
+        self.spread = {m: (float(np.std(y[: self.fit_samples])) or 1.0) for m, y in self.measured.items()}
         self._inputs = {m: (data.time, data.column(c)) for m, c in self.inputs.items()}
 
-    def simulate(self, params: dict) -> dict[str, np.ndarray]:
-        """Simulated outputs at the data's time stamps (NaN after a solver failure)."""
-        all_params = {**self.fixed, **{k: v for k, v in params.items() if not k.startswith("@")}}
+    @property
+    def segment_bounds(self) -> list[int]:
+        """Sample indices where the segments start (the last segment runs to the end of the record)."""
+        return [int(round(k * self.fit_samples / self.shooting)) for k in range(self.shooting)]
+
+    def segment_names(self) -> list[str]:
+        return [f"{SEGMENT_PREFIX}{k}.{s}" for k in range(1, self.shooting) for s in self.model.states]
+
+    def simulate(self, params: dict, upto: int | None = None) -> dict[str, np.ndarray]:
+        """Simulated outputs at the data's time stamps, the first `upto` (default: all); NaN after a
+        solver failure.  With shooting, each segment starts from its `@seg<k>.<state>` values."""
+        all_params = {k: v for k, v in {**self.fixed, **params}.items() if not k.startswith("@")}
         inputs = dict(self._inputs)
         if self.input_transform:
             inputs = {k: (t, self.input_transform(k, t, u, params)) for k, (t, u) in inputs.items()}
-        try:
-            r = self.model.simulate(times=self.data.time, params=all_params, inputs=inputs,
-                                    rtol=self.rtol, atol=self.atol)
-        except SolverError as exc:
-            r = exc.result
-        n = self.data.time.size
-        out = {}
-        for m in self.outputs:
-            y = np.full(n, np.nan)
-            y[: len(r.time)] = r[m]
-            out[m] = y
+        n = self.data.time.size if upto is None else upto
+        starts = self.segment_bounds + [n]
+        out = {m: np.full(n, np.nan) for m in self.outputs}
+        for k in range(self.shooting):
+            i0, i1 = starts[k], max(starts[k + 1], starts[k] + 1)
+            if i0 >= n:
+                break
+            x0 = None if k == 0 else {s: params[f"{SEGMENT_PREFIX}{k}.{s}"] for s in self.model.states}
+            r = self._run(self.data.time[i0:i1], all_params, inputs, x0)
+            for m in self.outputs:
+                out[m][i0: i0 + len(r.time)] = r[m]
         return out
 
+    def _run(self, times, params, inputs, x0):
+        try:
+            return self.model.simulate(times=times, params=params, inputs=inputs, x0=x0,
+                                       rtol=self.rtol, atol=self.atol)
+        except SolverError as exc:
+            return exc.result
+        except ValueError:            # a non-finite start value: nothing simulated
+            return type("Empty", (), {"time": np.zeros(0)})()
+
+    def segment_guess(self, params: dict) -> dict[str, float]:
+        """Start states of the segments from one open-loop simulation (shooting's first guess)."""
+        if self.shooting == 1:
+            return {}
+        all_params = {k: v for k, v in {**self.fixed, **params}.items() if not k.startswith("@")}
+        r = self._run(self.data.time[: self.fit_samples], all_params, dict(self._inputs), None)
+        guess = {}
+        for k, i in enumerate(self.segment_bounds[1:], 1):
+            for s, s0 in self.model.states.items():
+                v = r[s][i] if i < len(r.time) else s0
+                guess[f"{SEGMENT_PREFIX}{k}.{s}"] = float(v) if np.isfinite(v) else float(s0)
+        return guess
+
     def scaled_residual(self, params: dict) -> np.ndarray:
-        sim = self.simulate(params)
-        parts = [(self.measured[m] - sim[m]) / self.spread[m] for m in self.outputs]
+        """The fitted samples' residuals, each channel divided by its measured spread."""
+        sim = self.simulate(params, upto=self.fit_samples)
+        parts = [(self.measured[m][: self.fit_samples] - sim[m]) / self.spread[m] for m in self.outputs]
         res = np.concatenate(parts)
         return np.where(np.isfinite(res), res, 1e3)      # a failed simulation is a very bad fit
 
+    def holdout_error(self, params: dict) -> float:
+        """RMS of the scaled residual on the held-out samples (after fit_samples), simulated on from
+        the fitted part; NaN when nothing is held out."""
+        if self.fit_samples >= self.data.time.size:
+            return float("nan")
+        sim = self.simulate(params)
+        parts = [(self.measured[m][self.fit_samples:] - sim[m][self.fit_samples:]) / self.spread[m]
+                 for m in self.outputs]
+        res = np.concatenate(parts)
+        res = np.where(np.isfinite(res), res, 1e3)
+        return float(np.sqrt(np.mean(res ** 2)))
+
+
+BOUND_FRACTION = 1e-3      # a value this close to a bound (relative to the bound, or to the range) sits on it
+ZERO_FRACTION = 1e-6       # a value this close to a zero bound, relative to the parameter's scale, sits on it
+
+
+def near_bounds(names, values, lo, hi, scale) -> list[str]:
+    """The names whose values lie on a finite bound: within BOUND_FRACTION of the bound's size, or for
+    a zero bound ("no effect") within ZERO_FRACTION of the parameter's scale (a scale is a rough guess:
+    a real leak may be 1e-3 of it), and never more than BOUND_FRACTION of the range."""
+    out = []
+    for name, x, a, b, s in zip(names, values, lo, hi, scale):
+        width = b - a
+        for bound in (a, b):
+            if not np.isfinite(bound):
+                continue
+            tol = BOUND_FRACTION * abs(bound) if bound != 0 else ZERO_FRACTION * s
+            if np.isfinite(width):
+                tol = min(tol, BOUND_FRACTION * width)
+            if abs(x - bound) <= tol:
+                out.append(name)
+                break
+    return out
+
+
+class _Variables:
+    """The optimizer's variables: z = ln(p/scale) for a parameter with a positive lower bound (an
+    area, a mass: decades apart from the start, and a step in z is a relative step in p), z = p/scale
+    otherwise (a "no effect" zero, a start value); both O(1) near the start."""
+
+    def __init__(self, params: list[FitParam]):
+        self.scale = np.array([p.scale if p.scale > 0 else 1.0 for p in params])
+        self.p_lo = np.array([p.lo for p in params], float)
+        self.p_hi = np.array([p.hi for p in params], float)
+        self.log = self.p_lo > 0
+        with np.errstate(divide="ignore", invalid="ignore"):
+            self.lo, self.hi = self.to_z(self.p_lo), self.to_z(self.p_hi)
+
+    def to_z(self, p):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return np.where(self.log, np.log(np.where(self.log, p, 1.0) / self.scale), p / self.scale)
+
+    def value(self, z):
+        return np.where(self.log, self.scale * np.exp(np.where(self.log, z, 0.0)), self.scale * z)
+
+    def dz_dp(self, z):
+        return np.where(self.log, 1.0 / self.value(z), 1.0 / self.scale)
+
+
+def _solve(fun, z0, lo, hi, n_res: int, max_nfev: int):
+    """The one call of scipy's least_squares (the place for an analytic `jac=`).  ftol = 0.1/N: the
+    stop is on a relative cost change of a tenth of one chi^2 unit at the noise level (cost ~ N s^2/2);
+    xtol and gtol are tiny so that a short step in a badly scaled variable never stops it."""
+    ftol = min(max(0.1 / max(n_res, 1), 1e-12), 1e-6)
+    return least_squares(fun, z0, bounds=(lo, hi), method="trf", diff_step=1e-4, x_scale=1.0,
+                         ftol=ftol, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
+
+
+def _inside(z, lo, hi, x0, rng) -> np.ndarray:
+    """A start for a variable on a bound: a random point between the bound side and the first start,
+    strictly inside the bounds."""
+    a = np.where(np.isfinite(lo), lo, np.minimum(x0, z) - 1.0)
+    b = np.where(np.isfinite(hi), hi, np.maximum(x0, z) + 1.0)
+    u = rng.uniform(0.1, 0.9, size=z.size)
+    return a + u * (b - a)
+
 
 def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, seed: int = 0,
-              max_nfev: int = 200) -> FitResult:
-    """Least-squares fit of `params`; `multistart` extra starts drawn inside finite bounds."""
-    names = [p.name for p in params]
-    scale = np.array([p.scale if p.scale > 0 else 1.0 for p in params])
-    lo = np.array([p.lo for p in params]) / scale
-    hi = np.array([p.hi for p in params]) / scale
-    x0 = np.clip(np.array([p.initial for p in params]) / scale, lo, hi)
+              max_nfev: int = 200, restarts: int = 2) -> FitResult:
+    """Least-squares fit of `params`; `multistart` extra starts drawn inside finite bounds; when the
+    best fit ends with a parameter on a bound, up to `restarts` more starts with those parameters
+    drawn inside (a restart is kept only where its cost is lower)."""
+    seg = problem.segment_guess({p.name: p.initial for p in params})
+    seg_scale = {k: max(abs(v), 1e-12) for k, v in seg.items()}
+    fitted = params + [FitParam(k, v, -np.inf, np.inf, seg_scale[k]) for k, v in seg.items()]
+    names = [p.name for p in fitted]
+    var = _Variables(fitted)
+    lo, hi = var.lo, var.hi
+    x0 = np.clip(var.to_z(np.array([p.initial for p in fitted])), lo, hi)
     # start strictly inside the bounds: the trust-region reflective method cannot move a variable
     # that sits exactly on its bound (an effect parameter starting at "no effect" = 0)
     width = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
     x0 = np.minimum(np.maximum(x0, lo + 1e-3 * width), hi - 1e-3 * width)
+    n_res = problem.fit_samples * len(problem.outputs)
 
     def fun(z):
-        return problem.scaled_residual(dict(zip(names, z * scale)))
+        return problem.scaled_residual(dict(zip(names, var.value(z))))
 
     starts = [x0]
     rng = np.random.default_rng(seed)
@@ -122,32 +264,60 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
         finite_lo = np.where(np.isfinite(lo), lo, x0 - 1.0)
         finite_hi = np.where(np.isfinite(hi), hi, x0 + 1.0)
         starts.append(rng.uniform(finite_lo, finite_hi))
-    best = None
+    best, nfev, njev = None, 0, 0
     if names:
         for z0 in starts:
-            sol = least_squares(fun, z0, bounds=(lo, hi), method="trf", diff_step=1e-4, x_scale=1.0,
-                                max_nfev=max_nfev)
+            sol = _solve(fun, z0, lo, hi, n_res, max_nfev)
+            nfev, njev = nfev + sol.nfev, njev + (sol.njev or 0)
             if best is None or sol.cost < best.cost:
                 best = sol
+        for _ in range(restarts):
+            on_bound = np.isin(names, near_bounds(names, var.value(best.x), var.p_lo, var.p_hi, var.scale))
+            if not on_bound.any():
+                break
+            z0 = np.where(on_bound, _inside(best.x, lo, hi, x0, rng), best.x)
+            sol = _solve(fun, z0, lo, hi, n_res, max_nfev)
+            nfev, njev = nfev + sol.nfev, njev + (sol.njev or 0)
+            if sol.cost < best.cost:
+                best = sol
+            else:
+                break
         z = best.x
     else:
         z = np.zeros(0)
-    values = dict(zip(names, (z * scale).tolist()))
-    sim = problem.simulate(values)
+    all_values = dict(zip(names, var.value(z).tolist()))
+    own = [p.name for p in params]
+    values = {k: all_values[k] for k in own}
+    segment_starts = {k: all_values[k] for k in seg}
+    sim = problem.simulate(all_values)
     res = {m: problem.measured[m] - sim[m] for m in problem.outputs}
-    n = sum(len(v) for v in res.values())
-    stderr = {}
+    stderr, correlation = {}, {}
     if names:
-        J = best.jac * (1.0 / scale)[None, :]
-        dof = max(n - len(names), 1)
-        s2 = 2 * best.cost / dof
-        try:
-            cov = s2 * np.linalg.inv(J.T @ J)
-            stderr = {k: float(np.sqrt(max(cov[i, i], 0.0))) for i, k in enumerate(names)}
-        except np.linalg.LinAlgError:
-            stderr = {k: float("inf") for k in names}
-    cost = 0.5 * float(np.sum(problem.scaled_residual(values) ** 2))
-    errors = {m: channel_errors(problem.measured[m], np.nan_to_num(sim[m])) for m in problem.outputs}
-    return FitResult(values, stderr, cost, res, sim, errors, n,
+        stderr, correlation = _covariance(best.jac * var.dz_dp(z)[None, :], best.cost, n_res, names, own)
+    cost = 0.5 * float(np.sum(problem.scaled_residual(all_values) ** 2))
+    k = problem.fit_samples
+    errors = {m: channel_errors(problem.measured[m][:k], np.nan_to_num(sim[m][:k])) for m in problem.outputs}
+    at_bound = near_bounds(own, [values[n] for n in own], [p.lo for p in params], [p.hi for p in params],
+                           [p.scale if p.scale > 0 else 1.0 for p in params])
+    return FitResult(values, stderr, cost, res, sim, errors, n_res,
                      success=bool(best.success) if best is not None else True,
-                     message=best.message if best is not None else "nothing to fit")
+                     message=best.message if best is not None else "nothing to fit",
+                     status=int(best.status) if best is not None else 0, nfev=nfev, njev=njev,
+                     at_bound=at_bound, correlation=correlation, segment_starts=segment_starts)
+
+
+def _covariance(J: np.ndarray, cost: float, n: int, names: list[str], keep: list[str]):
+    """Standard errors and correlations of `keep` from cov = s^2 (J^T J)^-1 (J in the parameters'
+    own units); an unidentifiable set gives infinite standard errors and no correlations."""
+    dof = max(n - len(names), 1)
+    s2 = 2 * cost / dof
+    try:
+        cov = s2 * np.linalg.inv(J.T @ J)
+    except np.linalg.LinAlgError:
+        return {k: float("inf") for k in keep}, {}
+    idx = [names.index(k) for k in keep]
+    sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    stderr = {k: float(sd[i]) for k, i in zip(keep, idx)}
+    correlation = {a: {b: (float(cov[i, j] / (sd[i] * sd[j])) if sd[i] > 0 and sd[j] > 0 else 0.0)
+                       for b, j in zip(keep, idx)} for a, i in zip(keep, idx)}
+    return stderr, correlation

@@ -18,6 +18,7 @@ from .data import Dataset, load_data
 from .effects import Candidate, augment, candidates, probe_outputs, with_probes, with_values
 from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
 from .residuals import analyse
+from . import selection
 
 
 @dataclass
@@ -49,6 +50,7 @@ class Calibration:
     analysis_after: dict = field(default_factory=dict)
     validation: dict = field(default_factory=dict)
     verdict: str = ""
+    stop_reason: str = ""            # why the loop added no further effect (the last round's best rejection)
 
     @property
     def before(self) -> Stage:
@@ -107,11 +109,13 @@ def _sse(fit: FitResult, problem: Problem) -> float:
 def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
               validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
               max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
-              source: str | None = None, force: bool = False) -> Calibration:
+              source: str | None = None, force: bool = False, shooting: int = 1,
+              holdout: float = selection.HOLDOUT) -> Calibration:
     """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
     Calibration and, with report_dir, writes report.json/report.md/plots there.  A report_dir that
     holds files already is refused unless `force` (checked before anything is compiled); the model
-    and the data files are never written over."""
+    and the data files are never written over.  `shooting` K >= 2: multiple shooting (fit.Problem);
+    `holdout`: the share at the end of the estimation record that selection predicts (selection.py)."""
     from ...frontend.loader import select_model
     from ...frontend.parser import parse_source
 
@@ -129,7 +133,7 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     if report_dir is not None and diagnose:   # the calibrated model it writes carries every fitted value
         with_values(tree, top, {p.name: p.initial for p in fit_params})
     cal = Calibration()
-    problem = Problem(base_model, data, inputs, outputs)
+    problem = Problem(base_model, data, inputs, outputs, shooting=shooting)
     first = fit_model(problem, fit_params, multistart=multistart)
     cal.stages.append(Stage(tree, top, [], first, fit_params, base_model))
     measured = problem.measured
@@ -138,11 +142,11 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     current = cal.stages[0]
     if diagnose:
         for _ in range(max_effects):
-            ranked = _diagnose(current, compiler, data, inputs, outputs, families)
+            ranked = _diagnose(current, compiler, data, inputs, outputs, families, shooting)
             cal.rounds.append([r["summary"] for r in ranked])
-            if not ranked or ranked[0]["delta_bic"] > -significance:
+            best, cal.stop_reason = _accept(ranked, current, data, inputs, outputs, significance, shooting, holdout)
+            if best is None:
                 break
-            best = ranked[0]
             new_tree = augment(current.calibrated_tree(), top, [best["candidate"]])
             new_model = compiler.compile(new_tree)
             params = current.fit_params + [FitParam(n, v, p.lo, p.hi, p.scale) for n, v, p in
@@ -150,11 +154,11 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
             warm = {**current.fit.values, **best["own_values"],
                     **dict(zip(best["candidate"].param_names(), best["values"]))}
             params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
-            refit = fit_model(Problem(new_model, data, inputs, outputs), params, multistart=multistart)
+            refit = fit_model(Problem(new_model, data, inputs, outputs, shooting=shooting), params,
+                              multistart=multistart)
             current = Stage(new_tree, top, current.effects + [best["candidate"]], refit, params, new_model)
             cal.stages.append(current)
-        cal.verdict = ("no significant missing effect" if len(cal.stages) == 1 else
-                       "added: " + ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects))
+        cal.verdict = _verdict(cal)
     after_problem = Problem(cal.after.model, data, inputs, outputs)
     cal.analysis_after = analyse(data.time, cal.after.fit.residuals, after_problem.measured, data_inputs)
     if validate is not None:
@@ -201,9 +205,68 @@ def _validation_errors(stage: Stage, model, vdata: Dataset, inputs, outputs) -> 
     return {m: channel_errors(problem.measured[m], np.nan_to_num(sim[m])) for m in outputs}
 
 
-def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families) -> list[dict]:
+def _verdict(cal: Calibration) -> str:
+    """What the loop concluded: the effects added, and why it stopped when a significant candidate
+    was rejected."""
+    verdict = ("no significant missing effect" if len(cal.stages) == 1 else
+               "added: " + ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects))
+    if cal.stop_reason and not cal.stop_reason.startswith("no candidate"):
+        verdict += f"; stopped: {cal.stop_reason}"
+    return verdict
+
+
+def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significance: float, shooting: int,
+            holdout: float) -> tuple[dict | None, str]:
+    """The first candidate, by ΔBIC with the effective sample size, that is significant, plausible and
+    lowers the held-out error (selection.py); every candidate's summary gets `accepted` and `reason`.
+    Returns it (None if none passes) and the reason the best rejected one gave."""
+    data_inputs = {u: data.column(c) for u, c in inputs.items()}
+    n_fit = int(round((1.0 - holdout) * data.time.size)) if holdout > 0 else data.time.size
+    base_holdout = None
+    chosen, first_reason = None, ""
+    for r in ranked:
+        summary = r["summary"]
+        summary.update(accepted=False, holdout_before=None, holdout_after=None)
+        if chosen is not None:
+            summary["reason"] = "an earlier candidate was accepted"
+            continue
+        reason = None
+        if not r["delta_bic"] < -significance:
+            reason = f"not significant: ΔBIC {r['delta_bic']:+.1f} with N_eff = {r['n_eff']:.0f} (needs < {-significance:g})"
+        if reason is None:
+            reason = selection.implausible(r["candidate"], r["fit"], r["fit"].n_samples, r["n_eff"], data_inputs)
+        if reason is None and n_fit < data.time.size:
+            if base_holdout is None:
+                base_holdout = _holdout_error(stage.model, stage.fit_params, stage.fit.values, data, inputs,
+                                              outputs, n_fit, shooting)
+            after = _holdout_error(r["model"], r["fit_params"], r["fit"].values, data, inputs, outputs, n_fit,
+                                   shooting)
+            summary.update(holdout_before=base_holdout, holdout_after=after)
+            reason = selection.holdout_verdict(base_holdout, after)
+        summary["reason"] = reason or ""
+        if reason is None:
+            summary["accepted"] = True
+            chosen = r
+        elif not first_reason:
+            first_reason = f"{r['candidate'].effect} at {r['candidate'].location} rejected: {reason}"
+    if not ranked:
+        first_reason = "no candidate to try"
+    return chosen, ("" if chosen is not None else first_reason)
+
+
+def _holdout_error(model, fit_params: list[FitParam], warm: dict, data, inputs, outputs, n_fit: int,
+                   shooting: int) -> float:
+    """Refit (warm-started) on the first n_fit samples, then the RMS scaled error on the rest."""
+    problem = Problem(model, data, inputs, outputs, fit_samples=n_fit, shooting=shooting)
+    params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in fit_params]
+    fit = fit_model(problem, params, max_nfev=25, restarts=0)
+    return problem.holdout_error({**fit.values, **fit.segment_starts})
+
+
+def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families, shooting: int = 1) -> list[dict]:
     """Rank every candidate at every place by a short refit of its own parameters (the others fixed):
-    the score is the fraction of the residual it explains, the test a BIC difference."""
+    the score is the fraction of the residual it explains, the test a BIC difference with the
+    effective sample size of the candidate's residual (selection.effective_n)."""
     base = stage.calibrated_tree()
     flat = compiler.flatten(base)
     probe_model = compiler.compile(with_probes(base, stage.top, probe_outputs(flat)))
@@ -218,7 +281,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
     cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
                        float(data.time[-1] - data.time[0]), families)
     taken = {(c.effect, c.location) for c in stage.effects}
-    base_problem = Problem(stage.model, data, inputs, outputs)
+    base_problem = Problem(stage.model, data, inputs, outputs, shooting=shooting)
     sse0 = _sse(stage.fit, base_problem)
     n = stage.fit.n_samples
     ranked = []
@@ -232,9 +295,9 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
         # refit the effect's parameters together with the model's own (warm-started), so that a
         # parameter that compensated for the missing effect (a viscous term standing in for Coulomb
         # friction) is released
-        cp = Problem(m, data, inputs, outputs)
+        cp = Problem(m, data, inputs, outputs, shooting=shooting)
         names = c.param_names()
-        alone = Problem(m, data, inputs, outputs, fixed=fixed_values)
+        alone = Problem(m, data, inputs, outputs, fixed=fixed_values, shooting=shooting)
         starts = [[p.initial for p in c.params]]
         if c.effect in ("overflow", "overflow_split", "end_stop", "dead_band"):
             starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
@@ -243,19 +306,24 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
         first = None
         for s0 in starts:
             res = fit_model(alone, [FitParam(nm, v, p.lo, p.hi, p.scale) for nm, v, p in zip(names, s0, c.params)],
-                            max_nfev=25)
+                            max_nfev=25, restarts=0)
             if first is None or res.cost < first.cost:
                 first = res
         fps = own + [FitParam(nm, first.values[nm], p.lo, p.hi, p.scale) for nm, p in zip(names, c.params)]
-        best = fit_model(cp, fps, max_nfev=25)
+        best = fit_model(cp, fps, max_nfev=25, restarts=0)
         sse = _sse(best, cp)
         k = len(names)
-        delta_bic = n * math.log(max(sse, 1e-300) / max(sse0, 1e-300)) + k * math.log(n)
+        n_eff = selection.effective_n({m_: r_ / cp.spread[m_] for m_, r_ in best.residuals.items()})
+        delta_bic = selection.delta_bic(sse0, sse, k, n_eff)
         score = 1.0 - sse / sse0 if sse0 > 0 else 0.0
         ranked.append({"candidate": c, "values": [best.values[nm] for nm in names], "delta_bic": delta_bic,
-                       "own_values": {fp.name: best.values[fp.name] for fp in own},
+                       "own_values": {fp.name: best.values[fp.name] for fp in own}, "n_eff": n_eff,
+                       "fit": best, "model": m, "fit_params": fps,
                        "summary": {"effect": c.effect, "location": c.location, "score": score,
-                                   "delta_bic": delta_bic, "params": {nm: best.values[nm] for nm in names}}})
+                                   "delta_bic": delta_bic, "n_eff": n_eff,
+                                   "delta_bic_plain": selection.delta_bic(sse0, sse, k, n),
+                                   "params": {nm: best.values[nm] for nm in names},
+                                   "stderr": {nm: best.stderr.get(nm) for nm in names}}})
     ranked.sort(key=lambda r: r["delta_bic"])
     return ranked
 

@@ -1,0 +1,92 @@
+"""Model selection that survives real data: a candidate effect is added only when it passes every test.
+
+1. Evidence, with coloured residuals counted honestly: ΔBIC = N_eff·ln(SSE₁/SSE₀) + k·ln N_eff, where
+   N_eff = N / (1 + 2 Σ ρ_k) is the effective sample size of the candidate's residual (ρ_k its
+   autocorrelation, summed over the lags until it first falls below RHO_CUT).  Plain BIC counts N
+   strongly correlated samples as independent and accepts effects that fit slow noise.
+2. Plausibility: no fitted parameter of the effect on a bound, no threshold below the input's
+   resolution (its smallest nonzero step), no parameter whose standard error (inflated by
+   sqrt(N/N_eff) for the correlation) exceeds its value.
+3. Prediction: the model with the effect, fitted on the estimation record without its last block
+   (HOLDOUT of it), must predict that block better than the model without it, fitted the same way.
+   The validation record (`--validate`) plays no part.
+Each test gives a reason in words when it fails; the first candidate (by ΔBIC) that passes all is added.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+RHO_CUT = 0.05           # the autocorrelation sum stops at the first lag where rho falls below this
+HOLDOUT = 0.25           # the held-out share of the estimation record (its end)
+INPUT_THRESHOLDS = {"dead_band"}    # families whose first parameter is a threshold on the input signal
+
+
+def effective_n(residuals: dict) -> float:
+    """Sum over channels of N / (1 + 2 Σ_k ρ_k), k = 1.. until ρ_k < RHO_CUT (at most N/4 lags);
+    never above N, never below 1 per channel."""
+    total = 0.0
+    for r in residuals.values():
+        r = np.asarray(r, float)
+        r = r[np.isfinite(r)] - np.mean(r[np.isfinite(r)]) if np.any(np.isfinite(r)) else np.zeros(0)
+        n = r.size
+        if n < 4:
+            total += max(n, 1)
+            continue
+        d = float(np.dot(r, r)) or 1.0
+        s = 0.0
+        for k in range(1, max(n // 4, 1) + 1):
+            rho = float(np.dot(r[:-k], r[k:])) / d
+            if rho < RHO_CUT:
+                break
+            s += rho
+        total += min(max(n / (1.0 + 2.0 * s), 1.0), n)
+    return total
+
+
+def delta_bic(sse0: float, sse1: float, k: int, n: float) -> float:
+    """BIC difference of a model with k more parameters, for n (effective) independent samples."""
+    n = max(n, 1.0)
+    return n * math.log(max(sse1, 1e-300) / max(sse0, 1e-300)) + k * math.log(n)
+
+
+def input_resolution(u) -> float:
+    """The smallest nonzero step of a sampled input (its quantisation); 0 for a constant signal."""
+    u = np.asarray(u, float)
+    steps = np.abs(np.diff(u))
+    steps = steps[steps > 1e-12 * (float(np.ptp(u)) or 1.0)]
+    return float(steps.min()) if steps.size else 0.0
+
+
+def implausible(candidate, fit, n: float, n_eff: float, inputs: dict) -> str | None:
+    """Why the candidate's fit cannot be believed, or None: a parameter on a bound, a threshold below
+    the input's resolution, a standard error (corrected for correlated residuals) above the value."""
+    names = candidate.param_names()
+    short = {nm: p.name for nm, p in zip(names, candidate.params)}
+    for nm, p in zip(names, candidate.params):
+        if nm in fit.at_bound:
+            side = "upper" if abs(fit.values[nm] - p.hi) < abs(fit.values[nm] - p.lo) else "lower"
+            return f"parameter {short[nm]} on its {side} bound ({fit.values[nm]:.4g})"
+    if candidate.effect in INPUT_THRESHOLDS and candidate.location in inputs:
+        res = input_resolution(inputs[candidate.location])
+        d = abs(fit.values[names[0]])
+        if res > 0 and d < res:
+            return (f"{candidate.effect.replace('_', ' ')} {short[names[0]]} = {d:.3g} below the input's "
+                    f"resolution {res:.3g}")
+    inflate = math.sqrt(max(n, 1.0) / max(n_eff, 1.0))
+    for nm in names:
+        se = fit.stderr.get(nm, math.inf) * inflate
+        if not se < abs(fit.values[nm]):
+            return f"standard error of {short[nm]} ({se:.3g}) exceeds its value ({fit.values[nm]:.3g})"
+    return None
+
+
+def holdout_verdict(before: float, after: float) -> str | None:
+    """None when the held-out error fell, else the reason in words."""
+    if not (np.isfinite(before) and np.isfinite(after)):
+        return None if not np.isfinite(before) else "the held-out block could not be simulated"
+    if after < before:
+        return None
+    return f"held-out error rose {100.0 * (after / before - 1.0):.0f} %" if after > before else \
+        "held-out error did not fall"

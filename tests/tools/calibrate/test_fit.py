@@ -1,0 +1,78 @@
+"""Fits that converge (issue 11 §2): tolerances at the noise level and Jacobian scaling, so a badly
+scaled parameter does not stop the search early; the same system sampled at two rates gives the same
+parameters; a parameter on its bound is named; multiple shooting for an output that drifts."""
+import numpy as np
+import pytest
+
+import bgc
+from bgc.tools.calibrate.data import Dataset
+from bgc.tools.calibrate.fit import FitParam, Problem, fit_model, near_bounds
+
+RC = """model Lin "a pump filling a store that drains through a linear resistance"
+  parameter R1 = 1.0 "Pa s/m^3";
+  parameter C1 = 1.0 "m^3/Pa";
+  input u = 0.0 "m^3/s";
+  Sf src(f = u);
+  0 n;
+  C c(c = C1);
+  R r(r = R1);
+  bond src -> n;
+  bond n -> c;
+  bond n -> r;
+  output y = c.q/C1 "Pa";
+end Lin;
+"""
+TRUTH = {"R1": 2.0, "C1": 0.5}
+
+
+def rc_data(n: int, step: int = 1, seed: int = 1, smooth: bool = False) -> Dataset:
+    """n samples over 10 s of the truth (1 % noise), every `step`-th kept; the input has steps (a
+    square wave), or with `smooth` none, so that any sampling rate samples the same input."""
+    model = bgc.compile(source=RC)
+    t = np.linspace(0, 10, n)
+    u = np.sin(t) + 0.5 * (np.sin(0.37 * t + 1.0) if smooth else np.sign(np.sin(0.37 * t)))
+    y = model.simulate(times=t, params=TRUTH, inputs={"u": (t, u)}, rtol=1e-10, atol=1e-12)["y"]
+    y = y + np.random.default_rng(seed).normal(0, 0.01 * np.ptp(y), t.size)
+    return Dataset("rc", t[::step], {"u": u[::step], "y": y[::step]})
+
+
+def rc_fit(data: Dataset, start: dict, lo=1e-3, hi=1e6):
+    problem = Problem(bgc.compile(source=RC), data, {"u": "u"}, {"y": "y"})
+    return fit_model(problem, [FitParam(k, v, lo, hi, abs(v)) for k, v in start.items()])
+
+
+def test_a_badly_scaled_start_converges_to_the_truth():
+    """C1 starts at 1e3 (its scale: the true value is 5e-4 of it).  The old settings (x_scale 1,
+    default tolerances) stopped on xtol after 19 evaluations at R1 = 1181, C1 = 3.58."""
+    fit = rc_fit(rc_data(201), {"R1": 2.0, "C1": 1e3})
+    for name, truth in TRUTH.items():
+        assert abs(fit.values[name] - truth) < 4 * fit.stderr[name], (name, fit.values[name], fit.stderr[name])
+        assert fit.stderr[name] < 0.01 * truth
+    assert fit.status in (1, 2, 3, 4) and fit.nfev > 0 and fit.njev > 0 and fit.at_bound == []
+    assert fit.correlation["R1"]["R1"] == pytest.approx(1.0)
+    assert fit.correlation["R1"]["C1"] == pytest.approx(fit.correlation["C1"]["R1"])
+    assert abs(fit.correlation["R1"]["C1"]) < 0.5
+
+
+def test_two_sampling_rates_give_the_same_parameters():
+    """The same record at dt and at 4 dt: the parameters agree within their standard errors."""
+    fine, coarse = (rc_fit(rc_data(401, step=s, smooth=True), {"R1": 1.0, "C1": 1.0}) for s in (1, 4))
+    for name in TRUTH:
+        se = np.hypot(fine.stderr[name], coarse.stderr[name])
+        assert abs(fine.values[name] - coarse.values[name]) < 2 * se, (name, fine.values, coarse.values)
+        assert coarse.stderr[name] == pytest.approx(2 * fine.stderr[name], rel=0.3)   # sqrt(4) fewer samples
+
+
+def test_a_parameter_on_its_bound_is_named():
+    """R1's truth (2) lies above its upper bound (1.5): the fit ends on it, and says so."""
+    fit = rc_fit(rc_data(201), {"R1": 1.0, "C1": 1.0}, lo=1e-3, hi=1.5)
+    assert fit.at_bound == ["R1"]
+    assert fit.values["R1"] == pytest.approx(1.5, rel=1e-3)
+
+
+def test_near_bounds_is_relative_to_the_bound_and_the_range():
+    """Near a nonzero bound: relative to it (1e-6 is not on 1e-7); near a zero bound: relative to the
+    scale, and a small true effect (a leak 1e-3 of its scale) is not on it."""
+    assert near_bounds(["a", "b", "c", "d", "e"], [1.0000001e-7, 1e-6, 1e-8, 5.0, 1e-3],
+                       [1e-7, 1e-7, 0.0, 0.0, 0.0], [1e-3, 1e-3, 10.0, 10.0, 10.0],
+                       [1e-5, 1e-5, 1.0, 1.0, 1.0]) == ["a", "c"]
