@@ -76,3 +76,51 @@ def test_near_bounds_is_relative_to_the_bound_and_the_range():
     assert near_bounds(["a", "b", "c", "d", "e"], [1.0000001e-7, 1e-6, 1e-8, 5.0, 1e-3],
                        [1e-7, 1e-7, 0.0, 0.0, 0.0], [1e-3, 1e-3, 10.0, 10.0, 10.0],
                        [1e-5, 1e-5, 1.0, 1.0, 1.0]) == ["a", "c"]
+
+
+AXIS = """model Axis "a mass driven by a force, with viscous friction; position measured"
+  parameter M = 1.0 "kg";
+  parameter b = 1.0 "N s/m";
+  input F = 0.0 "N";
+  Se force(e = F);
+  1 v;
+  I mass(m = M);
+  R fr(r = b);
+  C pos(c = 1e12);
+  bond force -> v;
+  bond v -> mass;
+  bond v -> fr;
+  bond v -> pos;
+  output x = pos.q "m";
+  experiment(atol = 1e-6);
+end Axis;
+"""
+
+
+def axis_fit(shooting: int):
+    """M = 2 kg, b = 3 N s/m and an unmodelled bias force of 0.3 N (6 % of the drive's amplitude);
+    20 s of position at 20 Hz, 0.5 % noise; M and b fitted from 1 and 1."""
+    truth = bgc.compile(source=AXIS.replace("end Axis;", "  Se bias(e = 0.3);\n  bond bias -> v;\nend Axis;"))
+    t = np.linspace(0, 20, 401)
+    f = 5 * np.sin(2 * t) + 3 * np.sin(0.7 * t + 1)
+    x = truth.simulate(times=t, params={"M": 2.0, "b": 3.0}, inputs={"F": (t, f)}, rtol=1e-10, atol=1e-12)["x"]
+    x = x + np.random.default_rng(5).normal(0, 0.005 * np.ptp(x), t.size)
+    problem = Problem(bgc.compile(source=AXIS), Dataset("axis", t, {"F": f, "x": x}), {"F": "F"}, {"x": "x"},
+                      shooting=shooting)
+    return fit_model(problem, [FitParam("M", 1.0, 0.01, 100, 1.0), FitParam("b", 1.0, 0.01, 100, 1.0)])
+
+
+def test_multiple_shooting_recovers_the_mass_of_a_drifting_axis():
+    """Open loop the bias drifts the position (0.7 m RMS error) and the fit trades the mass for it
+    (M = 3.8 kg, b = 1.9 N s/m); with 8 re-initialised segments M and b come out within 10 %."""
+    shot, open_loop = axis_fit(8), axis_fit(1)
+    assert shot.values["M"] == pytest.approx(2.0, rel=0.10)
+    assert shot.values["b"] == pytest.approx(3.0, rel=0.10)
+    assert len(shot.segment_starts) == 7 * 2                  # 7 segments after the first, 2 states each
+    assert abs(open_loop.values["M"] / 2.0 - 1) > 0.5          # the trap: the mass is far off
+    assert open_loop.errors["x"]["rmse"] > 10 * shot.errors["x"]["rmse"]
+
+
+def test_shooting_needs_samples_in_each_segment():
+    with pytest.raises(bgc.BgcError, match="--shooting 50"):
+        Problem(bgc.compile(source=RC), rc_data(101), {"u": "u"}, {"y": "y"}, shooting=50)
