@@ -7,8 +7,8 @@ errors come from that Jacobian at the optimum: cov = s^2 (J^T J)^-1.
 
 Convergence: the stop is on the cost's relative change at the noise level (ftol = 0.1/N: a tenth of
 one unit of chi^2, well below what moves a parameter by one standard error), never on a small step
-(xtol, gtol tiny), with variables scaled by the Jacobian's columns (x_scale='jac'), so a badly scaled
-parameter does not end the search; a fit that ends with a parameter on a bound is restarted from
+(xtol, gtol tiny), with a positive parameter searched in its logarithm (a step is a relative change,
+so a start decades away, a badly scaled parameter, does not end the search); a fit that ends with a parameter on a bound is restarted from
 points inside.  Multiple shooting (`shooting=K`): the record is cut into K segments, each started
 from its own fitted state, for outputs that integrate (position from force) and drift open loop.
 """
@@ -196,9 +196,10 @@ def near_bounds(names, values, lo, hi, scale) -> list[str]:
 
 
 class _Variables:
-    """The optimizer's variables: z = ln(p/scale) for a parameter with a positive lower bound (an
+    """The optimizer's variables: z = 1 + ln(p/scale) for a parameter with a positive lower bound (an
     area, a mass: decades apart from the start, and a step in z is a relative step in p), z = p/scale
-    otherwise (a "no effect" zero, a start value); both O(1) near the start."""
+    otherwise (a "no effect" zero, a start value); both 1 at a start equal to the scale (the trust
+    region's first radius is |z0|: a log variable at 0 would start it tiny)."""
 
     def __init__(self, params: list[FitParam]):
         self.scale = np.array([p.scale if p.scale > 0 else 1.0 for p in params])
@@ -210,10 +211,10 @@ class _Variables:
 
     def to_z(self, p):
         with np.errstate(divide="ignore", invalid="ignore"):
-            return np.where(self.log, np.log(np.where(self.log, p, 1.0) / self.scale), p / self.scale)
+            return np.where(self.log, 1.0 + np.log(np.where(self.log, p, 1.0) / self.scale), p / self.scale)
 
     def value(self, z):
-        return np.where(self.log, self.scale * np.exp(np.where(self.log, z, 0.0)), self.scale * z)
+        return np.where(self.log, self.scale * np.exp(np.where(self.log, z - 1.0, 0.0)), self.scale * z)
 
     def dz_dp(self, z):
         return np.where(self.log, 1.0 / self.value(z), 1.0 / self.scale)
@@ -223,7 +224,7 @@ def _solve(fun, z0, lo, hi, n_res: int, max_nfev: int):
     """The one call of scipy's least_squares (the place for an analytic `jac=`).  ftol = 0.1/N: the
     stop is on a relative cost change of a tenth of one chi^2 unit at the noise level (cost ~ N s^2/2);
     xtol and gtol are tiny so that a short step in a badly scaled variable never stops it."""
-    ftol = min(max(0.1 / max(n_res, 1), 1e-12), 1e-6)
+    ftol = min(max(1e-3 / max(n_res, 1), 1e-12), 1e-6)
     return least_squares(fun, z0, bounds=(lo, hi), method="trf", diff_step=1e-4, x_scale=1.0,
                          ftol=ftol, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
 

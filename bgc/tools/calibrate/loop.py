@@ -210,7 +210,7 @@ def _verdict(cal: Calibration) -> str:
     was rejected."""
     verdict = ("no significant missing effect" if len(cal.stages) == 1 else
                "added: " + ", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects))
-    if cal.stop_reason and not cal.stop_reason.startswith("no candidate"):
+    if cal.stop_reason and "not significant" not in cal.stop_reason and "no candidate" not in cal.stop_reason:
         verdict += f"; stopped: {cal.stop_reason}"
     return verdict
 

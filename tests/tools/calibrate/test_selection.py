@@ -1,0 +1,64 @@
+"""Selection that survives coloured residuals (issue 11 §4): the effective sample size, the input's
+resolution, the plausibility reasons and the held-out verdict."""
+import math
+
+import numpy as np
+import pytest
+
+from bgc.tools.calibrate import selection
+from bgc.tools.calibrate.effects import Candidate, EffectParam
+from bgc.tools.calibrate.fit import FitResult
+
+
+def ar1(rho: float, n: int, seed: int = 0) -> np.ndarray:
+    e = np.random.default_rng(seed).normal(size=n)
+    x = np.zeros(n)
+    for k in range(1, n):
+        x[k] = rho * x[k - 1] + e[k]
+    return x
+
+
+def test_effective_n_of_white_and_of_ar1_noise():
+    """White noise: N_eff ~ N.  AR(1), rho 0.9: N (1 - rho)/(1 + rho) = N/19 (a long record, so the
+    estimated autocorrelation is close to the true one)."""
+    assert selection.effective_n({"y": np.random.default_rng(1).normal(size=2000)}) == pytest.approx(2000, rel=0.1)
+    n_eff = selection.effective_n({"y": ar1(0.9, 20000)})
+    assert n_eff == pytest.approx(20000 / 19, rel=0.3)
+    assert selection.effective_n({"a": ar1(0.9, 20000), "b": ar1(0.9, 20000, seed=2)}) == pytest.approx(2 * n_eff, rel=0.3)
+
+
+def test_delta_bic_with_fewer_effective_samples_is_weaker():
+    plain, coloured = selection.delta_bic(1.0, 0.9, 1, 600), selection.delta_bic(1.0, 0.9, 1, 30)
+    assert plain == pytest.approx(600 * math.log(0.9) + math.log(600))
+    assert plain < -10 < coloured
+
+
+def test_input_resolution_is_the_smallest_nonzero_step():
+    u = np.round(np.sin(np.linspace(0, 6, 500)), 2)
+    assert selection.input_resolution(u) == pytest.approx(0.01)
+    assert selection.input_resolution(np.ones(5)) == 0.0
+
+
+def fit_of(values, stderr, at_bound=()):
+    return FitResult(values, stderr, 0.0, {}, {}, {}, 100, at_bound=list(at_bound))
+
+
+def test_implausible_fits_are_named_with_their_reason():
+    band = Candidate("dead_band", "u", [EffectParam("cal_u_deadband", 0.0, 0.0, 1.0, 0.1)])
+    u = {"u": np.round(np.sin(np.linspace(0, 6, 500)), 2)}
+    assert selection.implausible(band, fit_of({"cal_u_deadband": 0.002}, {"cal_u_deadband": 1e-4}), 100, 100, u) == \
+        "dead band cal_u_deadband = 0.002 below the input's resolution 0.01"
+    assert selection.implausible(band, fit_of({"cal_u_deadband": 0.05}, {"cal_u_deadband": 1e-3}), 100, 100, u) is None
+    fric = Candidate("coulomb_friction", "load", [EffectParam("Fc", 0.0, 0.0, 10.0, 1.0)], instance="cal_load_coul")
+    name = "cal_load_coul.Fc"
+    assert selection.implausible(fric, fit_of({name: 10.0}, {name: 0.1}, [name]), 100, 100, u) == \
+        "parameter Fc on its upper bound (10)"
+    # 0.3 +- 0.1 is plausible with white residuals, not when only 4 of 100 samples are independent
+    assert selection.implausible(fric, fit_of({name: 0.3}, {name: 0.1}), 100, 100, u) is None
+    assert selection.implausible(fric, fit_of({name: 0.3}, {name: 0.1}), 100, 4, u) == \
+        "standard error of Fc (0.5) exceeds its value (0.3)"
+
+
+def test_holdout_verdict():
+    assert selection.holdout_verdict(1.0, 0.8) is None
+    assert selection.holdout_verdict(1.0, 1.12) == "held-out error rose 12 %"
