@@ -220,13 +220,46 @@ class _Variables:
         return np.where(self.log, 1.0 / self.value(z), 1.0 / self.scale)
 
 
+DIFF_STEP = 1e-4       # finite-difference step in the optimizer's variables, times max(1, |z|)
+
+
+class _Residual:
+    """The residual function with its last value kept, so that the finite-difference Jacobian at an
+    accepted point needs no second evaluation there."""
+
+    def __init__(self, fun):
+        self.fun, self.last = fun, (None, None)
+
+    def __call__(self, z):
+        r = self.fun(z)
+        self.last = (np.array(z, copy=True), r)
+        return r
+
+    def jacobian(self, z, lo, hi):
+        """Forward differences with absolute steps DIFF_STEP * max(1, |z|), taken backwards at an upper
+        bound.  (scipy's `diff_step` is relative to |z|: a variable near zero, an effect at "no effect"
+        or a logarithm near 0, got a step of 1e-8 and a Jacobian of integration noise.)"""
+        z = np.asarray(z, float)
+        f0 = self.last[1] if self.last[0] is not None and np.array_equal(self.last[0], z) else self.fun(z)
+        J = np.empty((f0.size, z.size))
+        for i in range(z.size):
+            h = DIFF_STEP * max(1.0, abs(z[i]))
+            if z[i] + h > hi[i]:
+                h = -h
+            zi = z.copy()
+            zi[i] += h
+            J[:, i] = (self.fun(zi) - f0) / h
+        return J
+
+
 def _solve(fun, z0, lo, hi, n_res: int, max_nfev: int):
-    """The one call of scipy's least_squares (the place for an analytic `jac=`).  ftol = 0.1/N: the
-    stop is on a relative cost change of a tenth of one chi^2 unit at the noise level (cost ~ N s^2/2);
+    """The one call of scipy's least_squares (the place for an analytic `jac=`).  ftol = 1e-3/N: the
+    stop is on a relative cost change far below one chi^2 unit at the noise level (cost ~ N s^2/2);
     xtol and gtol are tiny so that a short step in a badly scaled variable never stops it."""
     ftol = min(max(1e-3 / max(n_res, 1), 1e-12), 1e-6)
-    return least_squares(fun, z0, bounds=(lo, hi), method="trf", diff_step=1e-4, x_scale=1.0,
-                         ftol=ftol, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
+    res = _Residual(fun)
+    return least_squares(res, z0, jac=lambda z: res.jacobian(z, lo, hi), bounds=(lo, hi), method="trf",
+                         x_scale=1.0, ftol=ftol, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
 
 
 def _inside(z, lo, hi, x0, rng) -> np.ndarray:
