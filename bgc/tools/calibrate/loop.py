@@ -230,19 +230,22 @@ def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significanc
         if chosen is not None:
             summary["reason"] = "an earlier candidate was accepted"
             continue
-        reason = None
+        reasons = []
         if not r["delta_bic"] < -significance:
-            reason = f"not significant: ΔBIC {r['delta_bic']:+.1f} with N_eff = {r['n_eff']:.0f} (needs < {-significance:g})"
-        if reason is None:
-            reason = selection.implausible(r["candidate"], r["fit"], r["fit"].n_samples, r["n_eff"], data_inputs)
-        if reason is None and n_fit < data.time.size:
-            if base_holdout is None:
-                base_holdout = _holdout_error(stage.model, stage.fit_params, stage.fit.values, data, inputs,
-                                              outputs, n_fit, shooting)
-            after = _holdout_error(r["model"], r["fit_params"], r["fit"].values, data, inputs, outputs, n_fit,
-                                   shooting)
-            summary.update(holdout_before=base_holdout, holdout_after=after)
-            reason = selection.holdout_verdict(base_holdout, after)
+            reasons.append(f"not significant: ΔBIC {r['delta_bic']:+.1f} with N_eff = {r['n_eff']:.0f} "
+                           f"(needs < {-significance:g})")
+        else:   # a significant candidate: every other test, so that the report gives all the reasons
+            reasons.append(selection.implausible(r["candidate"], r["fit"], r["fit"].n_samples, r["n_eff"],
+                                                 data_inputs))
+            if n_fit < data.time.size:
+                if base_holdout is None:
+                    base_holdout = _holdout_error(stage.model, stage.fit_params, stage.fit.values, data, inputs,
+                                                  outputs, n_fit, shooting)
+                after = _holdout_error(r["model"], r["fit_params"], r["fit"].values, data, inputs, outputs,
+                                       n_fit, shooting)
+                summary.update(holdout_before=base_holdout, holdout_after=after)
+                reasons.append(selection.holdout_verdict(base_holdout, after))
+        reason = "; ".join(x for x in reasons if x) or None
         summary["reason"] = reason or ""
         if reason is None:
             summary["accepted"] = True
