@@ -217,7 +217,8 @@ class _Variables:
         return np.where(self.log, self.scale * np.exp(np.where(self.log, z - 1.0, 0.0)), self.scale * z)
 
     def dz_dp(self, z):
-        return np.where(self.log, 1.0 / self.value(z), 1.0 / self.scale)
+        value = np.where(self.log, self.value(z), 1.0)          # the linear ones may be 0
+        return np.where(self.log, 1.0 / value, 1.0 / self.scale)
 
 
 DIFF_STEP = 1e-4       # finite-difference step in the optimizer's variables, times max(1, |z|)
