@@ -95,3 +95,25 @@ def test_an_effect_that_only_fits_the_estimation_part_is_refused(tmp_path):
     assert "held-out error rose" in top["reason"]
     assert cal.after.effects == []
     assert "stopped: overflow at upper rejected" in cal.verdict and "held-out error rose" in cal.stop_reason
+
+
+def test_two_sampling_rates_choose_the_same_effect_and_values(tmp_path):
+    """The Coulomb-friction cylinder recorded at 100 Hz (601 samples) and the same record kept every 4th
+    sample: the same effect at the same place, every parameter within one standard error of the other
+    rate's (measured: Fc 1509.5 +- 2.0 and 1507.7 +- 4.0 N, k 159956 and 159967 N/m +- 226)."""
+    from .test_closed_loop import CASES
+
+    case, location, pname, _, families = CASES["coulomb_friction"]
+    case = Case(case.base, case.model, case.addition, case.params, case.outputs, case.t_end, n=601)
+    make_data(case, "valve_est", tmp_path / "fine.csv", seed=11)
+    pd.read_csv(tmp_path / "fine.csv").iloc[::4].to_csv(tmp_path / "coarse.csv", index=False)
+    fits = []
+    for name in ("fine", "coarse"):
+        cal = calibrate(FIXTURES / case.base, tmp_path / f"{name}.csv", inputs={"u": "cmd"},
+                        outputs={"x": "meas_x", "p": "meas_p"}, fit=FITS[case.base], diagnose=True, max_effects=1,
+                        families=families)
+        assert [(c.effect, c.location) for c in cal.after.effects] == [("coulomb_friction", location)]
+        fits.append(cal.after.fit)
+    fine, coarse = fits
+    for name, value in fine.values.items():
+        assert abs(value - coarse.values[name]) < coarse.stderr[name], (name, value, coarse.values[name])
