@@ -2,15 +2,16 @@
 compiled model with runtime parameters (no recompile per evaluation).
 
 Each output channel is scaled by its measured spread, so channels in Pa and in rad weigh alike.
-Sensitivities are finite differences of whole simulations (scipy's '2-point' Jacobian); standard
-errors come from that Jacobian at the optimum: cov = s^2 (J^T J)^-1.
+Sensitivities are forward differences of whole simulations with absolute steps in the optimizer's
+variables (`_Residual.jacobian`); standard errors come from that Jacobian at the optimum:
+cov = s^2 (J^T J)^-1, correlations from the same matrix.
 
-Convergence: the stop is on the cost's relative change at the noise level (ftol = 0.1/N: a tenth of
-one unit of chi^2, well below what moves a parameter by one standard error), never on a small step
-(xtol, gtol tiny), with a positive parameter searched in its logarithm (a step is a relative change,
-so a start decades away, a badly scaled parameter, does not end the search); a fit that ends with a parameter on a bound is restarted from
-points inside.  Multiple shooting (`shooting=K`): the record is cut into K segments, each started
-from its own fitted state, for outputs that integrate (position from force) and drift open loop.
+Convergence: the stop is on the cost's relative change (ftol = 1e-3/N, N residuals: far below one
+chi^2 unit at the noise level), never on a short step (xtol, gtol tiny); a positive parameter is
+searched in its logarithm (a step is a relative change, so a start decades away does not end the
+search); a fit that ends with a parameter on a bound is restarted from points inside.  Multiple
+shooting (`shooting=K`): the record is cut into K segments, each started from its own fitted state,
+for outputs that integrate (position from force) and drift open loop.
 """
 from __future__ import annotations
 
