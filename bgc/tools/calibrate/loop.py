@@ -235,8 +235,7 @@ def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significanc
             reasons.append(f"not significant: ΔBIC {r['delta_bic']:+.1f} with N_eff = {r['n_eff']:.0f} "
                            f"(needs < {-significance:g})")
         else:   # a significant candidate: every other test, so that the report gives all the reasons
-            reasons.append(selection.implausible(r["candidate"], r["fit"], r["fit"].n_samples, r["n_eff"],
-                                                 data_inputs))
+            reasons.append(selection.implausible(r["candidate"], r["fit"], data_inputs))
             if n_fit < data.time.size:
                 if base_holdout is None:
                     base_holdout = _holdout_error(stage.model, stage.fit_params, stage.fit.values, data, inputs,

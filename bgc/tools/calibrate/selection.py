@@ -5,8 +5,10 @@
    autocorrelation, summed over the lags until it first falls below RHO_CUT).  Plain BIC counts N
    strongly correlated samples as independent and accepts effects that fit slow noise.
 2. Plausibility: no fitted parameter of the effect on a bound, no threshold below the input's
-   resolution (its smallest nonzero step), no parameter whose standard error (inflated by
-   sqrt(N/N_eff) for the correlation) exceeds its value.
+   resolution (its smallest nonzero step), no parameter whose standard error exceeds its value (a
+   level, e_max or x_max: its range).  The standard error is the white-noise one, not inflated by
+   sqrt(N/N_eff): in the early rounds the residual's colour is mostly the effects still missing, not
+   noise, and inflating it rejected the Cascaded Tanks' overflow (its spill coefficient) in round 1.
 3. Prediction: the model with the effect, fitted on the estimation record without its last block
    (HOLDOUT of it), must predict that block better than the model without it, fitted the same way.
    The validation record (`--validate`) plays no part.
@@ -21,6 +23,7 @@ import numpy as np
 RHO_CUT = 0.05           # the autocorrelation sum stops at the first lag where rho falls below this
 HOLDOUT = 0.25           # the held-out share of the estimation record (its end)
 INPUT_THRESHOLDS = {"dead_band"}    # families whose first parameter is a threshold on the input signal
+LEVELS = {"e_max", "e_min", "x_max", "x_min"}   # parameters that are a place on a scale, not a size
 
 
 def effective_n(residuals: dict) -> float:
@@ -59,9 +62,9 @@ def input_resolution(u) -> float:
     return float(steps.min()) if steps.size else 0.0
 
 
-def implausible(candidate, fit, n: float, n_eff: float, inputs: dict) -> str | None:
+def implausible(candidate, fit, inputs: dict) -> str | None:
     """Why the candidate's fit cannot be believed, or None: a parameter on a bound, a threshold below
-    the input's resolution, a standard error (corrected for correlated residuals) above the value."""
+    the input's resolution, a standard error above the value (a level's: above its range)."""
     names = candidate.param_names()
     short = {nm: p.name for nm, p in zip(names, candidate.params)}
     for nm, p in zip(names, candidate.params):
@@ -74,10 +77,12 @@ def implausible(candidate, fit, n: float, n_eff: float, inputs: dict) -> str | N
         if res > 0 and d < res:
             return (f"{candidate.effect.replace('_', ' ')} {short[names[0]]} = {d:.3g} below the input's "
                     f"resolution {res:.3g}")
-    inflate = math.sqrt(max(n, 1.0) / max(n_eff, 1.0))
-    for nm in names:
-        se = fit.stderr.get(nm, math.inf) * inflate
-        if not se < abs(fit.values[nm]):
+    for nm, p in zip(names, candidate.params):
+        se = fit.stderr.get(nm, math.inf)
+        if p.name in LEVELS:     # a level's size depends on the scale's zero: compare with its range
+            if not se < p.hi - p.lo:
+                return f"standard error of {short[nm]} ({se:.3g}) exceeds its range ({p.hi - p.lo:.3g})"
+        elif not se < abs(fit.values[nm]):
             return f"standard error of {short[nm]} ({se:.3g}) exceeds its value ({fit.values[nm]:.3g})"
     return None
 

@@ -46,17 +46,24 @@ def fit_of(values, stderr, at_bound=()):
 def test_implausible_fits_are_named_with_their_reason():
     band = Candidate("dead_band", "u", [EffectParam("cal_u_deadband", 0.0, 0.0, 1.0, 0.1)])
     u = {"u": np.round(np.sin(np.linspace(0, 6, 500)), 2)}
-    assert selection.implausible(band, fit_of({"cal_u_deadband": 0.002}, {"cal_u_deadband": 1e-4}), 100, 100, u) == \
+    assert selection.implausible(band, fit_of({"cal_u_deadband": 0.002}, {"cal_u_deadband": 1e-4}), u) == \
         "dead band cal_u_deadband = 0.002 below the input's resolution 0.01"
-    assert selection.implausible(band, fit_of({"cal_u_deadband": 0.05}, {"cal_u_deadband": 1e-3}), 100, 100, u) is None
+    assert selection.implausible(band, fit_of({"cal_u_deadband": 0.05}, {"cal_u_deadband": 1e-3}), u) is None
     fric = Candidate("coulomb_friction", "load", [EffectParam("Fc", 0.0, 0.0, 10.0, 1.0)], instance="cal_load_coul")
     name = "cal_load_coul.Fc"
-    assert selection.implausible(fric, fit_of({name: 10.0}, {name: 0.1}, [name]), 100, 100, u) == \
+    assert selection.implausible(fric, fit_of({name: 10.0}, {name: 0.1}, [name]), u) == \
         "parameter Fc on its upper bound (10)"
-    # 0.3 +- 0.1 is plausible with white residuals, not when only 4 of 100 samples are independent
-    assert selection.implausible(fric, fit_of({name: 0.3}, {name: 0.1}), 100, 100, u) is None
-    assert selection.implausible(fric, fit_of({name: 0.3}, {name: 0.1}), 100, 4, u) == \
+    assert selection.implausible(fric, fit_of({name: 0.3}, {name: 0.1}), u) is None
+    assert selection.implausible(fric, fit_of({name: 0.3}, {name: 0.5}), u) == \
         "standard error of Fc (0.5) exceeds its value (0.3)"
+    # a level is a place on a scale: its standard error is measured against its range, not its value
+    spill = Candidate("overflow", "upper", [EffectParam("e_max", 90.0, 0.0, 1000.0, 100.0),
+                                            EffectParam("k", 0.0, 0.0, 1.0, 0.1)], instance="cal_upper_spill")
+    fit = fit_of({"cal_upper_spill.e_max": 87.0, "cal_upper_spill.k": 0.05},
+                 {"cal_upper_spill.e_max": 134.0, "cal_upper_spill.k": 0.01})
+    assert selection.implausible(spill, fit, u) is None
+    fit.stderr["cal_upper_spill.e_max"] = 2000.0
+    assert selection.implausible(spill, fit, u) == "standard error of e_max (2e+03) exceeds its range (1e+03)"
 
 
 def test_holdout_verdict():
