@@ -21,6 +21,7 @@ from .effects import THRESHOLD_FAMILIES, Candidate, augment, candidates, probe_o
 from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
 from .report import bias_test, stage_warnings, verdict
 from .residuals import analyse
+from . import selection
 
 
 @dataclass
@@ -63,6 +64,7 @@ class Calibration:
     stopped: str | None = None       # "timeout" or "interrupted" when the run did not finish
     stop_reason: str | None = None   # why the diagnosis ended: "no_significant_candidate", "max_effects", ...
     diagnosed: bool = False
+    rejection: str = ""              # why the last round added nothing although a candidate was significant
 
     @property
     def before(self) -> Stage:
@@ -137,7 +139,8 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
               validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
               max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
               source: str | None = None, force: bool = False, timeout: float | None = None,
-              progress: Callable[[str], None] | None = None) -> Calibration:
+              progress: Callable[[str], None] | None = None, shooting: int = 1,
+              holdout: float = selection.HOLDOUT) -> Calibration:
     """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
     Calibration and, with report_dir, writes report.json/report.md/plots and `<Model>_calibrated.bg`
     there, again after every stage (atomically), so a run that stops early leaves a usable report.
@@ -147,7 +150,9 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     `timeout` (seconds): stop after the candidate or round in progress once it is spent; the result
     then has `complete` False and `stopped` "timeout".  A KeyboardInterrupt (Ctrl-C) is re-raised after
     the report of the stages finished so far is written (`stopped` "interrupted").  `progress` is
-    called with a line per candidate tried (the CLI prints them on a terminal)."""
+    called with a line per candidate tried (the CLI prints them on a terminal).  `shooting` K >= 2:
+    multiple shooting (fit.Problem); `holdout`: the share at the end of the estimation record that
+    selection predicts (selection.py)."""
     from ...frontend.loader import select_model
     from ...frontend.parser import parse_source
 
@@ -166,11 +171,13 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     fit_params = [parse_fit(s, base_model) for s in fit]
     if report_dir is not None:   # the calibrated model it writes carries every fitted value
         with_values(tree, top, {p.name: p.initial for p in fit_params})
-    run = _Run(top, data, inputs, outputs, vdata, watch, _writer(report_dir, top, data, vdata, inputs, outputs))
+    run = _Run(top, data, inputs, outputs, vdata, watch, _writer(report_dir, top, data, vdata, inputs, outputs),
+               shooting, holdout)
     cal = Calibration(diagnosed=diagnose)
     interrupted = False
     try:
-        first = fit_model(Problem(base_model, data, inputs, outputs), fit_params, multistart=multistart)
+        first = fit_model(Problem(base_model, data, inputs, outputs, shooting=shooting), fit_params,
+                          multistart=multistart)
         current = _finish_stage(cal, run, Stage(tree, top, [], first, fit_params, base_model))
         if diagnose:
             _diagnosis_rounds(cal, run, current, compiler, max_effects, multistart, families, significance)
@@ -200,6 +207,8 @@ class _Run:
     vdata: Dataset | None
     watch: "_Watch"
     writer: object | None            # report.ReportWriter, None without report_dir
+    shooting: int = 1                # multiple shooting segments (fit.Problem)
+    holdout: float = selection.HOLDOUT  # the share of the estimation record that selection predicts
 
 
 class _TimeUp(Exception):
@@ -253,12 +262,18 @@ def _diagnosis_rounds(cal: Calibration, run: _Run, current: Stage, compiler, max
     """Diagnose, add the best candidate, refit; until no candidate passes or max_effects are added."""
     for round_no in range(1, max_effects + 1):
         run.watch.check()
-        ranked = _diagnose(current, compiler, run.data, run.inputs, run.outputs, families, run.watch, round_no)
+        ranked = _diagnose(current, compiler, run.data, run.inputs, run.outputs, families, run.watch, round_no,
+                           run.shooting)
+        best, rejection = _accept(ranked, current, run.data, run.inputs, run.outputs, significance, run.shooting,
+                                  run.holdout)
         cal.rounds.append([r["summary"] for r in ranked])
-        if not ranked or ranked[0]["delta_bic"] > -significance:
-            cal.stop_reason = "no_candidates" if not ranked else "no_significant_candidate"
+        if best is None:
+            significant = bool(ranked) and ranked[0]["delta_bic"] < -significance
+            cal.stop_reason = ("no_candidates" if not ranked else
+                               "candidates_rejected" if significant else "no_significant_candidate")
+            cal.rejection = rejection if significant else ""
             return
-        current = _finish_stage(cal, run, _augmented(current, ranked[0], compiler, run, multistart))
+        current = _finish_stage(cal, run, _augmented(current, best, compiler, run, multistart))
     cal.stop_reason = "max_effects"
 
 
@@ -271,7 +286,8 @@ def _augmented(current: Stage, best: dict, compiler, run: _Run, multistart: int)
     warm = {**current.fit.values, **best["own_values"],
             **dict(zip(best["candidate"].param_names(), best["values"]))}
     params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
-    refit = fit_model(Problem(new_model, run.data, run.inputs, run.outputs), params, multistart=multistart)
+    refit = fit_model(Problem(new_model, run.data, run.inputs, run.outputs, shooting=run.shooting), params,
+                      multistart=multistart)
     return Stage(new_tree, current.top, current.effects + [best["candidate"]], refit, params, new_model)
 
 
@@ -356,10 +372,61 @@ def _validation(stage: Stage, vdata: Dataset, inputs, outputs) -> tuple[dict, di
     return {m: channel_errors(problem.measured[m], np.nan_to_num(sim[m])) for m in outputs}, sim
 
 
+def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significance: float, shooting: int,
+            holdout: float) -> tuple[dict | None, str]:
+    """The first candidate, by ΔBIC with the effective sample size, that is significant, plausible and
+    lowers the held-out error (selection.py); every candidate's summary gets `accepted` and `reason`.
+    Returns it (None if none passes) and the reason the best rejected one gave."""
+    data_inputs = {u: data.column(c) for u, c in inputs.items()}
+    n_fit = int(round((1.0 - holdout) * data.time.size)) if holdout > 0 else data.time.size
+    base_holdout = None
+    chosen, first_reason = None, ""
+    for r in ranked:
+        summary = r["summary"]
+        summary.update(accepted=False, holdout_before=None, holdout_after=None)
+        if chosen is not None:
+            summary["reason"] = "an earlier candidate was accepted"
+            continue
+        reasons = []
+        if not r["delta_bic"] < -significance:
+            reasons.append(f"not significant: ΔBIC {r['delta_bic']:+.1f} with N_eff = {r['n_eff']:.0f} "
+                           f"(needs < {-significance:g})")
+        else:   # a significant candidate: every other test, so that the report gives all the reasons
+            reasons.append(selection.implausible(r["candidate"], r["fit"], data_inputs))
+            if n_fit < data.time.size:
+                if base_holdout is None:
+                    base_holdout = _holdout_error(stage.model, stage.fit_params, stage.fit.values, data, inputs,
+                                                  outputs, n_fit, shooting)
+                after = _holdout_error(r["model"], r["fit_params"], r["fit"].values, data, inputs, outputs,
+                                       n_fit, shooting)
+                summary.update(holdout_before=base_holdout, holdout_after=after)
+                reasons.append(selection.holdout_verdict(base_holdout, after))
+        reason = "; ".join(x for x in reasons if x) or None
+        summary["reason"] = reason or ""
+        if reason is None:
+            summary["accepted"] = True
+            chosen = r
+        elif not first_reason:
+            first_reason = f"{r['candidate'].effect} at {r['candidate'].location} rejected: {reason}"
+    if not ranked:
+        first_reason = "no candidate to try"
+    return chosen, ("" if chosen is not None else first_reason)
+
+
+def _holdout_error(model, fit_params: list[FitParam], warm: dict, data, inputs, outputs, n_fit: int,
+                   shooting: int) -> float:
+    """Refit (warm-started) on the first n_fit samples, then the RMS scaled error on the rest."""
+    problem = Problem(model, data, inputs, outputs, fit_samples=n_fit, shooting=shooting)
+    params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in fit_params]
+    fit = fit_model(problem, params, max_nfev=25, restarts=0)
+    return problem.holdout_error({**fit.values, **fit.segment_starts})
+
+
 def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families, watch: _Watch | None = None,
-              round_no: int = 1) -> list[dict]:
+              round_no: int = 1, shooting: int = 1) -> list[dict]:
     """Rank every candidate at every place by a short refit of its own parameters (the others fixed):
-    the score is the fraction of the residual it explains, the test a BIC difference."""
+    the score is the fraction of the residual it explains, the test a BIC difference with the
+    effective sample size of the candidate's residual (selection.effective_n)."""
     base = stage.calibrated_tree()
     flat = compiler.flatten(base)
     probe_model = compiler.compile(with_probes(base, stage.top, probe_outputs(flat, list(outputs))))
@@ -374,7 +441,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
     cands = candidates(flat, probe, {u: data.column(c) for u, c in inputs.items()},
                        float(data.time[-1] - data.time[0]), families, measured_outputs=list(outputs))
     taken = {(c.effect, c.location) for c in stage.effects}
-    base_problem = Problem(stage.model, data, inputs, outputs)
+    base_problem = Problem(stage.model, data, inputs, outputs, shooting=shooting)
     sse0 = _sse(stage.fit, base_problem)
     n = stage.fit.n_samples
     ranked = []
@@ -389,9 +456,9 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
         # refit the effect's parameters together with the model's own (warm-started), so that a
         # parameter that compensated for the missing effect (a viscous term standing in for Coulomb
         # friction) is released
-        cp = Problem(m, data, inputs, outputs)
+        cp = Problem(m, data, inputs, outputs, shooting=shooting)
         names = c.param_names()
-        alone = Problem(m, data, inputs, outputs, fixed=fixed_values)
+        alone = Problem(m, data, inputs, outputs, fixed=fixed_values, shooting=shooting)
         starts = [[p.initial for p in c.params]]
         if c.effect in THRESHOLD_FAMILIES:
             starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
@@ -400,19 +467,24 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
         first = None
         for s0 in starts:
             res = fit_model(alone, [FitParam(nm, v, p.lo, p.hi, p.scale) for nm, v, p in zip(names, s0, c.params)],
-                            max_nfev=25)
+                            max_nfev=25, restarts=0)
             if first is None or res.cost < first.cost:
                 first = res
         fps = own + [FitParam(nm, first.values[nm], p.lo, p.hi, p.scale) for nm, p in zip(names, c.params)]
-        best = fit_model(cp, fps, max_nfev=25)
+        best = fit_model(cp, fps, max_nfev=25, restarts=0)
         sse = _sse(best, cp)
         k = len(names)
-        delta_bic = n * math.log(max(sse, 1e-300) / max(sse0, 1e-300)) + k * math.log(n)
+        n_eff = selection.effective_n({m_: r_ / cp.spread[m_] for m_, r_ in best.residuals.items()})
+        delta_bic = selection.delta_bic(sse0, sse, k, n_eff)
         score = 1.0 - sse / sse0 if sse0 > 0 else 0.0
         ranked.append({"candidate": c, "values": [best.values[nm] for nm in names], "delta_bic": delta_bic,
-                       "own_values": {fp.name: best.values[fp.name] for fp in own},
+                       "own_values": {fp.name: best.values[fp.name] for fp in own}, "n_eff": n_eff,
+                       "fit": best, "model": m, "fit_params": fps,
                        "summary": {"effect": c.effect, "location": c.location, "score": score,
-                                   "delta_bic": delta_bic, "params": {nm: best.values[nm] for nm in names}}})
+                                   "delta_bic": delta_bic, "n_eff": n_eff,
+                                   "delta_bic_plain": selection.delta_bic(sse0, sse, k, n),
+                                   "params": {nm: best.values[nm] for nm in names},
+                                   "stderr": {nm: best.stderr.get(nm) for nm in names}}})
         watch.candidate(round_no, number, len(cands), ranked[-1]["summary"])
     ranked.sort(key=lambda r: r["delta_bic"])
     return ranked

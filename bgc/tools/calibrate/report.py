@@ -77,6 +77,14 @@ def _residual_problems(analysis: dict) -> str:
 
 
 def verdict(cal) -> tuple[str | None, str]:
+    """(verdict_code, verdict): what the residual says (`_verdict`), and why the loop stopped when it
+    rejected a significant candidate (held-out error, a bound, a standard error)."""
+    code, text = _verdict(cal)
+    rejection = getattr(cal, "rejection", "")
+    return code, f"{text}; stopped: {rejection}" if rejection and cal.complete else text
+
+
+def _verdict(cal) -> tuple[str | None, str]:
     """(verdict_code, verdict) of a calibration, from its last stage's residual analysis: 'no missing
     effect' only where that residual is white and unbiased on every channel."""
     if not cal.stages:
@@ -170,7 +178,8 @@ def stage_dict(stage, index: int) -> dict:
 
 def report_dict(cal) -> dict:
     run = {"complete": cal.complete, "stopped": cal.stopped, "verdict": cal.verdict,
-           "verdict_code": cal.verdict_code, "stop_reason": cal.stop_reason, "rounds": cal.rounds,
+           "verdict_code": cal.verdict_code, "stop_reason": cal.stop_reason,
+           "rejection": getattr(cal, "rejection", "") or None, "rounds": cal.rounds,
            "candidates": cal.rounds[0] if cal.rounds else []}
     if not cal.stages:
         return _json_safe({**run, "stages": []})

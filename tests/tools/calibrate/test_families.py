@@ -249,12 +249,7 @@ CASES = {
 SLOW = {"power_law_outlet", "coulomb_asymmetric", "backlash"}
 
 
-KNOWN = {"constant_flow": pytest.mark.xfail(strict=True, reason=(
-    "fit.py's finite-difference step is diff_step*|z| (scipy with diff_step given): once the effect-alone fit "
-    "has brought f0 near 0 the joint refit's step is below the simulation error and f0 never moves (kp and "
-    "R_out keep absorbing the inflow). With a step of 1e-4*max(1, |z|) it is found: f0 = 8.04e-5 (truth 8e-5). "
-    "Issue 11 section 2 (fit), another branch")),
-         "backlash": pytest.mark.xfail(strict=True, reason=(
+KNOWN = {"backlash": pytest.mark.xfail(strict=True, reason=(
              "the base fit absorbs the gap (a softer spring, a heavier load); from the base fit's values no gap of "
              "the threshold grid lowers the error, although at the truth's the gap is clearly best: the candidate "
              "fit needs a joint refit per grid point (loop.py, another branch)"))}
