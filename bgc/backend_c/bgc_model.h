@@ -18,13 +18,25 @@ void bgc_initial(const double *p, double *x);
 int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, double *work);
 /* J = df/dx, column-major n x n. */
 int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, double *work);
+/* Parameter sensitivities (CVODES forward sensitivities).  1 when the model has them (else its
+ * laws could not be differentiated: the caller uses finite differences). */
+int bgc_has_sensitivities(void);
+/* sp: a direction in the parameter array (1 at the parameter differentiated for, 0 elsewhere);
+ * the entries not marked fixed become the tangents of the derived parameters' defaults. */
+void bgc_param_tangent(const double *p, const int *fixed, double *sp);
+/* For the direction (sx, sp): dsx = df/dx sx + df/dp sp, dy = dy/dx sx + dy/dp sp.  Nonzero: failed. */
+int bgc_tangent(double t, const double *x, const double *p, const double *u, double *work,
+                const double *sx, const double *sp, double *dsx, double *dy);
 
 /* The time loop (driver.c). Returns the number of output rows written.
  * stats: steps, rhs evals, jac evals, lin setups, error test fails, convergence fails,
- * last step (ns), last order. */
+ * last step (ns), last order.
+ * n_sens > 0: forward sensitivities for n_sens directions sens_p (n_sens rows of n_params, from
+ * bgc_param_tangent), sens_pbar their parameters' magnitudes (error weights); sx_out[row][k][state] and sy_out[row][k][output] receive them. */
 int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
                  double rtol, double atol, double max_step, long max_steps,
-                 int *flag, double *t_reached, long *stats, char *msg, int msg_len);
+                 int *flag, double *t_reached, long *stats, char *msg, int msg_len,
+                 int n_sens, const double *sens_p, const double *sens_pbar, double *sx_out, double *sy_out);
 #endif

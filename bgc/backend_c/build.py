@@ -47,7 +47,7 @@ from .record import BuildRecord, RecordError, written_files
 
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
-LIBRARIES = ["sundials_cvode", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
+LIBRARIES = ["sundials_cvodes", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
              "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
 RUNTIME_SOURCES = ["driver.c", "bgc_support.c"]   # compiled with every model, beside model.c
 RUNTIME_FILES = RUNTIME_SOURCES + ["bgc_model.h", "bgc_support.h"]
@@ -393,7 +393,7 @@ def _compile(cmodel, key: str, record: BuildRecord, folder: Path) -> None:
     ffi = cffi.FFI()
     ffi.cdef(_cdef())
     big = len(cmodel.source) > 2_000_000
-    ffi.set_source(module, '#include "bgc_model.h"\n#include <cvode/cvode.h>\n#include <stdlib.h>',
+    ffi.set_source(module, '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>',
                    sources=[str(folder / name) for name in ["model.c"] + RUNTIME_SOURCES],
                    include_dirs=[str(folder)], libraries=LIBRARIES,
                    extra_compile_args=["-O1" if big else "-O2", "-g0", "-w"])

@@ -1,4 +1,5 @@
-/* bgc runtime: the whole time loop in C.  CVODE BDF with Newton iteration, the dense or band
+/* bgc runtime: the whole time loop in C.  CVODES (CVODE with forward sensitivities: one solver for
+ * the plain runs and the sensitivity runs) BDF with Newton iteration, the dense or band
  * LU of bgc_support.c and the model's analytic Jacobian; inputs interpolated linearly (held
  * constant outside their samples) by the interpolation of the model's tables; outputs written
  * into caller buffers. */
@@ -7,7 +8,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include <cvode/cvode.h>
+#include <cvodes/cvodes.h>
 #include <nvector/nvector_serial.h>
 #include <sundials/sundials_context.h>
 #include <sunlinsol/sunlinsol_band.h>
@@ -33,6 +34,7 @@ typedef struct {
     int ml, mu;
     int eval_code;          /* what the last failed evaluation returned (1 + Newton block), or 0 */
     double eval_time;
+    const double *sens_p;   /* n_sens directions in the parameter array (rows of n_params) */
 } bgc_ud;
 
 /* ---- vector kernels.  Debian's SUNDIALS serial N_Vector is built without optimisation; these
@@ -205,6 +207,37 @@ static int jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user_d
     return 0;
 }
 
+/* CVODES' sensitivity right-hand side: d/dt s_k = df/dx s_k + df/dp sp_k, from the generated tangent. */
+static int sens_rhs(int n_sens, sunrealtype t, N_Vector y, N_Vector ydot, N_Vector *yS, N_Vector *ySdot,
+                    void *user_data, N_Vector tmp1, N_Vector tmp2) {
+    (void)ydot; (void)tmp1; (void)tmp2;
+    bgc_ud *ud = (bgc_ud *)user_data;
+    eval_inputs(ud, t);
+    int n = bgc_n_states(), np = bgc_n_params();
+    for (int k = 0; k < n_sens; k++) {
+        double *ds = NV_DATA_S(ySdot[k]);
+        if (bgc_tangent(t, NV_DATA_S(y), ud->p, ud->u, ud->work, NV_DATA_S(yS[k]), ud->sens_p + (size_t)k * np,
+                        ds, NULL) != 0) return 1;
+        for (int i = 0; i < n; i++) if (!isfinite(ds[i])) return 1;
+    }
+    return 0;
+}
+
+/* The sensitivities of one output row: the states' (copied) and the outputs' (from the tangent). */
+static int sens_row(bgc_ud *ud, double t, const double *x, int n_sens, N_Vector *yS, const double *s0,
+                    double *sx_row, double *sy_row) {
+    int n = bgc_n_states(), np = bgc_n_params(), ny = bgc_n_outputs();
+    double dsx[n + 1];
+    eval_inputs(ud, t);
+    for (int k = 0; k < n_sens; k++) {
+        const double *s = yS ? NV_DATA_S(yS[k]) : s0 + (size_t)k * (n + 1);
+        memcpy(sx_row + (size_t)k * n, s, sizeof(double) * (size_t)n);
+        if (bgc_tangent(t, x, ud->p, ud->u, ud->work, s, ud->sens_p + (size_t)k * np, dsx,
+                        sy_row + (size_t)k * ny) != 0) return 1;
+    }
+    return 0;
+}
+
 static void on_error(int code, const char *module, const char *function, char *message, void *user_data) {
     bgc_ud *ud = (bgc_ud *)user_data;
     (void)code;
@@ -245,14 +278,19 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
                  double rtol, double atol, double max_step, long max_steps,
-                 int *flag, double *t_reached, long *stats, char *msg, int msg_len) {
+                 int *flag, double *t_reached, long *stats, char *msg, int msg_len,
+                 int n_sens, const double *sens_p, const double *sens_pbar, double *sx_out, double *sy_out) {
     int n = bgc_n_states(), ny = bgc_n_outputs(), nu = bgc_n_inputs(), nw = bgc_n_work();
     int rows = 0, nstate = n > 0 ? n : 1;
     *flag = 0;
     *t_reached = times[0];
     if (msg_len > 0) msg[0] = 0;
-    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0, 0, 0.0};
+    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0, 0, 0.0, sens_p};
     ud.u = calloc((size_t)(nu + 1), sizeof(double));
+    /* the start sensitivities: x0 = bgc_initial(p) copies parameters, so its tangent is bgc_initial(sp) */
+    double *s0 = calloc((size_t)(n_sens > 0 ? n_sens : 1) * (size_t)(n + 1), sizeof(double));
+    for (int k = 0; k < n_sens; k++) bgc_initial(sens_p + (size_t)k * bgc_n_params(), s0 + (size_t)k * (n + 1));
+    N_Vector *yS = NULL;
     ud.work = calloc((size_t)(nw + 1), sizeof(double));
     double *dx = calloc((size_t)nstate, sizeof(double));
 
@@ -265,10 +303,13 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     /* row 0: the start values */
     memcpy(x_out, x0, sizeof(double) * (size_t)n);
     if (outputs_at(&ud, times[0], x0, dx, y_out) != 0) { *flag = -100; goto done; }
+    if (n_sens > 0 && sens_row(&ud, times[0], x0, n_sens, NULL, s0, sx_out, sy_out) != 0) { *flag = -102; goto done; }
     rows = 1;
     if (n == 0) {               /* no states: outputs are algebraic in t and the inputs */
         for (; rows < n_times; rows++) {
             if (outputs_at(&ud, times[rows], x0, dx, y_out + (size_t)rows * ny) != 0) { *flag = -100; break; }
+            if (n_sens > 0 && sens_row(&ud, times[rows], x0, n_sens, NULL, s0, sx_out + (size_t)rows * n_sens * n,
+                                       sy_out + (size_t)rows * n_sens * ny) != 0) { *flag = -102; break; }
             *t_reached = times[rows];
         }
         goto done;
@@ -297,6 +338,17 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     if (bgc_has_jacobian()) CVodeSetJacFn(mem, jac);
     CVodeSetMaxNumSteps(mem, max_steps);
     if (max_step > 0) CVodeSetMaxStep(mem, max_step);
+    if (n_sens > 0) {
+        /* the sensitivities take part in the error test, with CVODES' estimated tolerances: rtol, and
+         * atol / |p_k| (sens_pbar) for d x / d p_k */
+        yS = N_VCloneVectorArray(n_sens, y);
+        if (!yS) { *flag = -101; goto done; }
+        for (int k = 0; k < n_sens; k++) memcpy(NV_DATA_S(yS[k]), s0 + (size_t)k * (n + 1), sizeof(double) * (size_t)n);
+        if ((*flag = CVodeSensInit(mem, n_sens, CV_STAGGERED, sens_rhs, yS)) < 0) goto done;
+        if ((*flag = CVodeSetSensParams(mem, NULL, (sunrealtype *)sens_pbar, NULL)) < 0) goto done;
+        if ((*flag = CVodeSensEEtolerances(mem)) < 0) goto done;
+        if ((*flag = CVodeSetSensErrCon(mem, SUNTRUE)) < 0) goto done;
+    }
     for (; rows < n_times; rows++) {
         sunrealtype tret = times[rows - 1];
         int rc = CVode(mem, times[rows], y, &tret, CV_NORMAL);
@@ -305,6 +357,11 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
         double *xr = x_out + (size_t)rows * n;
         memcpy(xr, NV_DATA_S(y), sizeof(double) * (size_t)n);
         if (outputs_at(&ud, times[rows], xr, dx, y_out + (size_t)rows * ny) != 0) { *flag = -100; break; }
+        if (n_sens > 0) {
+            if ((rc = CVodeGetSens(mem, &tret, yS)) < 0) { *flag = rc; break; }
+            if (sens_row(&ud, times[rows], xr, n_sens, yS, NULL, sx_out + (size_t)rows * n_sens * n,
+                         sy_out + (size_t)rows * n_sens * ny) != 0) { *flag = -102; break; }
+        }
     }
 done:
     if (mem) {
@@ -331,18 +388,19 @@ done:
         snprintf(extra, sizeof extra, " [block %d failed at t=%.9g]", ud.eval_code, ud.eval_time);
         append(msg, msg_len, extra);
     }
-    if (*flag < 0 && *flag != -100 && *flag != -101 && mem && y) {
+    if (*flag < 0 && *flag != -100 && *flag != -101 && *flag != -102 && mem && y) {
         int worst = worst_state(mem, y);
         if (worst >= 0) {
             snprintf(extra, sizeof extra, " [largest weighted local error in state %d]", worst);
             append(msg, msg_len, extra);
         }
     }
+    if (yS) N_VDestroyVectorArray(yS, n_sens);
     if (LS) SUNLinSolFree(LS);
     if (A) SUNMatDestroy(A);
     if (y) N_VDestroy(y);
     if (mem) CVodeFree(&mem);
     if (ctx) SUNContext_Free(&ctx);
-    free(ud.u); free(ud.work); free(ud.jac_dense); free(dx);
+    free(ud.u); free(ud.work); free(ud.jac_dense); free(dx); free(s0);
     return rows;
 }

@@ -18,8 +18,8 @@ from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from ..middle.equations import Assign, Equations, NewtonBlock
 from ..diagnostics import BgcError
-from ..middle.jacobian import Jacobian
-from ..middle.symbols import T
+from ..middle.jacobian import Jacobian, Tangent, tangent_symbol
+from ..middle.symbols import T, sym
 
 _CSE_LIMIT = 4000  # expressions; above this, skip the global cse (its cost grows fast)
 _BIG_MODEL = 1500  # blocks; above this, temporaries go to an array and functions are split
@@ -282,13 +282,16 @@ class _Body:
         self.emit(out)
         self.names.update(names)
 
+    ARGS = ["t", "x", "p", "u", "work", "dx", "y", "J"]
+    SIG = ("double t, const double *x, const double *p, const double *u, double *work, "
+           "double *dx, double *y, double *J")
+
     def function(self) -> str:
         """The C text: the helpers, then one function, or chunk functions and a driver that calls them."""
         name = self.name
-        args = "t, x, p, u, work, dx, y, J"
-        sig = ("double t, const double *x, const double *p, const double *u, double *work, "
-               "double *dx, double *y, double *J")
-        prologue = "    (void)t; (void)x; (void)p; (void)u; (void)work; (void)dx; (void)y; (void)J;\n"
+        args = ", ".join(self.ARGS)
+        sig = self.SIG
+        prologue = "    " + " ".join(f"(void){a};" for a in self.ARGS) + "\n"
         parts, calls = [], []
         for condition, statements in self.segments:
             if not statements:
@@ -307,6 +310,13 @@ class _Body:
             calls += lines
         main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
         return "\n\n".join(self.helpers + parts + [main])
+
+
+class _TangentBody(_Body):
+    """The body of `bgc_tangent`: the model's arguments and a direction (sx, sp)."""
+
+    ARGS = _Body.ARGS + ["sx", "sp"]
+    SIG = _Body.SIG + ", const double *sx, const double *sp"
 
 
 @dataclass
@@ -378,6 +388,52 @@ def _tables(tabs: list) -> str:
     return "\n".join(lines)
 
 
+_TANGENT_ARGS = ("double t, const double *x, const double *p, const double *u, double *work, "
+                 "const double *sx, const double *sp, double *dsx, double *dy")
+
+
+def _tangent_source(eq: Equations, tan: Tangent | None, pr: _Printer, base: dict, big: bool, newton: int,
+                    slots: dict, rates: list[str]) -> tuple[list[str], int]:
+    """The C of the sensitivity system (see bgc_model.h): `bgc_has_sensitivities`, `bgc_param_tangent`
+    (the tangent of the derived parameters) and `bgc_tangent` (d/dt of a state sensitivity and the
+    outputs' sensitivities for one direction); stubs that report "unavailable" when it was not derived.
+    Also the number of temporaries the tangent body keeps in `work` (big models)."""
+    if tan is None or not tan.available:
+        reason = (tan.reason if tan else "not derived").replace("*/", "* /")
+        return [f"/* no sensitivities: {reason} */",
+                "int bgc_has_sensitivities(void) { return 0; }",
+                "void bgc_param_tangent(const double *p, const int *fixed, double *sp) "
+                "{ (void)p; (void)fixed; (void)sp; }",
+                f"int bgc_tangent({_TANGENT_ARGS}) {{\n    (void)t; (void)x; (void)p; (void)u; (void)work; "
+                "(void)sx; (void)sp; (void)dsx; (void)dy;\n    return 1;\n}"], 0
+    names = dict(base)
+    for i, s in enumerate(eq.states):
+        names[tangent_symbol(sym(s.name))] = f"sx[{i}]"
+    for i, p in enumerate(eq.params):
+        names[tangent_symbol(sym(p.name))] = f"sp[{i}]"
+    pr.names = dict(names)
+    lines = []
+    for i, (p, e) in enumerate(zip(eq.params, tan.params)):
+        pr.subject = p.name
+        lines.append(f"    if (!fixed[{i}]) sp[{i}] = {pr.doprint(e)};  /* {p.name} */")
+    out = ["int bgc_has_sensitivities(void) { return 1; }",
+           "void bgc_param_tangent(const double *p, const int *fixed, double *sp) {\n"
+           "    (void)p; (void)fixed; (void)sp;\n" + "\n".join(lines) + "\n}"]
+    exprs = list(tan.derivatives) + list(tan.outputs)
+    roots = set().union(*[e.free_symbols for e in exprs], *[_free(b) for b in tan.blocks])
+    tb = _TangentBody(pr, names, big, newton, "bgc_tangent")
+    pr.names = tb.names
+    tb.blocks(_needed_blocks(eq.blocks, roots), slots)
+    tb.blocks(tan.blocks, slots)
+    tb.targets([f"dx[{i}]" for i in range(len(eq.states))], list(tan.derivatives), "ct", rates)
+    tb.begin("y")
+    tb.targets([f"y[{i}]" for i in range(len(eq.outputs))], list(tan.outputs), "cy", [n for n, _ in eq.outputs])
+    out.append(tb.function())
+    out.append(f"int bgc_tangent({_TANGENT_ARGS}) {{\n"
+               "    return bgc_tangent_body(t, x, p, u, work, dsx, dy, 0, sx, sp);\n}")
+    return out, tb.count
+
+
 def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     params = [p.name for p in eq.params]
     base: dict = {T: "t"}
@@ -426,7 +482,9 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     src.append(jb.function())
     src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
-    n_work = newton + (max(ev.count, jb.count) if big else 0)
+    tangent_src, tangent_count = _tangent_source(eq, jac.tangent, pr, base, big, newton, slots, rates)
+    src += tangent_src
+    n_work = newton + (max(ev.count, jb.count, tangent_count) if big else 0)
     for k, v in counts.items():
         src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")
     src.append(f"int bgc_n_work(void) {{ return {n_work}; }}")

@@ -70,11 +70,28 @@ class SolverError(RuntimeError):
         super().__init__(msg + (f": {detail}" if detail else ""))
 
 
+class SensitivitiesUnavailable(ValueError):
+    """The model has no sensitivity code (a law could not be differentiated, or the model is too
+    large): differentiate by finite differences instead."""
+
+
 @dataclass
 class Result:
     time: np.ndarray
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     stats: dict = field(default_factory=dict)   # CVODE counters: steps, rhs_evals, jac_evals, ...
+    sensitivities: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)   # param -> column -> d/dp
+
+    def sensitivity(self, column: str, param: str) -> np.ndarray:
+        """d(column)/d(param) at every output time (a state or output; a parameter named in
+        `simulate(sensitivities=...)`), in the column's units per the parameter's units."""
+        if param not in self.sensitivities:
+            raise KeyError(f"no sensitivities for parameter {param!r}; computed for: "
+                           f"{', '.join(self.sensitivities) or 'none (pass simulate(sensitivities=[...]))'}")
+        per_column = self.sensitivities[param]
+        if column not in per_column:
+            raise KeyError(f"no result column {column!r}; columns: {', '.join(per_column)}")
+        return per_column[column]
 
     def __getitem__(self, name: str) -> np.ndarray:
         try:
@@ -150,8 +167,52 @@ class Model:
     def _iptr(self, a: np.ndarray):
         return self._ffi.cast("int *", self._ffi.from_buffer(a))
 
+    @property
+    def has_sensitivities(self) -> bool:
+        """Whether `simulate(sensitivities=...)` is available (the model's laws could be differentiated)."""
+        return bool(self._lib.bgc_has_sensitivities())
+
+    def _sensitivity_names(self, names) -> list[str]:
+        """The parameters of `simulate(sensitivities=...)`, checked: known, each once."""
+        if names is None:
+            return []
+        if isinstance(names, str):
+            raise ValueError("sensitivities must be a list of parameter names, not a string")
+        names = list(names)
+        for name in names:
+            if name not in self.parameters:
+                raise ValueError(f"sensitivities: no parameter {name!r}; parameters: {', '.join(self._param_names)}")
+        if len(set(names)) != len(names):
+            raise ValueError("sensitivities: a parameter is named twice")
+        if names and not self.has_sensitivities:
+            raise SensitivitiesUnavailable(f"model {self.name} has no sensitivity equations (a law could not be "
+                                           "differentiated, or the model is too large): use finite differences")
+        return names
+
+    def _directions(self, names: list[str], p: np.ndarray, fixed: np.ndarray):
+        """Per parameter in `names`: its direction in the parameter array (derived parameters follow it,
+        bgc_param_tangent) and its magnitude for CVODES' error weights."""
+        index = {n: i for i, n in enumerate(self._param_names)}
+        directions = np.zeros((max(len(names), 1), max(len(p), 1)))
+        pbar = np.ones(max(len(names), 1))
+        for k, name in enumerate(names):
+            i = index[name]
+            seed_fixed = fixed.copy()
+            seed_fixed[i] = 1
+            directions[k, i] = 1.0
+            row = np.ascontiguousarray(directions[k])
+            self._lib.bgc_param_tangent(self._ptr(p), self._iptr(seed_fixed), self._ptr(row))
+            directions[k] = row
+            pbar[k] = abs(p[i]) or 1.0
+        return np.ascontiguousarray(directions), pbar
+
     def parameter_values(self, params: dict | None = None, x0: dict | None = None) -> np.ndarray:
         """All parameter values with overrides applied; derived ones recomputed."""
+        return self._parameters(params, x0)[0]
+
+    def _parameters(self, params: dict | None, x0: dict | None) -> tuple[np.ndarray, np.ndarray]:
+        """The parameter array with overrides applied and derived ones recomputed, and the mask of
+        those that were given (fixed)."""
         p = np.zeros(len(self._param_names))
         fixed = np.zeros(len(self._param_names), dtype=np.intc)
         index = {n: i for i, n in enumerate(self._param_names)}
@@ -172,7 +233,7 @@ class Model:
             p[index[name]] = float(value)
             fixed[index[name]] = 1
         self._lib.bgc_param_eval(self._ptr(p), self._iptr(fixed))
-        return p
+        return p, fixed
 
     def _input_arrays(self, inputs: dict):
         lengths, ts, vs = [], [], []
@@ -202,8 +263,17 @@ class Model:
                  inputs: dict | None = None, x0: dict | None = None, rtol: float | None = None,
                  atol: float | None = None,
                  t_start: float | None = None, times=None, max_step: float = 0.0,
-                 max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES) -> Result:
+                 max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES,
+                 sensitivities: list[str] | None = None) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
+
+        `sensitivities`: parameter names; the Result then also carries d(column)/d(param) for every
+        state and output at every output time (`Result.sensitivity`), by CVODES forward sensitivities
+        from the generated tangent equations.  Derived parameters follow the ones they are computed
+        from; a start value is a parameter (`tank.q0`).  The sensitivities take part in the error
+        test with CVODES' estimated tolerances (CVodeSensEEtolerances: rtol, and atol / |p| with p the
+        parameter's value, 1 where it is 0).  A model without sensitivity code raises
+        SensitivitiesUnavailable (use finite differences).
 
         rtol, atol default to the model's experiment(...) settings, else 1e-6 and 1e-9.  Allowed:
         0 < rtol < 1, atol >= 0 (0 only while no state is zero: CVODE's error weights are 1/(rtol |x| + atol)),
@@ -217,8 +287,9 @@ class Model:
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
             raise ValueError(f"max_steps must be a whole number >= 1, got {max_steps!r}")
         ns, ny = len(self._state_names), len(self.outputs)
-        times = self._output_times(t_start, t_end, dt, times, 1 + ns + ny, max_result_bytes)
-        p = self.parameter_values(params, x0)
+        sens = self._sensitivity_names(sensitivities)
+        times = self._output_times(t_start, t_end, dt, times, (1 + ns + ny) * (1 + len(sens)), max_result_bytes)
+        p, fixed = self._parameters(params, x0)
         x0_arr = np.zeros(max(ns, 1))
         self._lib.bgc_initial(self._ptr(p), self._ptr(x0_arr))
         in_len, in_t, in_v = self._input_arrays(inputs or {})
@@ -228,11 +299,19 @@ class Model:
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
         stats = self._ffi.new("long[8]")
+        directions, pbar = self._directions(sens, p, fixed)
+        sxs = np.zeros((times.size, max(len(sens), 1), max(ns, 1)))
+        sys_ = np.zeros((times.size, max(len(sens), 1), max(ny, 1)))
         rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                       self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
                                       self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
-                                      stats, msg, _MSG_LEN)
+                                      stats, msg, _MSG_LEN, len(sens), self._ptr(directions), self._ptr(pbar),
+                                      self._ptr(sxs), self._ptr(sys_))
         result = Result(times[:rows].copy())
+        for k, name in enumerate(sens):
+            columns = {s: sxs[:rows, k, j].copy() for j, s in enumerate(self._state_names)}
+            columns.update({o: sys_[:rows, k, j].copy() for j, o in enumerate(self.outputs)})
+            result.sensitivities[name] = columns
         result.stats = dict(zip(("steps", "rhs_evals", "jac_evals", "lin_setups", "err_test_fails",
                                  "conv_fails", "last_step_ns", "last_order"), list(stats)))
         for j, name in enumerate(self._state_names):
@@ -346,6 +425,8 @@ class Model:
             return "BGC_EVAL_FAILURE (the model equations could not be evaluated)"
         if flag == -101:
             return "BGC_SETUP_FAILURE"
+        if flag == -102:
+            return "BGC_SENS_FAILURE (the sensitivity equations could not be evaluated)"
         raw = self._lib.CVodeGetReturnFlagName(flag)
         name = self._ffi.string(raw).decode()
         self._lib.free(raw)

@@ -10,7 +10,7 @@ symbolically when small, by a numeric solve in the generated C when large.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import sympy as sp
 
@@ -32,6 +32,7 @@ class Jacobian:
     blocks: list                               # Assign | JacSolve, in order
     entries: dict[tuple[int, int], sp.Expr]    # (row, col) -> expression
     analytic: bool = True                      # False: let CVODE use difference quotients
+    tangent: "Tangent | None" = None           # the parameter sensitivity system (None: not derived)
 
     def format(self) -> str:
         """The `jacobian` dump: the gradient assignments and the nonzero entries."""
@@ -113,4 +114,84 @@ def jacobian(eq: Equations) -> Jacobian:
         for j, e in chain(d).items():
             if e != 0:
                 entries[(i, j)] = e
-    return Jacobian(out, entries)
+    return Jacobian(out, entries, tangent=tangent(eq))
+
+
+# --- parameter sensitivities: the tangent of the whole system ---------------------------------------
+
+_TANGENT_MAX_BLOCKS = 1500   # above this, no sensitivity code (it would double a huge model's build)
+
+
+def tangent_symbol(s: sp.Symbol) -> sp.Symbol:
+    """The symbol of the tangent (directional derivative) of `s`: `sens(name)`, a name no user has."""
+    return sp.Symbol(f"sens({s.name})", real=True)
+
+
+@dataclass
+class Tangent:
+    """The forward sensitivity system of `Equations`, as one directional derivative.
+
+    For a direction (sx, sp) -- a state sensitivity s = dx/dp_k and the tangent of the parameter
+    array sp = dp/dp_k -- the tangent of every block variable v is `sens(v)`, so that
+
+        d/dt s = df/dx . s + df/dp . sp      (`derivatives`)
+        dy/dp_k = dy/dx . s + dy/dp . sp     (`outputs`)
+
+    and `params[i]` is the tangent of parameter i's default (derived parameters follow the ones they
+    are computed from).  Newton and linear blocks get their tangents by the implicit function theorem
+    (one linear solve with the block's Jacobian).  `available` is False, with the `reason`, when a
+    law cannot be differentiated: the caller must then use finite differences."""
+
+    blocks: list = field(default_factory=list)          # Assign | JacSolve, in evaluation order
+    derivatives: list = field(default_factory=list)
+    outputs: list = field(default_factory=list)
+    params: list = field(default_factory=list)
+    available: bool = True
+    reason: str = ""
+
+
+def _directional(expr: sp.Expr, known: dict) -> sp.Expr:
+    """sum over the symbols s of `expr` with a known tangent: d expr/d s * known[s] (a long sum
+    term by term, as in `jacobian`)."""
+    terms = expr.args if expr.is_Add and len(expr.args) > _TERMWISE_MIN else (expr,)
+    parts = []
+    for term in terms:
+        for s in sorted(term.free_symbols & known.keys(), key=lambda s: s.name):
+            ds = derivative(term, s)
+            if ds != 0:
+                parts.append(ds * known[s])
+    return sp.Add(*parts)
+
+
+def tangent(eq: Equations) -> Tangent:
+    """The sensitivity equations of `eq` (see `Tangent`); unavailable, never wrong, where a law has no
+    derivative sympy can write."""
+    if len(eq.blocks) > _TANGENT_MAX_BLOCKS:
+        return Tangent(available=False, reason=f"the model has {len(eq.blocks)} blocks (sensitivity code "
+                                                f"is generated up to {_TANGENT_MAX_BLOCKS})")
+    known = {sp.Symbol(s.name, real=True): tangent_symbol(sp.Symbol(s.name, real=True)) for s in eq.states}
+    param_known = {sp.Symbol(p.name, real=True): tangent_symbol(sp.Symbol(p.name, real=True)) for p in eq.params}
+    known.update(param_known)
+    out = Tangent()
+    try:
+        out.params = [_directional(p.default, param_known) for p in eq.params]
+        for b in eq.blocks:
+            if isinstance(b, Assign):
+                d = _directional(b.expr, known)
+                if d != 0:
+                    out.blocks.append(Assign(tangent_symbol(b.var), d))
+                    known[b.var] = tangent_symbol(b.var)
+                continue
+            # R(T, z) = 0  =>  dR/dT . sens(T) = -dR/dz . sens(z)
+            outside = {s: v for s, v in known.items() if s not in set(b.unknowns)}
+            rhs = [-_directional(r, outside) for r in b.residuals]
+            if all(r == 0 for r in rhs):
+                continue
+            targets = [tangent_symbol(u) for u in b.unknowns]
+            out.blocks.append(JacSolve(b.jacobian, {0: rhs}, {0: targets}))
+            known.update(zip(b.unknowns, targets))
+        out.derivatives = [_directional(d, known) for d in eq.derivatives]
+        out.outputs = [_directional(e, known) for _, e in eq.outputs]
+    except (ValueError, TypeError, NotImplementedError) as exc:
+        return Tangent(available=False, reason=f"a law cannot be differentiated: {exc}")
+    return out
