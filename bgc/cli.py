@@ -219,7 +219,7 @@ def cmd_calibrate(args) -> int:
     cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"), outputs=_mapping(args.output, "output"),
                     fit=args.fit, validate=args.validate, diagnose=args.diagnose, report_dir=args.report,
                     force=args.force, model=args.model, max_effects=args.max_effects, multistart=args.multistart,
-                    families=families)
+                    families=families, gradients=args.gradients)
     for m, before in cal.before.fit.errors.items():
         after = cal.after.fit.errors[m]
         print(f"{m}: RMSE {before['rmse']:.4g} -> {after['rmse']:.4g}, fit {before['fit']:.1f}% -> {after['fit']:.1f}%")
@@ -368,6 +368,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--max-effects", type=int, default=3)
     c.add_argument("--multistart", type=int, default=0, help="extra random starts for the first fit")
     c.add_argument("--effects", help="restrict the candidate families (comma-separated)")
+    c.add_argument("--gradients", choices=["sensitivities", "finite-differences"], default="sensitivities",
+                   help="the fits' Jacobian: CVODES forward sensitivities (default) or finite differences")
     c.set_defaults(func=cmd_calibrate)
     return p
 

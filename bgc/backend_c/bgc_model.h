@@ -24,9 +24,11 @@ int bgc_has_sensitivities(void);
 /* sp: a direction in the parameter array (1 at the parameter differentiated for, 0 elsewhere);
  * the entries not marked fixed become the tangents of the derived parameters' defaults. */
 void bgc_param_tangent(const double *p, const int *fixed, double *sp);
-/* For the direction (sx, sp): dsx = df/dx sx + df/dp sp, dy = dy/dx sx + dy/dp sp.  Nonzero: failed. */
-int bgc_tangent(double t, const double *x, const double *p, const double *u, double *work,
-                const double *sx, const double *sp, double *dsx, double *dy);
+/* For ns directions k (state sensitivity S[k], parameter direction SP row k of n_params):
+ * DS[k] = df/dx S[k] + df/dp SP[k]; with DY, its row k (n_outputs) = dy/dx S[k] + dy/dp SP[k].
+ * Nonzero: failed. */
+int bgc_tangent(double t, const double *x, const double *p, const double *u, double *work, int ns,
+                const double *const *S, const double *SP, double *const *DS, double *DY);
 
 /* The time loop (driver.c). Returns the number of output rows written.
  * stats: steps, rhs evals, jac evals, lin setups, error test fails, convergence fails,

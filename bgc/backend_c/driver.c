@@ -207,35 +207,38 @@ static int jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user_d
     return 0;
 }
 
-/* CVODES' sensitivity right-hand side: d/dt s_k = df/dx s_k + df/dp sp_k, from the generated tangent. */
+/* CVODES' sensitivity right-hand side: d/dt s_k = df/dx s_k + df/dp sp_k, all k in one call of the
+ * generated tangent (the model's variables and partial derivatives are computed once). */
 static int sens_rhs(int n_sens, sunrealtype t, N_Vector y, N_Vector ydot, N_Vector *yS, N_Vector *ySdot,
                     void *user_data, N_Vector tmp1, N_Vector tmp2) {
     (void)ydot; (void)tmp1; (void)tmp2;
     bgc_ud *ud = (bgc_ud *)user_data;
     eval_inputs(ud, t);
-    int n = bgc_n_states(), np = bgc_n_params();
-    for (int k = 0; k < n_sens; k++) {
-        double *ds = NV_DATA_S(ySdot[k]);
-        if (bgc_tangent(t, NV_DATA_S(y), ud->p, ud->u, ud->work, NV_DATA_S(yS[k]), ud->sens_p + (size_t)k * np,
-                        ds, NULL) != 0) return 1;
-        for (int i = 0; i < n; i++) if (!isfinite(ds[i])) return 1;
-    }
+    int n = bgc_n_states();
+    const double *S[n_sens];
+    double *DS[n_sens];
+    for (int k = 0; k < n_sens; k++) { S[k] = NV_DATA_S(yS[k]); DS[k] = NV_DATA_S(ySdot[k]); }
+    if (bgc_tangent(t, NV_DATA_S(y), ud->p, ud->u, ud->work, n_sens, S, ud->sens_p, DS, NULL) != 0) return 1;
+    for (int k = 0; k < n_sens; k++)
+        for (int i = 0; i < n; i++) if (!isfinite(DS[k][i])) return 1;
     return 0;
 }
 
-/* The sensitivities of one output row: the states' (copied) and the outputs' (from the tangent). */
+/* The sensitivities of one output row: the states' (copied from yS, or the start values s0 when yS
+ * is NULL) and the outputs' (from the tangent). */
 static int sens_row(bgc_ud *ud, double t, const double *x, int n_sens, N_Vector *yS, const double *s0,
                     double *sx_row, double *sy_row) {
-    int n = bgc_n_states(), np = bgc_n_params(), ny = bgc_n_outputs();
-    double dsx[n + 1];
+    int n = bgc_n_states();
+    const double *S[n_sens];
+    double *DS[n_sens];
+    double scratch[(size_t)n_sens * (size_t)(n + 1)];
     eval_inputs(ud, t);
     for (int k = 0; k < n_sens; k++) {
-        const double *s = yS ? NV_DATA_S(yS[k]) : s0 + (size_t)k * (n + 1);
-        memcpy(sx_row + (size_t)k * n, s, sizeof(double) * (size_t)n);
-        if (bgc_tangent(t, x, ud->p, ud->u, ud->work, s, ud->sens_p + (size_t)k * np, dsx,
-                        sy_row + (size_t)k * ny) != 0) return 1;
+        S[k] = yS ? NV_DATA_S(yS[k]) : s0 + (size_t)k * (n + 1);
+        DS[k] = scratch + (size_t)k * (n + 1);
+        memcpy(sx_row + (size_t)k * n, S[k], sizeof(double) * (size_t)n);
     }
-    return 0;
+    return bgc_tangent(t, x, ud->p, ud->u, ud->work, n_sens, S, ud->sens_p, DS, sy_row) != 0;
 }
 
 static void on_error(int code, const char *module, const char *function, char *message, void *user_data) {

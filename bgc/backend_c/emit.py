@@ -306,17 +306,19 @@ class _Body:
             else:
                 lines = [l for st in statements for l in st]
             if condition:
-                lines = [f"    if ({condition}) {{"] + ["    " + l for l in lines] + ["    }"]
+                head = condition if condition.startswith("for ") else f"if ({condition})"
+                lines = [f"    {head} {{"] + ["    " + l for l in lines] + ["    }"]
             calls += lines
         main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
         return "\n\n".join(self.helpers + parts + [main])
 
 
 class _TangentBody(_Body):
-    """The body of `bgc_tangent`: the model's arguments and a direction (sx, sp)."""
+    """The body of `bgc_tangent`: the model's arguments and the directions (see `_tangent_source`)."""
 
-    ARGS = _Body.ARGS + ["sx", "sp"]
-    SIG = _Body.SIG + ", const double *sx, const double *sp"
+    ARGS = ["t", "x", "p", "u", "work", "ns", "S", "SP", "DS", "DY"]
+    SIG = ("double t, const double *x, const double *p, const double *u, double *work, int ns, "
+           "const double *const *S, const double *SP, double *const *DS, double *DY")
 
 
 @dataclass
@@ -388,24 +390,39 @@ def _tables(tabs: list) -> str:
     return "\n".join(lines)
 
 
-_TANGENT_ARGS = ("double t, const double *x, const double *p, const double *u, double *work, "
-                 "const double *sx, const double *sp, double *dsx, double *dy")
+def _define_shared(body: _Body, assigns: list) -> None:
+    """Define the assignments (which do not read each other: the tangent's partial derivatives) with
+    their common subexpressions computed once (sympy cse)."""
+    exprs = [a.expr for a in assigns]
+    if 0 < len(exprs) <= _CSE_LIMIT:
+        temps = sp.numbered_symbols("cse#cc_", real=True)
+        reps, exprs = sp.cse(exprs, symbols=temps, optimizations=None)
+        for s, e in reps:
+            body.define(s, e)
+    for a, e in zip(assigns, exprs):
+        body.define(a.var, e)
+
+
+_TANGENT_ARGS = ("double t, const double *x, const double *p, const double *u, double *work, int ns, "
+                 "const double *const *S, const double *SP, double *const *DS, double *DY")
 
 
 def _tangent_source(eq: Equations, tan: Tangent | None, pr: _Printer, base: dict, big: bool, newton: int,
-                    slots: dict, rates: list[str]) -> tuple[list[str], int]:
+                    slots: dict, rates: list[str]) -> list[str]:
     """The C of the sensitivity system (see bgc_model.h): `bgc_has_sensitivities`, `bgc_param_tangent`
-    (the tangent of the derived parameters) and `bgc_tangent` (d/dt of a state sensitivity and the
-    outputs' sensitivities for one direction); stubs that report "unavailable" when it was not derived.
-    Also the number of temporaries the tangent body keeps in `work` (big models)."""
-    if tan is None or not tan.available:
-        reason = (tan.reason if tan else "not derived").replace("*/", "* /")
+    (the tangent of the derived parameters) and `bgc_tangent`: the model's variables and the partial
+    derivatives once, then for each direction k (S[k], SP row k) the tangents, DS[k] = d/dt S[k] and
+    the outputs' sensitivities (row k of DY, when DY is not NULL).  Stubs that report "unavailable"
+    when the tangent was not derived, or for a model whose code is split into chunk functions."""
+    if tan is None or not tan.available or big:
+        reason = (tan.reason if tan and not tan.available else "the model is too large" if big
+                  else "not derived").replace("*/", "* /")
         return [f"/* no sensitivities: {reason} */",
                 "int bgc_has_sensitivities(void) { return 0; }",
                 "void bgc_param_tangent(const double *p, const int *fixed, double *sp) "
                 "{ (void)p; (void)fixed; (void)sp; }",
                 f"int bgc_tangent({_TANGENT_ARGS}) {{\n    (void)t; (void)x; (void)p; (void)u; (void)work; "
-                "(void)sx; (void)sp; (void)dsx; (void)dy;\n    return 1;\n}"], 0
+                "(void)ns; (void)S; (void)SP; (void)DS; (void)DY;\n    return 1;\n}"]
     names = dict(base)
     for i, s in enumerate(eq.states):
         names[tangent_symbol(sym(s.name))] = f"sx[{i}]"
@@ -420,18 +437,24 @@ def _tangent_source(eq: Equations, tan: Tangent | None, pr: _Printer, base: dict
            "void bgc_param_tangent(const double *p, const int *fixed, double *sp) {\n"
            "    (void)p; (void)fixed; (void)sp;\n" + "\n".join(lines) + "\n}"]
     exprs = list(tan.derivatives) + list(tan.outputs)
-    roots = set().union(*[e.free_symbols for e in exprs], *[_free(b) for b in tan.blocks])
+    roots = set().union(*[e.free_symbols for e in exprs], *[_free(b) for b in tan.blocks + tan.coefficients])
+    n, np_, ny = len(eq.states), len(eq.params), len(eq.outputs)
     tb = _TangentBody(pr, names, big, newton, "bgc_tangent")
     pr.names = tb.names
+    tb.emit([f"    double ydummy[{ny + 1}];"])
     tb.blocks(_needed_blocks(eq.blocks, roots), slots)
+    _define_shared(tb, tan.coefficients)
+    tb.begin("for (int k = 0; k < ns; k++)")
+    tb.emit([f"    const double *sx = S[k], *sp = SP + (size_t)k * {np_};",
+             f"    double *dx = DS[k], *y = DY ? DY + (size_t)k * {ny} : ydummy;",
+             "    (void)sx; (void)sp; (void)dx; (void)y;"])
     tb.blocks(tan.blocks, slots)
-    tb.targets([f"dx[{i}]" for i in range(len(eq.states))], list(tan.derivatives), "ct", rates)
-    tb.begin("y")
-    tb.targets([f"y[{i}]" for i in range(len(eq.outputs))], list(tan.outputs), "cy", [n for n, _ in eq.outputs])
+    tb.targets([f"dx[{i}]" for i in range(n)], list(tan.derivatives), "ct", rates)
+    tb.targets([f"y[{i}]" for i in range(ny)], list(tan.outputs), "cy", [name for name, _ in eq.outputs])
     out.append(tb.function())
     out.append(f"int bgc_tangent({_TANGENT_ARGS}) {{\n"
-               "    return bgc_tangent_body(t, x, p, u, work, dsx, dy, 0, sx, sp);\n}")
-    return out, tb.count
+               "    return bgc_tangent_body(t, x, p, u, work, ns, S, SP, DS, DY);\n}")
+    return out
 
 
 def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
@@ -482,9 +505,8 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     src.append(jb.function())
     src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
-    tangent_src, tangent_count = _tangent_source(eq, jac.tangent, pr, base, big, newton, slots, rates)
-    src += tangent_src
-    n_work = newton + (max(ev.count, jb.count, tangent_count) if big else 0)
+    src += _tangent_source(eq, jac.tangent, pr, base, big, newton, slots, rates)
+    n_work = newton + (max(ev.count, jb.count) if big else 0)
     for k, v in counts.items():
         src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")
     src.append(f"int bgc_n_work(void) {{ return {n_work}; }}")

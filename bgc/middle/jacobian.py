@@ -137,12 +137,16 @@ class Tangent:
         d/dt s = df/dx . s + df/dp . sp      (`derivatives`)
         dy/dp_k = dy/dx . s + dy/dp . sp     (`outputs`)
 
-    and `params[i]` is the tangent of parameter i's default (derived parameters follow the ones they
-    are computed from).  Newton and linear blocks get their tangents by the implicit function theorem
-    (one linear solve with the block's Jacobian).  `available` is False, with the `reason`, when a
-    law cannot be differentiated: the caller must then use finite differences."""
+    The partial derivatives that multiply the tangents are the `coefficients`: assignments in the
+    model's variables only, computed once per evaluation for all directions; `blocks`, `derivatives`
+    and `outputs` are linear in the tangents.  `params[i]` is the tangent of parameter i's default
+    (derived parameters follow the ones they are computed from).  Newton and linear blocks get their
+    tangents by the implicit function theorem (one linear solve with the block's Jacobian).
+    `available` is False, with the `reason`, when a law cannot be differentiated: the caller must then
+    use finite differences."""
 
-    blocks: list = field(default_factory=list)          # Assign | JacSolve, in evaluation order
+    coefficients: list = field(default_factory=list)    # Assign: partial derivatives, direction-free
+    blocks: list = field(default_factory=list)          # Assign | JacSolve of tangents, in order
     derivatives: list = field(default_factory=list)
     outputs: list = field(default_factory=list)
     params: list = field(default_factory=list)
@@ -150,16 +154,22 @@ class Tangent:
     reason: str = ""
 
 
-def _directional(expr: sp.Expr, known: dict) -> sp.Expr:
+def _directional(expr: sp.Expr, known: dict, coefficients: list | None = None) -> sp.Expr:
     """sum over the symbols s of `expr` with a known tangent: d expr/d s * known[s] (a long sum
-    term by term, as in `jacobian`)."""
+    term by term, as in `jacobian`).  With `coefficients`, each partial derivative that is more than a
+    number or symbol is named and appended there as its own assignment."""
     terms = expr.args if expr.is_Add and len(expr.args) > _TERMWISE_MIN else (expr,)
     parts = []
     for term in terms:
         for s in sorted(term.free_symbols & known.keys(), key=lambda s: s.name):
             ds = derivative(term, s)
-            if ds != 0:
-                parts.append(ds * known[s])
+            if ds == 0:
+                continue
+            if coefficients is not None and not (ds.is_Symbol or ds.is_Number):
+                c = sp.Symbol(f"d#{len(coefficients)}/d({s.name})", real=True)
+                coefficients.append(Assign(c, ds))
+                ds = c
+            parts.append(ds * known[s])
     return sp.Add(*parts)
 
 
@@ -173,25 +183,26 @@ def tangent(eq: Equations) -> Tangent:
     param_known = {sp.Symbol(p.name, real=True): tangent_symbol(sp.Symbol(p.name, real=True)) for p in eq.params}
     known.update(param_known)
     out = Tangent()
+    coefficients = out.coefficients
     try:
         out.params = [_directional(p.default, param_known) for p in eq.params]
         for b in eq.blocks:
             if isinstance(b, Assign):
-                d = _directional(b.expr, known)
+                d = _directional(b.expr, known, coefficients)
                 if d != 0:
                     out.blocks.append(Assign(tangent_symbol(b.var), d))
                     known[b.var] = tangent_symbol(b.var)
                 continue
             # R(T, z) = 0  =>  dR/dT . sens(T) = -dR/dz . sens(z)
             outside = {s: v for s, v in known.items() if s not in set(b.unknowns)}
-            rhs = [-_directional(r, outside) for r in b.residuals]
+            rhs = [-_directional(r, outside, coefficients) for r in b.residuals]
             if all(r == 0 for r in rhs):
                 continue
             targets = [tangent_symbol(u) for u in b.unknowns]
             out.blocks.append(JacSolve(b.jacobian, {0: rhs}, {0: targets}))
             known.update(zip(b.unknowns, targets))
-        out.derivatives = [_directional(d, known) for d in eq.derivatives]
-        out.outputs = [_directional(e, known) for _, e in eq.outputs]
+        out.derivatives = [_directional(d, known, coefficients) for d in eq.derivatives]
+        out.outputs = [_directional(e, known, coefficients) for _, e in eq.outputs]
     except (ValueError, TypeError, NotImplementedError) as exc:
         return Tangent(available=False, reason=f"a law cannot be differentiated: {exc}")
     return out

@@ -2,17 +2,23 @@
 compiled model with runtime parameters (no recompile per evaluation).
 
 Each output channel is scaled by its measured spread, so channels in Pa and in rad weigh alike.
-Sensitivities are finite differences of whole simulations (scipy's '2-point' Jacobian); standard
-errors come from that Jacobian at the optimum: cov = s^2 (J^T J)^-1.
+The least-squares Jacobian comes from CVODES forward sensitivities of the compiled model
+(`Problem.jacobian`, `gradients="sensitivities"`: one simulation gives every column), with
+finite-difference columns only for what the sensitivities cannot cover (data-side `@` settings of
+`input_transform`, a model without sensitivity code); `gradients="finite-differences"` differences
+whole simulations for every column.  Standard errors come from that Jacobian at the optimum:
+cov = s^2 (J^T J)^-1.
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from ...backend_c.runtime import Model, SolverError
+from ...backend_c.runtime import Model, SensitivitiesUnavailable, SolverError
 from ...diagnostics import BgcError
 from .data import Dataset
 
@@ -49,15 +55,41 @@ def channel_errors(measured: np.ndarray, simulated: np.ndarray) -> dict:
     return {"rmse": rmse, "nrmse": 100.0 * rmse / span, "fit": 100.0 * (1.0 - float(np.linalg.norm(err)) / denom)}
 
 
+GRADIENT_MODES = ("sensitivities", "finite-differences")
+_DEFAULT_GRADIENTS = contextvars.ContextVar("bgc_calibrate_gradients", default="sensitivities")
+
+
+@contextlib.contextmanager
+def default_gradients(mode: str):
+    """Within the block, a Problem made without `gradients=` uses `mode` (how `calibrate` passes its
+    switch to every fit of the loop)."""
+    if mode not in GRADIENT_MODES:
+        raise BgcError(f"gradients must be one of {', '.join(GRADIENT_MODES)}, not `{mode}`")
+    token = _DEFAULT_GRADIENTS.set(mode)
+    try:
+        yield
+    finally:
+        _DEFAULT_GRADIENTS.reset(token)
+
+
 class Problem:
-    """Model + data + the mapping of inputs and outputs to columns."""
+    """Model + data + the mapping of inputs and outputs to columns.
+
+    `gradients`: "sensitivities" (the default where the model has sensitivity code, see
+    `jacobian`) or "finite-differences"."""
 
     def __init__(self, model: Model, data: Dataset, inputs: dict[str, str], outputs: dict[str, str],
-                 fixed: dict | None = None, input_transform=None, rtol: float = 1e-8, atol: float | None = None):
+                 fixed: dict | None = None, input_transform=None, rtol: float | None = None,
+                 atol: float | None = None, gradients: str | None = None):
         self.model, self.data = model, data
-        # tight tolerances: finite-difference sensitivities need the integration error well below
-        # the effect of a parameter step
-        self.rtol = rtol
+        gradients = _DEFAULT_GRADIENTS.get() if gradients is None else gradients
+        if gradients not in GRADIENT_MODES:
+            raise BgcError(f"gradients must be one of {', '.join(GRADIENT_MODES)}, not `{gradients}`")
+        self.gradients = gradients if model.has_sensitivities else "finite-differences"
+        # finite differences need the integration error well below the effect of a parameter step
+        # (rtol 1e-8); sensitivities are integrated under the same error control as the states, so
+        # the usual 1e-6 gives a Jacobian accurate to about 1e-5, the fit's residuals to 1e-6
+        self.rtol = rtol if rtol is not None else (1e-6 if self.gradients == "sensitivities" else 1e-8)
         self.atol = atol if atol is not None else 1e-3 * float(model.experiment.get("atol", 1e-9))
         self.inputs, self.outputs = dict(inputs), dict(outputs)
         self.fixed = dict(fixed or {})
@@ -74,17 +106,21 @@ class Problem:
         self.spread = {m: (float(np.std(y)) or 1.0) for m, y in self.measured.items()}
         self._inputs = {m: (data.time, data.column(c)) for m, c in self.inputs.items()}
 
-    def simulate(self, params: dict) -> dict[str, np.ndarray]:
-        """Simulated outputs at the data's time stamps (NaN after a solver failure)."""
+    def _run(self, params: dict, sensitivities=None):
+        """The simulation of `params` at the data's time stamps (a partial Result after a solver failure)."""
         all_params = {**self.fixed, **{k: v for k, v in params.items() if not k.startswith("@")}}
         inputs = dict(self._inputs)
         if self.input_transform:
             inputs = {k: (t, self.input_transform(k, t, u, params)) for k, (t, u) in inputs.items()}
         try:
-            r = self.model.simulate(times=self.data.time, params=all_params, inputs=inputs,
-                                    rtol=self.rtol, atol=self.atol)
+            return self.model.simulate(times=self.data.time, params=all_params, inputs=inputs,
+                                       rtol=self.rtol, atol=self.atol, sensitivities=sensitivities)
         except SolverError as exc:
-            r = exc.result
+            return exc.result
+
+    def simulate(self, params: dict) -> dict[str, np.ndarray]:
+        """Simulated outputs at the data's time stamps (NaN after a solver failure)."""
+        r = self._run(params)
         n = self.data.time.size
         out = {}
         for m in self.outputs:
@@ -98,6 +134,45 @@ class Problem:
         parts = [(self.measured[m] - sim[m]) / self.spread[m] for m in self.outputs]
         res = np.concatenate(parts)
         return np.where(np.isfinite(res), res, 1e3)      # a failed simulation is a very bad fit
+
+    def jacobian(self, params: dict, names: list[str], steps: dict | None = None) -> np.ndarray | None:
+        """d scaled_residual / d name for each of `names` (columns, in each parameter's own units) at
+        `params`; None when the simulation fails or gives a non-finite value (use finite differences).
+
+        With gradients="sensitivities", one CVODES run gives the columns of the model's parameters;
+        data-side `@` settings (applied by `input_transform`) get forward differences of step
+        `steps[name]` (default 1e-4 max(|value|, 1e-8))."""
+        n = self.data.time.size
+        by_sens = [k for k in names if self.gradients == "sensitivities" and not k.startswith("@")
+                   and k in self.model.parameters]
+        J = np.zeros((n * len(self.outputs), len(names)))
+        try:
+            r = self._run(params, sensitivities=by_sens)
+        except SensitivitiesUnavailable:
+            return None
+        if len(r.time) != n:
+            return None
+        base = np.concatenate([(self.measured[m] - r[m]) / self.spread[m] for m in self.outputs])
+        for j, name in enumerate(names):
+            if name in by_sens:
+                J[:, j] = np.concatenate([-r.sensitivity(m, name) / self.spread[m] for m in self.outputs])
+                continue
+            value = float(params[name])
+            h = (steps or {}).get(name) or 1e-4 * max(abs(value), 1e-8)
+            J[:, j] = (self.scaled_residual({**params, name: value + h}) - base) / h
+        return J if np.all(np.isfinite(J)) and np.all(np.isfinite(base)) else None
+
+
+def _forward_differences(fun, z: np.ndarray) -> np.ndarray:
+    """scipy's '2-point' Jacobian of `fun` at z (the fallback when sensitivities fail at a point)."""
+    f0 = fun(z)
+    J = np.zeros((f0.size, z.size))
+    for j in range(z.size):
+        h = 1e-4 * max(abs(z[j]), 1.0) * (1.0 if z[j] >= 0 else -1.0)
+        zj = z.copy()
+        zj[j] += h
+        J[:, j] = (fun(zj) - f0) / h
+    return J
 
 
 def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, seed: int = 0,
@@ -116,6 +191,11 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     def fun(z):
         return problem.scaled_residual(dict(zip(names, z * scale)))
 
+    def jac(z, *_):
+        steps = dict(zip(names, 1e-4 * np.maximum(np.abs(z), 1.0) * scale))   # scipy's 2-point steps
+        J = problem.jacobian(dict(zip(names, z * scale)), names, steps)
+        return J * scale[None, :] if J is not None else _forward_differences(fun, z)
+
     starts = [x0]
     rng = np.random.default_rng(seed)
     for _ in range(multistart):
@@ -126,7 +206,7 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     if names:
         for z0 in starts:
             sol = least_squares(fun, z0, bounds=(lo, hi), method="trf", diff_step=1e-4, x_scale=1.0,
-                                max_nfev=max_nfev)
+                                max_nfev=max_nfev, jac=jac if problem.gradients == "sensitivities" else "2-point")
             if best is None or sol.cost < best.cost:
                 best = sol
         z = best.x

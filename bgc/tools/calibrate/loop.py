@@ -16,7 +16,7 @@ from ...diagnostics import BgcError, Loc
 from ...frontend.printer import format_source
 from .data import Dataset, load_data
 from .effects import Candidate, augment, candidates, probe_outputs, with_probes, with_values
-from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
+from .fit import FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
 from .residuals import analyse
 
 
@@ -104,7 +104,14 @@ def _sse(fit: FitResult, problem: Problem) -> float:
     return float(sum(np.nansum((r / problem.spread[m]) ** 2) for m, r in fit.residuals.items()))
 
 
-def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
+def calibrate(*args, gradients: str = "sensitivities", **kwargs) -> Calibration:
+    """The calibration loop (`_calibrate`); `gradients` ("sensitivities" or "finite-differences") is how
+    every fit of the loop gets its least-squares Jacobian (see fit.Problem)."""
+    with default_gradients(gradients):
+        return _calibrate(*args, **kwargs)
+
+
+def _calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str], fit: list[str],
               validate=None, diagnose: bool = False, report_dir=None, model: str | None = None,
               max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
               source: str | None = None, force: bool = False) -> Calibration:
