@@ -1,0 +1,87 @@
+"""The fits' Jacobian from sensitivities (fit.Problem.jacobian) against finite differences, and fits
+that converge to the same parameters with both gradient modes."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bgc
+from bgc.diagnostics import BgcError
+from bgc.tools.calibrate.data import Dataset
+from bgc.tools.calibrate.fit import FitParam, Problem, default_gradients, fit_model
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+TRUTH = {"kp": 1.2e-5, "a1": 1.6e-5, "a2": 2.5e-5}
+
+
+def _data(model, t_end=600.0, n=151, seed=3):
+    t = np.linspace(0.0, t_end, n)
+    u = 3.0 + 2.5 * np.sin(2 * np.pi * 2 * t / t_end) + 1.0 * np.sign(np.sin(2 * np.pi * 7 * t / t_end))
+    r = model.simulate(times=t, params=TRUTH, inputs={"u": (t, u)}, rtol=1e-10, atol=1e-14)
+    rng = np.random.default_rng(seed)
+    cols = {"cmd": u}
+    for o in ("h1", "h2"):
+        cols[f"m_{o}"] = r[o] + rng.normal(0.0, 0.002 * np.ptp(r[o]), t.size)
+    return Dataset("synthetic", t, cols)
+
+
+@pytest.fixture(scope="module")
+def tanks():
+    model = bgc.compile(FIXTURES / "two_tanks.bg")
+    return model, _data(model)
+
+
+def _problem(model, data, **kw):
+    return Problem(model, data, {"u": "cmd"}, {"h1": "m_h1", "h2": "m_h2"}, **kw)
+
+
+def test_sensitivity_jacobian_matches_central_differences(tanks):
+    model, data = tanks
+    problem = _problem(model, data, rtol=1e-10)
+    assert problem.gradients == "sensitivities"
+    at = {"kp": 1.0e-5, "a1": 2.0e-5, "a2": 2.0e-5, "tank1.q0": 1e-3}
+    names = list(at)
+    J = problem.jacobian(at, names)
+    assert J.shape == (2 * data.time.size, 4)
+    tight = _problem(model, data, rtol=1e-12, atol=1e-18, gradients="finite-differences")   # differences need it
+    for j, name in enumerate(names):
+        h = 1e-3 * at[name]
+        fd = (tight.scaled_residual({**at, name: at[name] + h})
+              - tight.scaled_residual({**at, name: at[name] - h})) / (2 * h)
+        assert np.max(np.abs(J[:, j] - fd)) < 1e-4 * np.max(np.abs(fd)), name
+
+
+def test_data_side_settings_get_finite_difference_columns(tanks):
+    model, data = tanks
+    gain = lambda name, t, u, params: u * params.get("@gain", 1.0)     # noqa: E731
+    problem = _problem(model, data, input_transform=gain, rtol=1e-12, atol=1e-18)
+    at = {"kp": 1.0e-5, "@gain": 1.1}
+    J = problem.jacobian(at, ["kp", "@gain"], steps={"@gain": 1e-4})
+    # the pump flow is kp * gain * u: d/d gain = kp/gain * d/d kp
+    assert np.max(np.abs(J[:, 1] - J[:, 0] * at["kp"] / at["@gain"])) < 1e-3 * np.max(np.abs(J[:, 1]))
+
+
+def test_both_gradient_modes_fit_the_same_parameters(tanks):
+    model, data = tanks
+    start = [FitParam("kp", 0.7e-5, 1e-7, 1e-3, 1e-5), FitParam("a1", 1.0e-5, 1e-7, 1e-3, 1e-5),
+             FitParam("a2", 3.5e-5, 1e-7, 1e-3, 1e-5)]
+    fits = {mode: fit_model(_problem(model, data, gradients=mode), start) for mode in
+            ("sensitivities", "finite-differences")}
+    for name, truth in TRUTH.items():
+        by_sens, by_fd = fits["sensitivities"].values[name], fits["finite-differences"].values[name]
+        assert by_sens == pytest.approx(by_fd, rel=1e-4), name
+        assert by_sens == pytest.approx(truth, rel=0.02), name
+        assert fits["sensitivities"].stderr[name] == pytest.approx(fits["finite-differences"].stderr[name], rel=0.02)
+    # the sensitivity fit integrates at rtol 1e-6, the finite-difference fit at 1e-8: the costs differ
+    # by that integration error only (the noise is 0.2 % of the range)
+    assert fits["sensitivities"].cost == pytest.approx(fits["finite-differences"].cost, rel=5e-3)
+
+
+def test_the_gradient_switch(tanks):
+    model, data = tanks
+    with pytest.raises(BgcError, match="gradients must be one of"):
+        _problem(model, data, gradients="adjoint")
+    with default_gradients("finite-differences"):
+        problem = _problem(model, data)
+    assert problem.gradients == "finite-differences" and problem.rtol == 1e-8
+    assert _problem(model, data).gradients == "sensitivities"
