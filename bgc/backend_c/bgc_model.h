@@ -30,6 +30,14 @@ void bgc_param_tangent(const double *p, const int *fixed, double *sp);
 int bgc_tangent(double t, const double *x, const double *p, const double *u, double *work, int ns,
                 const double *const *S, const double *SP, double *const *DS, double *DY);
 
+/* The inputs' samples, as bgc_simulate takes them, for the model functions called outside a run
+ * (Model.rhs, outputs_at, jacobian): delay(u, tau) reads them.  The arrays must outlive the calls. */
+void bgc_use_inputs(const int *in_len, const double *in_t, const double *in_v);
+/* Input k at time t (delay(u, tau) reads it at t - tau) and the slope of its interpolation there:
+ * the samples of the run in progress on this thread, or of bgc_use_inputs; NAN when there are none. */
+double bgc_input_at(int k, double t);
+double bgc_input_slope(int k, double t);
+
 /* The time loop (driver.c). Returns the number of output rows written.
  * stats: steps, rhs evals, jac evals, lin setups, error test fails, convergence fails,
  * last step (ns), last order.

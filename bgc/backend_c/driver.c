@@ -163,6 +163,39 @@ static SUNLinearSolver bgc_direct_solver(sunindextype n, SUNContext ctx) {
     return S;
 }
 
+/* The input samples that delay(u, tau) reads: those of the run in progress on this thread (a model
+ * may be run from several Python threads at once: cffi releases the GIL), or of bgc_use_inputs. */
+typedef struct { const int *len; const double *t, *v; } bgc_samples;
+static _Thread_local bgc_samples bgc_current_inputs;
+
+void bgc_use_inputs(const int *in_len, const double *in_t, const double *in_v) {
+    bgc_current_inputs.len = in_len;
+    bgc_current_inputs.t = in_t;
+    bgc_current_inputs.v = in_v;
+}
+
+/* Input k's samples as a table (held before the first and after the last sample), or 0 without any. */
+static int input_table(int k, bgc_table *tab) {
+    const bgc_samples *s = &bgc_current_inputs;
+    if (!s->len || k < 0 || k >= bgc_n_inputs()) return 0;
+    int off = 0;
+    for (int j = 0; j < k; j++) off += s->len[j];
+    tab->n = s->len[k];
+    tab->x = s->t + off;
+    tab->y = s->v + off;
+    return 1;
+}
+
+double bgc_input_at(int k, double t) {
+    bgc_table tab;
+    return input_table(k, &tab) ? bgc_interp(&tab, t) : NAN;
+}
+
+double bgc_input_slope(int k, double t) {
+    bgc_table tab;
+    return input_table(k, &tab) ? bgc_interp_slope(&tab, t) : NAN;
+}
+
 /* The inputs at t: each input's samples interpolated as a table (bgc_interp, as the model's tables). */
 static void eval_inputs(bgc_ud *ud, double t) {
     int n = bgc_n_inputs(), off = 0;
@@ -288,6 +321,8 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     *flag = 0;
     *t_reached = times[0];
     if (msg_len > 0) msg[0] = 0;
+    bgc_samples outer = bgc_current_inputs;
+    bgc_use_inputs(in_len, in_t, in_v);
     bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0, 0, 0.0, sens_p};
     ud.u = calloc((size_t)(nu + 1), sizeof(double));
     /* the start sensitivities: x0 = bgc_initial(p) copies parameters, so its tangent is bgc_initial(sp) */
@@ -405,5 +440,6 @@ done:
     if (mem) CVodeFree(&mem);
     if (ctx) SUNContext_Free(&ctx);
     free(ud.u); free(ud.work); free(ud.jac_dense); free(dx); free(s0);
+    bgc_current_inputs = outer;
     return rows;
 }

@@ -117,6 +117,16 @@ class _Printer(C99CodePrinter):
     def _print_InterpSlope(self, e):
         return f"bgc_interp_slope(&bgc_tables[{int(e.args[0])}], {self._print(e.args[1])})"
 
+    def _input_index(self, e) -> int:
+        return self.eq.inputs.index(e.args[0].name)
+
+    def _print_Delay(self, e):
+        # `t` is a C variable of every generated function (block functions read it from their ctx)
+        return f"bgc_input_at({self._input_index(e)}, t - ({self._print(e.args[1])}))"
+
+    def _print_DelaySlope(self, e):
+        return f"bgc_input_slope({self._input_index(e)}, t - ({self._print(e.args[1])}))"
+
     def _print_Piecewise(self, e):
         parts = [(self._print(v), self._print(c)) for v, c in e.args]
         out = parts[-1][0] if e.args[-1].cond == sp.true else "NAN"

@@ -387,6 +387,10 @@ class Model:
             if value is None:
                 raise ValueError(f"input {name!r} has no value")
             u[k] = float(value) if np.isscalar(value) else float(np.interp(t, *value))
+        # the samples that delay(u, tau) reads; kept on self while the model functions may read them
+        self._point_inputs = self._input_arrays(inputs or {})
+        in_len, in_t, in_v = self._point_inputs
+        self._lib.bgc_use_inputs(self._iptr(in_len), self._ptr(in_t), self._ptr(in_v))
         work = np.zeros(max(self._lib.bgc_n_work(), 1))
         return p, xs, u, work
 

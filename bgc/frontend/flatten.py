@@ -20,17 +20,19 @@ import sympy as sp
 
 from ..middle import elements, finite
 from ..middle.graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
-from ..middle.symbols import FLAT_NESTING, G_STANDARD, T, Interp, expression_depth, sym
+from ..middle.symbols import FLAT_NESTING, G_STANDARD, T, Delay, Interp, expression_depth, sym
 from . import ast, typecheck
 from ..diagnostics import BgcError, ErrorCollector, Loc, Note
 from .elaborate import Instance
+from .printer import format_expr
 
 _FUNCS = {
     "sin": sp.sin, "cos": sp.cos, "tan": sp.tan, "asin": sp.asin, "acos": sp.acos, "atan": sp.atan,
     "sinh": sp.sinh, "cosh": sp.cosh, "tanh": sp.tanh, "exp": sp.exp, "log": sp.log, "sqrt": sp.sqrt,
     "abs": sp.Abs, "sign": sp.sign, "atan2": sp.atan2, "min": sp.Min, "max": sp.Max,
 }
-_ARITY = {"atan2": (2, 2), "min": (2, 99), "max": (2, 99), "interp": (2, 2)}
+_ARITY = {"atan2": (2, 2), "min": (2, 99), "max": (2, 99), "interp": (2, 2), "delay": (2, 2)}
+_SPECIAL = ("interp", "delay")   # functions whose first argument is a name (a table, an input), not a value
 _COMPARE = {"<": sp.Lt, "<=": sp.Le, ">": sp.Gt, ">=": sp.Ge, "==": sp.Eq, "!=": sp.Ne}
 
 
@@ -165,9 +167,12 @@ class _Flattener:
                               else sp.Integer(int(node.value)))
             elif isinstance(node, ast.Ref):
                 values.append(self.resolve(node.parts, node.loc, inst, local))
-            elif isinstance(node, ast.Call) and node.func == "interp":
+            elif isinstance(node, ast.Call) and node.func in _SPECIAL:
                 self.check_call(node)
-                self.table_ref(node.args[0], inst)          # a bad table is reported first
+                if node.func == "interp":
+                    self.table_ref(node.args[0], inst)      # a bad table is reported first
+                else:
+                    self.delayed_input(node.args[0], inst, local)
                 todo.append((node, [node.args[1]]))
                 todo.append((node.args[1], None))
             else:
@@ -190,6 +195,8 @@ class _Flattener:
         if isinstance(node, ast.Call):
             if node.func == "interp":
                 return Interp(sp.Integer(self.table_ref(node.args[0], inst).index), args[0])
+            if node.func == "delay":
+                return Delay(self.delayed_input(node.args[0], inst, None), self.delay_time(node, args[0]))
             return _FUNCS[node.func](*args)
         if node.op in _COMPARE:
             return _COMPARE[node.op](*args)
@@ -209,12 +216,42 @@ class _Flattener:
     def check_call(self, e: ast.Call) -> None:
         """A known function with the right number of arguments."""
         lo, hi = _ARITY.get(e.func, (1, 1))
-        if e.func not in _FUNCS and e.func != "interp":
+        if e.func not in _FUNCS and e.func not in _SPECIAL:
             raise BgcError(f"unknown function `{e.func}`", e.loc,
-                           hint="functions: " + ", ".join(sorted(list(_FUNCS) + ["interp"])))
+                           hint="functions: " + ", ".join(sorted(list(_FUNCS) + list(_SPECIAL))))
         if not lo <= len(e.args) <= hi:
             raise BgcError(f"`{e.func}` takes {lo if lo == hi else f'{lo} or more'} argument(s), "
                            f"got {len(e.args)}", e.loc)
+
+    def delayed_input(self, e, inst: Instance, local) -> sp.Symbol:
+        """The input symbol that `delay(u, tau)` delays: its first argument must name an input of the
+        flattened model (an input of this model, or one an instance's input is bound to)."""
+        value = self.resolve(e.parts, e.loc, inst, local) if isinstance(e, ast.Ref) else None
+        if not (isinstance(value, sp.Symbol) and value.name in self.g.inputs):
+            raise BgcError(f"the first argument of `delay` must be an input of the model, not "
+                           f"`{format_expr(e)}`", e.loc,
+                           hint="delay(u, tau) looks a known input signal u up at t - tau; a state or "
+                                "an expression has no stored past")
+        return value
+
+    def delay_time(self, node: ast.Call, tau: sp.Expr) -> sp.Expr:
+        """The delay of `delay(u, tau)`: a parameter expression (no state, input or t) that is not
+        negative with the parameters' defaults."""
+        params = {sym(n) for n in self.g.params}
+        others = sorted((s for s in tau.free_symbols if s not in params), key=str)
+        if others:
+            raise BgcError(f"the delay of `delay` must be a parameter expression; it reads `{others[0]}`",
+                           node.args[1].loc, hint="write delay(u, tau) with tau a parameter (s)")
+        value = tau
+        for _ in range(len(self.g.params) + 1):
+            if not value.free_symbols:
+                break
+            value = value.xreplace({s: self.g.params[s.name].expr for s in value.free_symbols
+                                    if s.name in self.g.params})
+        if value.is_number and value.is_real and float(value) < 0:
+            raise BgcError(f"the delay of `delay` is negative ({float(value):g} s with the parameters' defaults)",
+                           node.args[1].loc, hint="a transport delay looks into the past: tau >= 0")
+        return tau
 
     def table_ref(self, e, inst: Instance) -> FlatTable:
         if isinstance(e, ast.Ref):

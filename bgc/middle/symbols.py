@@ -7,7 +7,8 @@ instances): bonds are `b#N`, derivatives `der(...)`, Jacobian entries
 `d(...)/d(...)`, C temporaries `cse#...`, and time is a symbol of its own class,
 so a user's top-level `t` is a different symbol.  Tables enter expressions through
 `Interp(k, x)`, whose derivative is `InterpSlope(k, x)`, so that the analytic
-Jacobian stays exact for piecewise-linear tables.
+Jacobian stays exact for piecewise-linear tables; `Delay(u, tau)`, an input looked up at t - tau,
+likewise has the derivative `-DelaySlope(u, tau)` in tau.
 """
 from __future__ import annotations
 
@@ -48,6 +49,28 @@ class Interp(sp.Function):
     def fdiff(self, argindex=2):
         if argindex == 2:
             return InterpSlope(*self.args)
+        return sp.S.Zero
+
+
+class DelaySlope(sp.Function):
+    """d/dt of input u at t - tau: the slope of the input's interpolation there (0 outside its samples)."""
+
+    nargs = 2
+
+    def fdiff(self, argindex=1):
+        return sp.S.Zero
+
+
+class Delay(sp.Function):
+    """delay(u, tau) = u(t - tau) for an input u (its symbol) and a parameter expression tau: the input's
+    samples looked up at t - tau (held at the first value before them).  Its derivative in tau is
+    -DelaySlope(u, tau); in the states it is 0 (an input does not depend on them)."""
+
+    nargs = 2
+
+    def fdiff(self, argindex=2):
+        if argindex == 2:
+            return -DelaySlope(*self.args)
         return sp.S.Zero
 
 
