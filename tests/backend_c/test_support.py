@@ -172,13 +172,15 @@ end Loops;
 
 def test_the_generated_model_has_no_loops_of_its_own():
     """Newton, bracketing, LU and interpolation are bgc_support.c's: model.c only holds the
-    blocks' residual and Jacobian functions, the calls, and the tables' data."""
+    blocks' residual and Jacobian functions, the calls, and the tables' data (and, in the
+    sensitivity function, the one loop over the directions)."""
     import bgc
 
     model = bgc.compile(source=TABLE_AND_LOOPS)
     source = (model.folder / "model.c").read_text()
-    assert "for (" not in source and "while (" not in source
-    assert source.count("bgc_newton_block(1, work + 1, z, ") == 2       # eval and jac: block 2's own slot
+    assert source.count("for (") == 1 and "for (int k = 0; k < ns; k++) {" in source and "while (" not in source
+    # eval, jac and the tangent: block 2's own slot
+    assert source.count("bgc_newton_block(1, work + 1, z, ") == 3
     assert "static const bgc_table bgc_tables[] = {{3, bgc_t0x, bgc_t0y}};" in source
     # der(q) = -f + interp(curve, q), f^2 + f + 1 = q: f = 1 at q = 3, interp = 3, slope 1/2
     assert model.rhs(0.0, [3.0])[0] == pytest.approx(2.0, rel=1e-12)
