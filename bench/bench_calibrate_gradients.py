@@ -6,8 +6,10 @@ Part 1 is the plain model's fit as documented (7 parameters, `--multistart 4`); 
 default 1) runs the documented loop with N diagnosis rounds: the plain fit again, the fit of every
 candidate effect at every place, and the refit with the best.  Each part runs with
 gradients="finite-differences" and gradients="sensitivities"; printed: wall time, simulations
-(plain / with sensitivities), the final cost and the speed-up.  No thresholds: speed is reported,
-not tested.
+(plain / with sensitivities), the final cost and the speed-up.  The sensitivity runs go first, so
+they pay for compiling the loop's candidate models and the finite-difference runs find them in the
+cache (the library is the same for both modes): the speed-up printed is on the safe side.  No
+thresholds: speed is reported, not tested.
 
     python bench/bench_calibrate_gradients.py [--rounds 1] [--decimate 1] [--skip-loop]
 
@@ -108,7 +110,7 @@ def main(argv=None) -> int:
     print("plain-model fit:")
     walls = {mode: timed(lambda r: f"cost {r.cost:.6g}  " + " ".join(f"{k}={v:.4g}" for k, v in r.values.items()), mode,
                          lambda mode=mode: plain_fit(model, data, mode, args.multistart))
-             for mode in fit_module.GRADIENT_MODES[::-1]}
+             for mode in fit_module.GRADIENT_MODES}
     ratios.append(walls["finite-differences"] / walls["sensitivities"])
     print(f"  speed-up {ratios[-1]:.1f}x")
     if not args.skip_loop:
@@ -116,7 +118,7 @@ def main(argv=None) -> int:
         describe = lambda cal: (f"cost {cal.after.fit.cost:.6g}  added: "
                                 + (", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects) or "none"))
         walls = {mode: timed(describe, mode, lambda mode=mode: loop(data, mode, args.rounds, args.multistart))
-                 for mode in fit_module.GRADIENT_MODES[::-1]}
+                 for mode in fit_module.GRADIENT_MODES}
         ratios.append(walls["finite-differences"] / walls["sensitivities"])
         print(f"  speed-up {ratios[-1]:.1f}x")
     return 0

@@ -163,12 +163,14 @@ class Problem:
         return J if np.all(np.isfinite(J)) and np.all(np.isfinite(base)) else None
 
 
-def _forward_differences(fun, z: np.ndarray) -> np.ndarray:
-    """scipy's '2-point' Jacobian of `fun` at z (the fallback when sensitivities fail at a point)."""
+def _forward_differences(fun, z: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """scipy's '2-point' Jacobian of `fun` at z, stepping back from the upper bounds `hi` (the fallback
+    when sensitivities fail at a point)."""
     f0 = fun(z)
     J = np.zeros((f0.size, z.size))
     for j in range(z.size):
         h = 1e-4 * max(abs(z[j]), 1.0) * (1.0 if z[j] >= 0 else -1.0)
+        h = -abs(h) if z[j] + h > hi[j] else h
         zj = z.copy()
         zj[j] += h
         J[:, j] = (fun(zj) - f0) / h
@@ -194,7 +196,7 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     def jac(z, *_):
         steps = dict(zip(names, 1e-4 * np.maximum(np.abs(z), 1.0) * scale))   # scipy's 2-point steps
         J = problem.jacobian(dict(zip(names, z * scale)), names, steps)
-        return J * scale[None, :] if J is not None else _forward_differences(fun, z)
+        return J * scale[None, :] if J is not None else _forward_differences(fun, z, hi)
 
     starts = [x0]
     rng = np.random.default_rng(seed)

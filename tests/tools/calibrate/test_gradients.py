@@ -85,3 +85,26 @@ def test_the_gradient_switch(tanks):
         problem = _problem(model, data)
     assert problem.gradients == "finite-differences" and problem.rtol == 1e-8
     assert _problem(model, data).gradients == "sensitivities"
+
+
+def test_the_cli_flag():
+    from bgc.cli import build_parser
+
+    parser = build_parser()
+    base = ["calibrate", "m.bg", "--data", "d.csv", "--output", "y=y"]
+    assert parser.parse_args(base).gradients == "sensitivities"
+    assert parser.parse_args(base + ["--gradients", "finite-differences"]).gradients == "finite-differences"
+    with pytest.raises(SystemExit):
+        parser.parse_args(base + ["--gradients", "adjoint"])
+
+
+def test_a_point_without_sensitivities_falls_back_to_differences(tanks, monkeypatch):
+    model, data = tanks
+    problem = _problem(model, data)
+    calls = []
+    monkeypatch.setattr(problem, "jacobian", lambda *a, **k: calls.append(a) and None)
+    start = [FitParam(name, 1.5e-5, 1e-7, 1e-3, 1e-5) for name in TRUTH]
+    fit = fit_model(problem, start)
+    assert calls
+    for name, truth in TRUTH.items():
+        assert fit.values[name] == pytest.approx(truth, rel=0.02), name
