@@ -107,6 +107,10 @@ def summary(cg, eq, jac=None) -> str:
         lines.append("jacobian: analytic")
     else:
         lines.append("jacobian: difference quotients (Newton block too large for the analytic form)")
+    tangent = getattr(jac, "tangent", None)
+    if tangent is not None:
+        lines.append("sensitivities: analytic (CVODES forward sensitivities)" if tangent.available else
+                     f"sensitivities: unavailable ({tangent.reason}): fits use finite differences")
     return "\n".join(lines)
 
 

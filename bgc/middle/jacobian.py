@@ -177,8 +177,8 @@ def tangent(eq: Equations) -> Tangent:
     """The sensitivity equations of `eq` (see `Tangent`); unavailable, never wrong, where a law has no
     derivative sympy can write."""
     if len(eq.blocks) > _TANGENT_MAX_BLOCKS:
-        return Tangent(available=False, reason=f"the model has {len(eq.blocks)} blocks (sensitivity code "
-                                                f"is generated up to {_TANGENT_MAX_BLOCKS})")
+        return Tangent(available=False, reason=f"the model has {len(eq.blocks)} blocks; sensitivity code "
+                                                f"is generated for up to {_TANGENT_MAX_BLOCKS}")
     known = {sp.Symbol(s.name, real=True): tangent_symbol(sp.Symbol(s.name, real=True)) for s in eq.states}
     param_known = {sp.Symbol(p.name, real=True): tangent_symbol(sp.Symbol(p.name, real=True)) for p in eq.params}
     known.update(param_known)

@@ -102,6 +102,7 @@ def _central(model, column, param, rel=1e-4, **kw):
 def test_first_order_lag_matches_the_closed_form():
     model = bgc.compile(source=LAG)
     assert model.has_sensitivities
+    assert "sensitivities: analytic (CVODES forward sensitivities)" in model.report
     r = model.simulate(times=np.linspace(0, 6, 13), sensitivities=["tau", "x0", "k"], **TOL)
     t, tau, x0 = r.time, 2.0, 0.5
     x = 1 + (x0 - 1) * np.exp(-t / tau)             # x' = (u - x)/tau, u = 1
@@ -182,6 +183,8 @@ def test_a_model_without_sensitivity_code_says_so(monkeypatch):
     monkeypatch.setattr(jacobian_pass, "_TANGENT_MAX_BLOCKS", 0)
     model = bgc.compile(source=LAG.replace('k = 3.0', 'k = 3.25'))
     assert not model.has_sensitivities
+    assert ("sensitivities: unavailable (the model has 8 blocks; sensitivity code is generated for up to 0): "
+            "fits use finite differences") in model.report
     with pytest.raises(SensitivitiesUnavailable, match="finite differences"):
         model.simulate(t_end=1, sensitivities=["tau"])
     assert model.simulate(t_end=1)["c.q"][-1] > 0.5
