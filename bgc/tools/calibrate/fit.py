@@ -86,10 +86,12 @@ class Problem:
         if gradients not in GRADIENT_MODES:
             raise BgcError(f"gradients must be one of {', '.join(GRADIENT_MODES)}, not `{gradients}`")
         self.gradients = gradients if model.has_sensitivities else "finite-differences"
-        # finite differences need the integration error well below the effect of a parameter step
-        # (rtol 1e-8); sensitivities are integrated under the same error control as the states, so
-        # the usual 1e-6 gives a Jacobian accurate to about 1e-5, the fit's residuals to 1e-6
-        self.rtol = rtol if rtol is not None else (1e-6 if self.gradients == "sensitivities" else 1e-8)
+        # `rtol`: the simulations whose errors are reported (1e-8).  `fit_rtol`: the optimizer's own
+        # runs.  Finite differences need the integration error well below the effect of a parameter
+        # step (1e-8); sensitivities are integrated under the same error control as the states, so
+        # the usual 1e-6 gives a Jacobian accurate to about 1e-5 and residuals to 1e-6 of the signal.
+        self.rtol = rtol if rtol is not None else 1e-8
+        self.fit_rtol = rtol if rtol is not None else (1e-6 if self.gradients == "sensitivities" else 1e-8)
         self.atol = atol if atol is not None else 1e-3 * float(model.experiment.get("atol", 1e-9))
         self.inputs, self.outputs = dict(inputs), dict(outputs)
         self.fixed = dict(fixed or {})
@@ -106,21 +108,22 @@ class Problem:
         self.spread = {m: (float(np.std(y)) or 1.0) for m, y in self.measured.items()}
         self._inputs = {m: (data.time, data.column(c)) for m, c in self.inputs.items()}
 
-    def _run(self, params: dict, sensitivities=None):
-        """The simulation of `params` at the data's time stamps (a partial Result after a solver failure)."""
+    def _run(self, params: dict, sensitivities=None, rtol: float | None = None):
+        """The simulation of `params` at the data's time stamps, at `rtol` (default `self.rtol`); a
+        partial Result after a solver failure."""
         all_params = {**self.fixed, **{k: v for k, v in params.items() if not k.startswith("@")}}
         inputs = dict(self._inputs)
         if self.input_transform:
             inputs = {k: (t, self.input_transform(k, t, u, params)) for k, (t, u) in inputs.items()}
         try:
             return self.model.simulate(times=self.data.time, params=all_params, inputs=inputs,
-                                       rtol=self.rtol, atol=self.atol, sensitivities=sensitivities)
+                                       rtol=rtol or self.rtol, atol=self.atol, sensitivities=sensitivities)
         except SolverError as exc:
             return exc.result
 
-    def simulate(self, params: dict) -> dict[str, np.ndarray]:
+    def simulate(self, params: dict, rtol: float | None = None) -> dict[str, np.ndarray]:
         """Simulated outputs at the data's time stamps (NaN after a solver failure)."""
-        r = self._run(params)
+        r = self._run(params, rtol=rtol)
         n = self.data.time.size
         out = {}
         for m in self.outputs:
@@ -129,8 +132,8 @@ class Problem:
             out[m] = y
         return out
 
-    def scaled_residual(self, params: dict) -> np.ndarray:
-        sim = self.simulate(params)
+    def scaled_residual(self, params: dict, rtol: float | None = None) -> np.ndarray:
+        sim = self.simulate(params, rtol)
         parts = [(self.measured[m] - sim[m]) / self.spread[m] for m in self.outputs]
         res = np.concatenate(parts)
         return np.where(np.isfinite(res), res, 1e3)      # a failed simulation is a very bad fit
@@ -139,15 +142,15 @@ class Problem:
         """d scaled_residual / d name for each of `names` (columns, in each parameter's own units) at
         `params`; None when the simulation fails or gives a non-finite value (use finite differences).
 
-        With gradients="sensitivities", one CVODES run gives the columns of the model's parameters;
-        data-side `@` settings (applied by `input_transform`) get forward differences of step
-        `steps[name]` (default 1e-4 max(|value|, 1e-8))."""
+        With gradients="sensitivities", one CVODES run (at `fit_rtol`) gives the columns of the model's
+        parameters; data-side `@` settings (applied by `input_transform`) get forward differences of
+        step `steps[name]` (default 1e-4 max(|value|, 1e-8))."""
         n = self.data.time.size
         by_sens = [k for k in names if self.gradients == "sensitivities" and not k.startswith("@")
                    and k in self.model.parameters]
         J = np.zeros((n * len(self.outputs), len(names)))
         try:
-            r = self._run(params, sensitivities=by_sens)
+            r = self._run(params, sensitivities=by_sens, rtol=self.fit_rtol)
         except SensitivitiesUnavailable:
             return None
         if len(r.time) != n:
@@ -159,7 +162,7 @@ class Problem:
                 continue
             value = float(params[name])
             h = (steps or {}).get(name) or 1e-4 * max(abs(value), 1e-8)
-            J[:, j] = (self.scaled_residual({**params, name: value + h}) - base) / h
+            J[:, j] = (self.scaled_residual({**params, name: value + h}, self.fit_rtol) - base) / h
         return J if np.all(np.isfinite(J)) and np.all(np.isfinite(base)) else None
 
 
@@ -191,7 +194,7 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     x0 = np.minimum(np.maximum(x0, lo + 1e-3 * width), hi - 1e-3 * width)
 
     def fun(z):
-        return problem.scaled_residual(dict(zip(names, z * scale)))
+        return problem.scaled_residual(dict(zip(names, z * scale)), problem.fit_rtol)
 
     def jac(z, *_):
         steps = dict(zip(names, 1e-4 * np.maximum(np.abs(z), 1.0) * scale))   # scipy's 2-point steps

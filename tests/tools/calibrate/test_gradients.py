@@ -72,9 +72,9 @@ def test_both_gradient_modes_fit_the_same_parameters(tanks):
         assert by_sens == pytest.approx(by_fd, rel=1e-4), name
         assert by_sens == pytest.approx(truth, rel=0.02), name
         assert fits["sensitivities"].stderr[name] == pytest.approx(fits["finite-differences"].stderr[name], rel=0.02)
-    # the sensitivity fit integrates at rtol 1e-6, the finite-difference fit at 1e-8: the costs differ
-    # by that integration error only (the noise is 0.2 % of the range)
-    assert fits["sensitivities"].cost == pytest.approx(fits["finite-differences"].cost, rel=5e-3)
+    # the sensitivity fit iterates at rtol 1e-6 (its optimum moves by that integration error) and
+    # reports at 1e-8, as the finite-difference fit
+    assert fits["sensitivities"].cost == pytest.approx(fits["finite-differences"].cost, rel=1e-3)
 
 
 def test_the_gradient_switch(tanks):
@@ -83,8 +83,9 @@ def test_the_gradient_switch(tanks):
         _problem(model, data, gradients="adjoint")
     with default_gradients("finite-differences"):
         problem = _problem(model, data)
-    assert problem.gradients == "finite-differences" and problem.rtol == 1e-8
-    assert _problem(model, data).gradients == "sensitivities"
+    assert problem.gradients == "finite-differences" and problem.rtol == problem.fit_rtol == 1e-8
+    problem = _problem(model, data)
+    assert problem.gradients == "sensitivities" and (problem.rtol, problem.fit_rtol) == (1e-8, 1e-6)
 
 
 def test_the_cli_flag():
