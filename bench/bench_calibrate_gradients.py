@@ -50,12 +50,12 @@ class Counter:
     def __enter__(self):
         counter = self
 
-        def counted(problem, params, sensitivities=None):
+        def counted(problem, params, sensitivities=None, rtol=None):
             if sensitivities:
                 counter.sens += 1
             else:
                 counter.plain += 1
-            return counter._run(problem, params, sensitivities)
+            return counter._run(problem, params, sensitivities, rtol)
 
         Problem._run = counted
         return self
