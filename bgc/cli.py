@@ -226,7 +226,8 @@ def cmd_calibrate(args) -> int:
                             outputs=_mapping(args.output, "output"), fit=args.fit, validate=args.validate,
                             diagnose=args.diagnose, report_dir=args.report, force=args.force, model=args.model,
                             max_effects=args.max_effects, multistart=args.multistart, families=families,
-                            timeout=args.timeout, shooting=args.shooting, progress=progress_printer() if show_progress else None)
+                            timeout=args.timeout, shooting=args.shooting,
+                            gradients=args.gradients, progress=progress_printer() if show_progress else None)
     except KeyboardInterrupt:
         where = f"; the report in {args.report} holds the stages finished so far" if args.report else ""
         print(f"bgc: calibrate interrupted{where}", file=sys.stderr)
@@ -409,6 +410,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--quiet", action="store_true", help="no progress lines, not even on a terminal")
     c.add_argument("--shooting", type=int, default=1, metavar="K",
                    help="multiple shooting: K re-initialised segments, for outputs that drift open loop")
+    c.add_argument("--gradients", choices=["sensitivities", "finite-differences"], default="sensitivities",
+                   help="the fits' Jacobian: CVODES forward sensitivities (default) or finite differences")
     c.set_defaults(func=cmd_calibrate)
     return p
 

@@ -18,8 +18,8 @@ from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from ..middle.equations import Assign, Equations, NewtonBlock
 from ..diagnostics import BgcError
-from ..middle.jacobian import Jacobian
-from ..middle.symbols import T
+from ..middle.jacobian import Jacobian, Tangent, tangent_symbol
+from ..middle.symbols import T, sym
 
 _CSE_LIMIT = 4000  # expressions; above this, skip the global cse (its cost grows fast)
 _BIG_MODEL = 1500  # blocks; above this, temporaries go to an array and functions are split
@@ -116,6 +116,16 @@ class _Printer(C99CodePrinter):
 
     def _print_InterpSlope(self, e):
         return f"bgc_interp_slope(&bgc_tables[{int(e.args[0])}], {self._print(e.args[1])})"
+
+    def _input_index(self, e) -> int:
+        return self.eq.inputs.index(e.args[0].name)
+
+    def _print_Delay(self, e):
+        # `t` is a C variable of every generated function (block functions read it from their ctx)
+        return f"bgc_input_at({self._input_index(e)}, t - ({self._print(e.args[1])}))"
+
+    def _print_DelaySlope(self, e):
+        return f"bgc_input_slope({self._input_index(e)}, t - ({self._print(e.args[1])}))"
 
     def _print_Piecewise(self, e):
         parts = [(self._print(v), self._print(c)) for v, c in e.args]
@@ -282,13 +292,16 @@ class _Body:
         self.emit(out)
         self.names.update(names)
 
+    ARGS = ["t", "x", "p", "u", "work", "dx", "y", "J"]
+    SIG = ("double t, const double *x, const double *p, const double *u, double *work, "
+           "double *dx, double *y, double *J")
+
     def function(self) -> str:
         """The C text: the helpers, then one function, or chunk functions and a driver that calls them."""
         name = self.name
-        args = "t, x, p, u, work, dx, y, J"
-        sig = ("double t, const double *x, const double *p, const double *u, double *work, "
-               "double *dx, double *y, double *J")
-        prologue = "    (void)t; (void)x; (void)p; (void)u; (void)work; (void)dx; (void)y; (void)J;\n"
+        args = ", ".join(self.ARGS)
+        sig = self.SIG
+        prologue = "    " + " ".join(f"(void){a};" for a in self.ARGS) + "\n"
         parts, calls = [], []
         for condition, statements in self.segments:
             if not statements:
@@ -303,10 +316,19 @@ class _Body:
             else:
                 lines = [l for st in statements for l in st]
             if condition:
-                lines = [f"    if ({condition}) {{"] + ["    " + l for l in lines] + ["    }"]
+                head = condition if condition.startswith("for ") else f"if ({condition})"
+                lines = [f"    {head} {{"] + ["    " + l for l in lines] + ["    }"]
             calls += lines
         main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
         return "\n\n".join(self.helpers + parts + [main])
+
+
+class _TangentBody(_Body):
+    """The body of `bgc_tangent`: the model's arguments and the directions (see `_tangent_source`)."""
+
+    ARGS = ["t", "x", "p", "u", "work", "ns", "S", "SP", "DS", "DY"]
+    SIG = ("double t, const double *x, const double *p, const double *u, double *work, int ns, "
+           "const double *const *S, const double *SP, double *const *DS, double *DY")
 
 
 @dataclass
@@ -378,6 +400,73 @@ def _tables(tabs: list) -> str:
     return "\n".join(lines)
 
 
+def _define_shared(body: _Body, assigns: list) -> None:
+    """Define the assignments (which do not read each other: the tangent's partial derivatives) with
+    their common subexpressions computed once (sympy cse)."""
+    exprs = [a.expr for a in assigns]
+    if 0 < len(exprs) <= _CSE_LIMIT:
+        temps = sp.numbered_symbols("cse#cc_", real=True)
+        reps, exprs = sp.cse(exprs, symbols=temps, optimizations=None)
+        for s, e in reps:
+            body.define(s, e)
+    for a, e in zip(assigns, exprs):
+        body.define(a.var, e)
+
+
+_TANGENT_ARGS = ("double t, const double *x, const double *p, const double *u, double *work, int ns, "
+                 "const double *const *S, const double *SP, double *const *DS, double *DY")
+
+
+def _tangent_source(eq: Equations, tan: Tangent | None, pr: _Printer, base: dict, big: bool, newton: int,
+                    slots: dict, rates: list[str]) -> list[str]:
+    """The C of the sensitivity system (see bgc_model.h): `bgc_has_sensitivities`, `bgc_param_tangent`
+    (the tangent of the derived parameters) and `bgc_tangent`: the model's variables and the partial
+    derivatives once, then for each direction k (S[k], SP row k) the tangents, DS[k] = d/dt S[k] and
+    the outputs' sensitivities (row k of DY, when DY is not NULL).  Stubs that report "unavailable"
+    when the tangent was not derived, or for a model whose code is split into chunk functions."""
+    if tan is None or not tan.available or big:
+        reason = (tan.reason if tan and not tan.available else "the model is too large" if big
+                  else "not derived").replace("*/", "* /")
+        return [f"/* no sensitivities: {reason} */",
+                "int bgc_has_sensitivities(void) { return 0; }",
+                "void bgc_param_tangent(const double *p, const int *fixed, double *sp) "
+                "{ (void)p; (void)fixed; (void)sp; }",
+                f"int bgc_tangent({_TANGENT_ARGS}) {{\n    (void)t; (void)x; (void)p; (void)u; (void)work; "
+                "(void)ns; (void)S; (void)SP; (void)DS; (void)DY;\n    return 1;\n}"]
+    names = dict(base)
+    for i, s in enumerate(eq.states):
+        names[tangent_symbol(sym(s.name))] = f"sx[{i}]"
+    for i, p in enumerate(eq.params):
+        names[tangent_symbol(sym(p.name))] = f"sp[{i}]"
+    pr.names = dict(names)
+    lines = []
+    for i, (p, e) in enumerate(zip(eq.params, tan.params)):
+        pr.subject = p.name
+        lines.append(f"    if (!fixed[{i}]) sp[{i}] = {pr.doprint(e)};  /* {p.name} */")
+    out = ["int bgc_has_sensitivities(void) { return 1; }",
+           "void bgc_param_tangent(const double *p, const int *fixed, double *sp) {\n"
+           "    (void)p; (void)fixed; (void)sp;\n" + "\n".join(lines) + "\n}"]
+    exprs = list(tan.derivatives) + list(tan.outputs)
+    roots = set().union(*[e.free_symbols for e in exprs], *[_free(b) for b in tan.blocks + tan.coefficients])
+    n, np_, ny = len(eq.states), len(eq.params), len(eq.outputs)
+    tb = _TangentBody(pr, names, big, newton, "bgc_tangent")
+    pr.names = tb.names
+    tb.emit([f"    double ydummy[{ny + 1}];"])
+    tb.blocks(_needed_blocks(eq.blocks, roots), slots)
+    _define_shared(tb, tan.coefficients)
+    tb.begin("for (int k = 0; k < ns; k++)")
+    tb.emit([f"    const double *sx = S[k], *sp = SP + (size_t)k * {np_};",
+             f"    double *dx = DS[k], *y = DY ? DY + (size_t)k * {ny} : ydummy;",
+             "    (void)sx; (void)sp; (void)dx; (void)y;"])
+    tb.blocks(tan.blocks, slots)
+    tb.targets([f"dx[{i}]" for i in range(n)], list(tan.derivatives), "ct", rates)
+    tb.targets([f"y[{i}]" for i in range(ny)], list(tan.outputs), "cy", [name for name, _ in eq.outputs])
+    out.append(tb.function())
+    out.append(f"int bgc_tangent({_TANGENT_ARGS}) {{\n"
+               "    return bgc_tangent_body(t, x, p, u, work, ns, S, SP, DS, DY);\n}")
+    return out
+
+
 def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     params = [p.name for p in eq.params]
     base: dict = {T: "t"}
@@ -426,6 +515,7 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     src.append(jb.function())
     src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
+    src += _tangent_source(eq, jac.tangent, pr, base, big, newton, slots, rates)
     n_work = newton + (max(ev.count, jb.count) if big else 0)
     for k, v in counts.items():
         src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")

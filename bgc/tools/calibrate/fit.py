@@ -2,9 +2,14 @@
 compiled model with runtime parameters (no recompile per evaluation).
 
 Each output channel is scaled by its measured spread, so channels in Pa and in rad weigh alike.
-Sensitivities are forward differences of whole simulations with absolute steps in the optimizer's
-variables (`_Residual.jacobian`); standard errors come from that Jacobian at the optimum:
-cov = s^2 (J^T J)^-1, correlations from the same matrix.
+The least-squares Jacobian comes from CVODES forward sensitivities of the compiled model
+(`Problem.jacobian`, `gradients="sensitivities"`: one simulation gives every column), with
+finite-difference columns only for what the sensitivities cannot cover (data-side `@` settings of
+`input_transform`, the segment start states of multiple shooting); a model without sensitivity code,
+a point where they fail, and `gradients="finite-differences"` use forward differences of whole
+simulations with absolute steps in the optimizer's variables (`_Residual.jacobian`).  Standard
+errors come from that Jacobian at the optimum: cov = s^2 (J^T J)^-1, correlations from the same
+matrix; a parameter the residual does not depend on at the optimum (an unused limit) is `inactive`.
 
 Convergence: the stop is on the cost's relative change (ftol = 1e-3/N, N residuals: far below one
 chi^2 unit at the noise level), never on a short step (xtol, gtol tiny); a positive parameter is
@@ -15,12 +20,14 @@ for outputs that integrate (position from force) and drift open loop.
 """
 from __future__ import annotations
 
+import contextlib
+import contextvars
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
 
-from ...backend_c.runtime import Model, SolverError
+from ...backend_c.runtime import Model, SensitivitiesUnavailable, SolverError
 from ...diagnostics import BgcError
 from .data import Dataset
 
@@ -52,6 +59,8 @@ class FitResult:
     at_bound: list[str] = field(default_factory=list)      # parameters within a small fraction of a bound
     correlation: dict[str, dict[str, float]] = field(default_factory=dict)   # from the covariance
     segment_starts: dict[str, float] = field(default_factory=dict)   # with shooting: `@seg<k>.<state>` values
+    inactive: list[str] = field(default_factory=list)     # parameters the residual does not depend on
+    gradients: str = ""              # how the Jacobian was had: sensitivities or finite-differences
 
 
 def channel_errors(measured: np.ndarray, simulated: np.ndarray) -> dict:
@@ -64,6 +73,21 @@ def channel_errors(measured: np.ndarray, simulated: np.ndarray) -> dict:
 
 
 SEGMENT_PREFIX = "@seg"
+GRADIENT_MODES = ("sensitivities", "finite-differences")
+_DEFAULT_GRADIENTS = contextvars.ContextVar("bgc_calibrate_gradients", default="sensitivities")
+
+
+@contextlib.contextmanager
+def default_gradients(mode: str):
+    """Within the block, a Problem made without `gradients=` uses `mode` (how `calibrate` passes its
+    switch to every fit of the loop)."""
+    if mode not in GRADIENT_MODES:
+        raise BgcError(f"gradients must be one of {', '.join(GRADIENT_MODES)}, not `{mode}`")
+    token = _DEFAULT_GRADIENTS.set(mode)
+    try:
+        yield
+    finally:
+        _DEFAULT_GRADIENTS.reset(token)
 
 
 class Problem:
@@ -72,15 +96,24 @@ class Problem:
     `fit_samples`: only the first so many samples count in the residual (the rest is a held-out
     block, scored by `holdout_error`).  `shooting`: K >= 2 cuts the fitted samples into K segments;
     segment k >= 1 starts from the states `@seg<k>.<state>`, extra parameters that `fit_model` fits
-    (their values in FitResult.segment_starts)."""
+    (their values in FitResult.segment_starts).  `gradients`: "sensitivities" (the default where the
+    model has sensitivity code, see `jacobian`) or "finite-differences"."""
 
     def __init__(self, model: Model, data: Dataset, inputs: dict[str, str], outputs: dict[str, str],
-                 fixed: dict | None = None, input_transform=None, rtol: float = 1e-8, atol: float | None = None,
-                 fit_samples: int | None = None, shooting: int = 1):
+                 fixed: dict | None = None, input_transform=None, rtol: float | None = None,
+                 atol: float | None = None, fit_samples: int | None = None, shooting: int = 1,
+                 gradients: str | None = None):
         self.model, self.data = model, data
-        # tight tolerances: finite-difference sensitivities need the integration error well below
-        # the effect of a parameter step
-        self.rtol = rtol
+        gradients = _DEFAULT_GRADIENTS.get() if gradients is None else gradients
+        if gradients not in GRADIENT_MODES:
+            raise BgcError(f"gradients must be one of {', '.join(GRADIENT_MODES)}, not `{gradients}`")
+        self.gradients = gradients if model.has_sensitivities else "finite-differences"
+        # `rtol`: the simulations whose errors are reported (1e-8).  `fit_rtol`: the optimizer's own
+        # runs.  Finite differences need the integration error well below the effect of a parameter
+        # step (1e-8); sensitivities are integrated under the same error control as the states, so
+        # the usual 1e-6 gives a Jacobian accurate to about 1e-5 and residuals to 1e-6 of the signal.
+        self.rtol = rtol if rtol is not None else 1e-8
+        self.fit_rtol = rtol if rtol is not None else (1e-6 if self.gradients == "sensitivities" else 1e-8)
         self.atol = atol if atol is not None else 1e-3 * float(model.experiment.get("atol", 1e-9))
         self.inputs, self.outputs = dict(inputs), dict(outputs)
         self.fixed = dict(fixed or {})
@@ -111,13 +144,12 @@ class Problem:
     def segment_names(self) -> list[str]:
         return [f"{SEGMENT_PREFIX}{k}.{s}" for k in range(1, self.shooting) for s in self.model.states]
 
-    def simulate(self, params: dict, upto: int | None = None) -> dict[str, np.ndarray]:
-        """Simulated outputs at the data's time stamps, the first `upto` (default: all); NaN after a
-        solver failure.  With shooting, each segment starts from its `@seg<k>.<state>` values."""
+    def simulate(self, params: dict, upto: int | None = None, rtol: float | None = None) -> dict[str, np.ndarray]:
+        """Simulated outputs at the data's time stamps, the first `upto` (default: all), at `rtol`
+        (default `self.rtol`); NaN after a solver failure.  With shooting, each segment starts from its
+        `@seg<k>.<state>` values."""
         all_params = {k: v for k, v in {**self.fixed, **params}.items() if not k.startswith("@")}
-        inputs = dict(self._inputs)
-        if self.input_transform:
-            inputs = {k: (t, self.input_transform(k, t, u, params)) for k, (t, u) in inputs.items()}
+        inputs = self._inputs_of(params)
         n = self.data.time.size if upto is None else upto
         starts = self.segment_bounds + [n]
         out = {m: np.full(n, np.nan) for m in self.outputs}
@@ -126,15 +158,22 @@ class Problem:
             if i0 >= n:
                 break
             x0 = None if k == 0 else {s: params[f"{SEGMENT_PREFIX}{k}.{s}"] for s in self.model.states}
-            r = self._run(self.data.time[i0:i1], all_params, inputs, x0)
+            r = self._run(self.data.time[i0:i1], all_params, inputs, x0, rtol=rtol)
             for m in self.outputs:
                 out[m][i0: i0 + len(r.time)] = r[m]
         return out
 
-    def _run(self, times, params, inputs, x0):
+    def _inputs_of(self, params: dict) -> dict:
+        """The input series, after the data-side transform of `params` where there is one."""
+        inputs = dict(self._inputs)
+        if self.input_transform:
+            inputs = {k: (t, self.input_transform(k, t, u, params)) for k, (t, u) in inputs.items()}
+        return inputs
+
+    def _run(self, times, params, inputs, x0, rtol: float | None = None, sensitivities=None):
         try:
             return self.model.simulate(times=times, params=params, inputs=inputs, x0=x0,
-                                       rtol=self.rtol, atol=self.atol)
+                                       rtol=rtol or self.rtol, atol=self.atol, sensitivities=sensitivities)
         except SolverError as exc:
             return exc.result
         except ValueError:            # a non-finite start value: nothing simulated
@@ -153,12 +192,43 @@ class Problem:
                 guess[f"{SEGMENT_PREFIX}{k}.{s}"] = float(v) if np.isfinite(v) else float(s0)
         return guess
 
-    def scaled_residual(self, params: dict) -> np.ndarray:
+    def scaled_residual(self, params: dict, rtol: float | None = None) -> np.ndarray:
         """The fitted samples' residuals, each channel divided by its measured spread."""
-        sim = self.simulate(params, upto=self.fit_samples)
+        sim = self.simulate(params, upto=self.fit_samples, rtol=rtol)
         parts = [(self.measured[m][: self.fit_samples] - sim[m]) / self.spread[m] for m in self.outputs]
         res = np.concatenate(parts)
         return np.where(np.isfinite(res), res, 1e3)      # a failed simulation is a very bad fit
+
+    def jacobian(self, params: dict, names: list[str], steps: dict | None = None) -> np.ndarray | None:
+        """d scaled_residual / d name for each of `names` (columns, in each parameter's own units) at
+        `params`; None where the sensitivities do not serve (finite differences instead): the
+        simulation fails or gives a non-finite value, gradients="finite-differences", shooting (a
+        segment starts from fitted states, not from the parameters' start values).
+
+        One CVODES run (at `fit_rtol`) gives the columns of the model's parameters; data-side `@`
+        settings (applied by `input_transform`) get forward differences of step `steps[name]`
+        (default 1e-4 max(|value|, 1e-8))."""
+        if self.gradients != "sensitivities" or self.shooting > 1:
+            return None
+        n = self.fit_samples
+        by_sens = [k for k in names if not k.startswith("@") and k in self.model.parameters]
+        all_params = {k: v for k, v in {**self.fixed, **params}.items() if not k.startswith("@")}
+        try:
+            r = self._run(self.data.time[:n], all_params, self._inputs_of(params), None, self.fit_rtol, by_sens)
+        except SensitivitiesUnavailable:
+            return None
+        if len(r.time) != n:
+            return None
+        base = np.concatenate([(self.measured[m][:n] - r[m]) / self.spread[m] for m in self.outputs])
+        J = np.zeros((base.size, len(names)))
+        for j, name in enumerate(names):
+            if name in by_sens:
+                J[:, j] = np.concatenate([-r.sensitivity(m, name) / self.spread[m] for m in self.outputs])
+                continue
+            value = float(params[name])
+            h = (steps or {}).get(name) or 1e-4 * max(abs(value), 1e-8)
+            J[:, j] = (self.scaled_residual({**params, name: value + h}, self.fit_rtol) - base) / h
+        return J if np.all(np.isfinite(J)) and np.all(np.isfinite(base)) else None
 
     def holdout_error(self, params: dict) -> float:
         """RMS of the scaled residual on the held-out samples (after fit_samples), simulated on from
@@ -254,13 +324,19 @@ class _Residual:
         return J
 
 
-def _solve(fun, z0, lo, hi, n_res: int, max_nfev: int):
-    """The one call of scipy's least_squares (the place for an analytic `jac=`).  ftol = 1e-3/N: the
-    stop is on a relative cost change far below one chi^2 unit at the noise level (cost ~ N s^2/2);
-    xtol and gtol are tiny so that a short step in a badly scaled variable never stops it."""
+def _solve(fun, z0, lo, hi, n_res: int, max_nfev: int, analytic=None):
+    """The one call of scipy's least_squares.  Its Jacobian is `analytic(z)` (the sensitivities) where
+    that gives one, forward differences otherwise.  ftol = 1e-3/N: the stop is on a relative cost
+    change far below one chi^2 unit at the noise level (cost ~ N s^2/2); xtol and gtol are tiny so
+    that a short step in a badly scaled variable never stops it."""
     ftol = min(max(1e-3 / max(n_res, 1), 1e-12), 1e-6)
     res = _Residual(fun)
-    return least_squares(res, z0, jac=lambda z: res.jacobian(z, lo, hi), bounds=(lo, hi), method="trf",
+
+    def jac(z):
+        J = analytic(z) if analytic is not None else None
+        return J if J is not None else res.jacobian(z, lo, hi)
+
+    return least_squares(res, z0, jac=jac, bounds=(lo, hi), method="trf",
                          x_scale=1.0, ftol=ftol, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
 
 
@@ -292,7 +368,14 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     n_res = problem.fit_samples * len(problem.outputs)
 
     def fun(z):
-        return problem.scaled_residual(dict(zip(names, var.value(z))))
+        return problem.scaled_residual(dict(zip(names, var.value(z))), problem.fit_rtol)
+
+    def analytic(z):
+        """The sensitivities' Jacobian in the optimizer's variables (dp/dz = 1/(dz/dp))."""
+        p = var.value(z)
+        steps = dict(zip(names, DIFF_STEP * np.maximum(np.abs(z), 1.0) / var.dz_dp(z)))
+        J = problem.jacobian(dict(zip(names, p)), names, steps)
+        return None if J is None else J / var.dz_dp(z)[None, :]
 
     starts = [x0]
     rng = np.random.default_rng(seed)
@@ -303,7 +386,7 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     best, nfev, njev = None, 0, 0
     if names:
         for z0 in starts:
-            sol = _solve(fun, z0, lo, hi, n_res, max_nfev)
+            sol = _solve(fun, z0, lo, hi, n_res, max_nfev, analytic)
             nfev, njev = nfev + sol.nfev, njev + (sol.njev or 0)
             if best is None or sol.cost < best.cost:
                 best = sol
@@ -312,7 +395,7 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
             if not on_bound.any():
                 break
             z0 = np.where(on_bound, _inside(best.x, lo, hi, x0, rng), best.x)
-            sol = _solve(fun, z0, lo, hi, n_res, max_nfev)
+            sol = _solve(fun, z0, lo, hi, n_res, max_nfev, analytic)
             nfev, njev = nfev + sol.nfev, njev + (sol.njev or 0)
             if sol.cost < best.cost:
                 best = sol
@@ -327,9 +410,12 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     segment_starts = {k: all_values[k] for k in seg}
     sim = problem.simulate(all_values)
     res = {m: problem.measured[m] - sim[m] for m in problem.outputs}
-    stderr, correlation = {}, {}
+    stderr, correlation, inactive = {}, {}, []
     if names:
-        stderr, correlation = _covariance(best.jac * var.dz_dp(z)[None, :], best.cost, n_res, names, own)
+        scale = np.linalg.norm(best.jac, axis=0)      # in the optimizer's O(1) variables
+        active = scale > INACTIVE * max(float(scale.max(initial=0.0)), 1e-300)
+        stderr, correlation, inactive = _covariance(best.jac * var.dz_dp(z)[None, :], best.cost, n_res, names, own,
+                                                    active)
     cost = 0.5 * float(np.sum(problem.scaled_residual(all_values) ** 2))
     k = problem.fit_samples
     errors = {m: channel_errors(problem.measured[m][:k], np.nan_to_num(sim[m][:k])) for m in problem.outputs}
@@ -339,21 +425,33 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
                      success=bool(best.success) if best is not None else True,
                      message=best.message if best is not None else "nothing to fit",
                      status=int(best.status) if best is not None else 0, nfev=nfev, njev=njev,
-                     at_bound=at_bound, correlation=correlation, segment_starts=segment_starts)
+                     at_bound=at_bound, correlation=correlation, segment_starts=segment_starts,
+                     inactive=inactive, gradients=problem.gradients)
 
 
-def _covariance(J: np.ndarray, cost: float, n: int, names: list[str], keep: list[str]):
-    """Standard errors and correlations of `keep` from cov = s^2 (J^T J)^-1 (J in the parameters'
-    own units); an unidentifiable set gives infinite standard errors and no correlations."""
+INACTIVE = 1e-9       # a Jacobian column (optimizer variables) this small against the largest: inactive
+
+
+def _covariance(J: np.ndarray, cost: float, n: int, names: list[str], keep: list[str], active: np.ndarray):
+    """Standard errors, correlations of `keep` from cov = s^2 (J^T J)^-1 (J in the parameters' own
+    units), and the inactive names: a parameter whose column is zero (a limit outside the signal, a
+    parameter whose law an effect replaced) has an infinite standard error and is left out of the
+    inverse, so that it does not make every other standard error infinite.  An unidentifiable set
+    of active parameters (`active`: a mask over `names`) gives infinite standard errors and no
+    correlations."""
     dof = max(n - len(names), 1)
     s2 = 2 * cost / dof
+    inactive = [k for k, a in zip(names, active) if not a and k in keep]
+    cov = np.full((len(names), len(names)), 0.0)
     try:
-        cov = s2 * np.linalg.inv(J.T @ J)
+        sub = np.ix_(active, active)
+        cov[sub] = s2 * np.linalg.inv(J[:, active].T @ J[:, active])
     except np.linalg.LinAlgError:
-        return {k: float("inf") for k in keep}, {}
+        return {k: float("inf") for k in keep}, {}, inactive
+    cov[~active, ~active] = np.inf
     idx = [names.index(k) for k in keep]
     sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
     stderr = {k: float(sd[i]) for k, i in zip(keep, idx)}
-    correlation = {a: {b: (float(cov[i, j] / (sd[i] * sd[j])) if sd[i] > 0 and sd[j] > 0 else 0.0)
-                       for b, j in zip(keep, idx)} for a, i in zip(keep, idx)}
-    return stderr, correlation
+    correlation = {a: {b: (float(cov[i, j] / (sd[i] * sd[j])) if 0 < sd[i] < np.inf and 0 < sd[j] < np.inf
+                           else 0.0) for b, j in zip(keep, idx)} for a, i in zip(keep, idx)}
+    return stderr, correlation, inactive

@@ -18,7 +18,7 @@ from ...diagnostics import BgcError, Loc
 from ...frontend.printer import format_source
 from .data import Dataset, load_data
 from .effects import THRESHOLD_FAMILIES, Candidate, augment, candidates, probe_outputs, with_probes, with_values
-from .fit import FitParam, FitResult, Problem, channel_errors, fit_model
+from .fit import FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
 from .report import bias_test, stage_warnings, verdict
 from .residuals import analyse
 from . import selection
@@ -140,7 +140,7 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
               max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
               source: str | None = None, force: bool = False, timeout: float | None = None,
               progress: Callable[[str], None] | None = None, shooting: int = 1,
-              holdout: float = selection.HOLDOUT) -> Calibration:
+              holdout: float = selection.HOLDOUT, gradients: str = "sensitivities") -> Calibration:
     """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
     Calibration and, with report_dir, writes report.json/report.md/plots and `<Model>_calibrated.bg`
     there, again after every stage (atomically), so a run that stops early leaves a usable report.
@@ -152,7 +152,18 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     the report of the stages finished so far is written (`stopped` "interrupted").  `progress` is
     called with a line per candidate tried (the CLI prints them on a terminal).  `shooting` K >= 2:
     multiple shooting (fit.Problem); `holdout`: the share at the end of the estimation record that
-    selection predicts (selection.py)."""
+    selection predicts (selection.py); `gradients` ("sensitivities" or "finite-differences"): how every
+    fit of the run gets its least-squares Jacobian (fit.Problem)."""
+    with default_gradients(gradients):
+        return _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, report_dir, model,
+                          max_effects, multistart, families, significance, source, force, timeout, progress,
+                          shooting, holdout)
+
+
+def _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, report_dir, model, max_effects,
+               multistart, families, significance, source, force, timeout, progress, shooting,
+               holdout) -> Calibration:
+    """The body of `calibrate`, run with its gradient setting in force."""
     from ...frontend.loader import select_model
     from ...frontend.parser import parse_source
 

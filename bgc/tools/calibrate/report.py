@@ -198,8 +198,16 @@ def report_dict(cal) -> dict:
         "residual_after": cal.analysis_after,
         "warnings": after.warnings,
         "stages": [stage_dict(s, i) for i, s in enumerate(cal.stages)],
-        "sensitivities": "finite differences of whole simulations (scipy least_squares, 2-point)",
+        "sensitivities": _gradients_used(cal),
     })
+
+
+def _gradients_used(cal) -> str:
+    """How the fits of the run got their Jacobian (fit.FitResult.gradients of each stage)."""
+    used = {getattr(s.fit, "gradients", "") for s in cal.stages} - {""}
+    words = {"sensitivities": "CVODES forward sensitivities (finite differences for data-side settings)",
+             "finite-differences": "forward differences of whole simulations"}
+    return "; ".join(words.get(u, u) for u in sorted(used)) or "nothing fitted"
 
 
 def _plot_name(output: str, kind: str = "fit") -> str:

@@ -77,7 +77,10 @@ def implausible(candidate, fit, inputs: dict) -> str | None:
         if res > 0 and d < res:
             return (f"{candidate.effect.replace('_', ' ')} {short[names[0]]} = {d:.3g} below the input's "
                     f"resolution {res:.3g}")
+    inactive = set(getattr(fit, "inactive", ()))    # a limit the signal never reaches: nothing to judge
     for nm, p in zip(names, candidate.params):
+        if nm in inactive:
+            continue
         se = fit.stderr.get(nm, math.inf)
         if p.name in LEVELS:     # a level's size depends on the scale's zero: compare with its range
             if not se < p.hi - p.lo:
