@@ -37,7 +37,8 @@ def test_coloured_noise_is_not_taken_for_an_effect(tmp_path):
     assert min(c["delta_bic_plain"] for c in first) < -50           # plain BIC would have added one
     assert all(c["delta_bic"] > -10 for c in first)
     assert all(c["n_eff"] < 0.2 * 602 for c in first)
-    assert cal.after.effects == [] and cal.verdict == "no significant missing effect"
+    # nothing added; the residual is the coloured noise, and the verdict does not call it white
+    assert cal.after.effects == [] and cal.verdict_code == "unexplained_residual"
     assert not any(c["accepted"] for c in first) and all(c["reason"].startswith("not significant") for c in first)
 
 
