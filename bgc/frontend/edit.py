@@ -96,9 +96,7 @@ def add_output(m: ast.ModelDef, name: str, expr, doc: str = "", loc: Loc = EDIT)
 
 def set_modifier(m: ast.ModelDef, element: str, name: str, value, loc: Loc = EDIT) -> ast.Arg:
     """Give (or replace) `name = value` in the declaration of `element`."""
-    el = next((e for e in m.elements if e.name == element), None)
-    if el is None:
-        raise BgcError(f"model `{m.name}` has no element `{element}`", m.loc)
+    el = find_element(m, element)
     value = _expr(value, loc)
     for a in el.args:
         if a.name == name:
@@ -110,6 +108,7 @@ def set_modifier(m: ast.ModelDef, element: str, name: str, value, loc: Loc = EDI
 
 
 def find_element(m: ast.ModelDef, name: str) -> ast.Element:
+    """The declaration of element `name` in `m` (a located error when there is none)."""
     el = next((e for e in m.elements if e.name == name), None)
     if el is None:
         raise BgcError(f"model `{m.name}` has no element `{name}`", m.loc)
@@ -128,6 +127,7 @@ def set_law(m: ast.ModelDef, element: str, law: str, expr, replaces: tuple[str, 
 
 
 def find_output(m: ast.ModelDef, name: str) -> ast.Output:
+    """The declaration of output `name` in `m` (a located error when there is none)."""
     out = next((o for o in m.outputs if o.name == name), None)
     if out is None:
         raise BgcError(f"model `{m.name}` has no output `{name}`", m.loc)

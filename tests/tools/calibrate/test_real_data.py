@@ -14,6 +14,7 @@ import pytest
 
 import bgc
 from bgc.tools.calibrate.data import Dataset, load_data
+from bgc.tools.calibrate import calibrate
 from bgc.tools.calibrate.fit import FitParam, Problem, fit_model
 
 REPO = Path(__file__).resolve().parents[3]
@@ -124,3 +125,20 @@ def test_no_measured_record_in_the_repository():
     copies = [(f, fingerprints[tuple(first_rows(REPO / f))]) for f in csv_files
               if tuple(first_rows(REPO / f)) in fingerprints]
     assert not copies, f"copies of the benchmark records tracked in the repository: {copies}"
+
+
+@pytest.mark.slow
+def test_the_loop_finds_the_silverbox_hardening_spring_by_itself():
+    """From the plain linear model (its defaults: the ARX start) on the first 4 000 estimation samples,
+    the loop must find the cubic spring first, at the spring, and the arrow's error must fall from the
+    linear model's ~15 mV to a few mV; the test record is only used to report."""
+    est, arrow = records("silverbox")
+    cal = calibrate(str(MACHINES / "silverbox.bg"), head(est, 4000), inputs={"u": "u"}, outputs={"y": "y"},
+                    fit=["m=1e-6:3e-5", "d=5e-5:1e-3", "k1=0.2:5"], model="SilverboxLinear", diagnose=True,
+                    max_effects=2, families=["hardening_spring", "constant_effort", "coulomb_friction",
+                                             "output_offset", "input_lag"], validate=arrow)
+    assert (cal.after.effects[0].effect, cal.after.effects[0].location) == ("hardening_spring", "spring")
+    assert cal.after.fit.values["cal_spring_k3"] == pytest.approx(3.7, rel=0.15)    # 1/V^2 (whole record: 3.78)
+    before, after = cal.validation["before"]["y"]["rmse"], cal.validation["after"]["y"]["rmse"]
+    assert before == pytest.approx(14.9e-3, abs=0.5e-3)
+    assert after < 2.5e-3, cal.verdict
