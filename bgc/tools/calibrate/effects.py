@@ -29,6 +29,7 @@ class EffectParam:
     lo: float
     hi: float
     scale: float
+    physical: bool = False   # lo..hi is the physical range (a fraction), not a search box: a value on it is a result
 
 
 @dataclass
@@ -284,7 +285,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                 out.append(Candidate("overflow_split", f"{a}->{b}",
                                      [EffectParam("e_max", float(e.max()), float(e.min()), float(e.max()) + span, span),
                                       EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span),
-                                      EffectParam("frac", 0.5, 0.0, 1.0, 1.0)],
+                                      EffectParam("frac", 0.5, 0.0, 1.0, 1.0, physical=True)],
                                      **_instance("effects.OverflowSplit", tag, {"w": 1e-3 * span}, a, b)))
     out += _element_candidates(g, probe, families)
     if "backlash" in families:

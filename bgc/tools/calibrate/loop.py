@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable
 
@@ -403,7 +403,7 @@ def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significanc
             reasons.append(f"not significant: ΔBIC {r['delta_bic']:+.1f} with N_eff = {r['n_eff']:.0f} "
                            f"(needs < {-significance:g})")
         else:   # a significant candidate: every other test, so that the report gives all the reasons
-            reasons.append(selection.implausible(r["candidate"], r["fit"], data_inputs))
+            reasons.append(selection.implausible(r["candidate"], _judged_fit(r), data_inputs))
             if n_fit < data.time.size:
                 if base_holdout is None:
                     base_holdout = _holdout_error(stage.model, stage.fit_params, stage.fit.values, data, inputs,
@@ -422,6 +422,15 @@ def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significanc
     if not ranked:
         first_reason = "no candidate to try"
     return chosen, ("" if chosen is not None else first_reason)
+
+
+def _judged_fit(r: dict) -> FitResult:
+    """The candidate's joint fit with its effect's standard errors GIVEN the model's parameters (from
+    the fit of the effect alone, the model's fixed): a base model with an unidentifiable direction
+    (the Cascaded Tanks' level scale, which kp, the outlets, the areas and the start levels share)
+    gives every parameter tied to it a huge marginal error, the effect's level too, although the
+    effect is well determined on the model's scale."""
+    return replace(r["fit"], stderr={**r["fit"].stderr, **r["conditional_stderr"]})
 
 
 def _holdout_error(model, fit_params: list[FitParam], warm: dict, data, inputs, outputs, n_fit: int,
@@ -491,6 +500,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
         ranked.append({"candidate": c, "values": [best.values[nm] for nm in names], "delta_bic": delta_bic,
                        "own_values": {fp.name: best.values[fp.name] for fp in own}, "n_eff": n_eff,
                        "fit": best, "model": m, "fit_params": fps,
+                       "conditional_stderr": {nm: first.stderr.get(nm, math.inf) for nm in names},
                        "summary": {"effect": c.effect, "location": c.location, "score": score,
                                    "delta_bic": delta_bic, "n_eff": n_eff,
                                    "delta_bic_plain": selection.delta_bic(sse0, sse, k, n),

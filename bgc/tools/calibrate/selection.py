@@ -68,7 +68,7 @@ def implausible(candidate, fit, inputs: dict) -> str | None:
     names = candidate.param_names()
     short = {nm: p.name for nm, p in zip(names, candidate.params)}
     for nm, p in zip(names, candidate.params):
-        if nm in fit.at_bound:
+        if nm in fit.at_bound and not p.physical:    # all of the spill, none of it: a physical limit
             side = "upper" if abs(fit.values[nm] - p.hi) < abs(fit.values[nm] - p.lo) else "lower"
             return f"parameter {short[nm]} on its {side} bound ({fit.values[nm]:.4g})"
     if candidate.effect in INPUT_THRESHOLDS and candidate.location in inputs:

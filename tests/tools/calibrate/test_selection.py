@@ -69,3 +69,23 @@ def test_implausible_fits_are_named_with_their_reason():
 def test_holdout_verdict():
     assert selection.holdout_verdict(1.0, 0.8) is None
     assert selection.holdout_verdict(1.0, 1.12) == "held-out error rose 12 %"
+
+
+def test_a_fraction_on_its_physical_limit_is_a_result_and_an_unused_limit_is_not_judged():
+    """A split overflow that sends all of the spill to the lower tank (frac = 1: the end of its physical
+    range, not of a search box) is plausible; a saturation limit the signal never reaches (inactive:
+    the residual does not depend on it) is not judged by its standard error."""
+    split = Candidate("overflow_split", "upper->lower",
+                      [EffectParam("k", 0.0, 0.0, 1.0, 0.1), EffectParam("frac", 0.5, 0.0, 1.0, 1.0, physical=True)],
+                      instance="cal_upper_lower_split")
+    names = split.param_names()
+    fit = fit_of(dict(zip(names, (0.05, 1.0))), dict(zip(names, (0.01, 0.02))), at_bound=[names[1]])
+    assert selection.implausible(split, fit, {}) is None
+    fit.at_bound = list(names)
+    assert selection.implausible(split, fit, {}) == "parameter k on its lower bound (0.05)"
+    sat = Candidate("output_saturation", "y", [EffectParam("cal_y_y_hi", 1.0, 0.0, 2.0, 1.0),
+                                               EffectParam("cal_y_y_lo", -1.0, -2.0, 0.0, 1.0)])
+    fit = fit_of({"cal_y_y_hi": 0.18, "cal_y_y_lo": -0.27}, {"cal_y_y_hi": 0.001, "cal_y_y_lo": math.inf})
+    assert selection.implausible(sat, fit, {}) == "standard error of cal_y_y_lo (inf) exceeds its value (-0.27)"
+    fit.inactive = ["cal_y_y_lo"]
+    assert selection.implausible(sat, fit, {}) is None
