@@ -458,10 +458,15 @@ def _hardening_spring(name: str, e: np.ndarray, q: np.ndarray) -> Candidate:
     k3 = f"cal_{_tag(name)}_k3"
     scale = (_rms(e) or 1.0) / (_rms(q) or 1.0) ** 3
     law = edit.binop("+", OLD, edit.binop("*", k3, edit.binop("^", "q", 3.0)))
-    return Candidate("hardening_spring", name, [EffectParam(k3, _OFF_ZERO * 0.3 * scale, -3 * scale, 3 * scale, 0.3 * scale)],
-                     Fragment(params=[(k3, 0.0, f"cubic stiffness of {name} (effort per displacement^3; "
-                                                f"> 0 hardening, < 0 softening)")]),
-                     law_replacement=(name, "e", law))
+    return _one_parameter("hardening_spring", name, EffectParam(k3, _OFF_ZERO * 0.3 * scale, -3 * scale, 3 * scale, 0.3 * scale),
+                          0.0, f"cubic stiffness of {name} (effort per displacement^3; > 0 hardening, < 0 softening)",
+                          law_replacement=(name, "e", law))
+
+
+def _one_parameter(effect: str, place: str, param: EffectParam, default: float, doc: str, **replacement) -> Candidate:
+    """A candidate that declares one top-level parameter (`default`: its "no effect" value in the
+    written model) and changes an input's uses, an output or a law (`input_replacement=`, ...)."""
+    return Candidate(effect, place, [param], Fragment(params=[(param.name, default, doc)]), **replacement)
 
 
 def _input_candidates(u: str, values: np.ndarray, t_span: float, families: set[str]) -> list[Candidate]:
@@ -471,26 +476,23 @@ def _input_candidates(u: str, values: np.ndarray, t_span: float, families: set[s
     out = []
     if "dead_band" in families:
         d = f"cal_{u}_deadband"
-        out.append(Candidate("dead_band", u, [EffectParam(d, 0.0, 0.0, span, 0.1 * span)],
-                             Fragment(params=[(d, 0.0, f"dead band of input {u}")]),
-                             input_replacement=(u, _dead_band(u, d))))
+        out.append(_one_parameter("dead_band", u, EffectParam(d, 0.0, 0.0, span, 0.1 * span), 0.0,
+                                  f"dead band of input {u}", input_replacement=(u, _dead_band(u, d))))
     if "input_lag" in families:
         out.append(_input_lag(u, float(values[0]), t_span))
     if "input_offset" in families:
         off = f"cal_{u}_offset"
-        out.append(Candidate("input_offset", u, [EffectParam(off, _OFF_ZERO * 0.1 * size, -size, size, 0.1 * size)],
-                             Fragment(params=[(off, 0.0, f"offset of input {u}, in its units")]),
-                             input_replacement=(u, edit.binop("+", u, off))))
+        out.append(_one_parameter("input_offset", u, EffectParam(off, _OFF_ZERO * 0.1 * size, -size, size, 0.1 * size),
+                                  0.0, f"offset of input {u}, in its units", input_replacement=(u, edit.binop("+", u, off))))
     if "input_gain" in families:
         g = f"cal_{u}_gain"
-        out.append(Candidate("input_gain", u, [EffectParam(g, 1.0, 0.1, 10.0, 0.1)],
-                             Fragment(params=[(g, 1.0, f"gain of input {u} (1: none)")]),
-                             input_replacement=(u, edit.binop("*", g, u))))
+        out.append(_one_parameter("input_gain", u, EffectParam(g, 1.0, 0.1, 10.0, 0.1), 1.0,
+                                  f"gain of input {u} (1: none)", input_replacement=(u, edit.binop("*", g, u))))
     if "input_delay" in families:
         tau = f"cal_{u}_delay"
-        out.append(Candidate("input_delay", u, [EffectParam(tau, 0.0, 0.0, 0.2 * t_span, 0.01 * t_span)],
-                             Fragment(params=[(tau, 0.0, f"s, transport delay of input {u}")]),
-                             input_replacement=(u, edit.call("delay", edit.ref(u), edit.ref(tau)))))
+        out.append(_one_parameter("input_delay", u, EffectParam(tau, 0.0, 0.0, 0.2 * t_span, 0.01 * t_span), 0.0,
+                                  f"s, transport delay of input {u}",
+                                  input_replacement=(u, edit.call("delay", edit.ref(u), edit.ref(tau)))))
     return out
 
 
@@ -503,14 +505,13 @@ def _output_candidates(o: str, y, families: set[str]) -> list[Candidate]:
     tag, out = f"cal_{_tag(o)}", []
     if "output_offset" in families:
         off = f"{tag}_offset"
-        out.append(Candidate("output_offset", o, [EffectParam(off, _OFF_ZERO * 0.1 * size, -size, size, 0.1 * size)],
-                             Fragment(params=[(off, 0.0, f"offset of the sensor of {o}, in its units")]),
-                             output_replacement=(o, edit.binop("+", OLD, off))))
+        out.append(_one_parameter("output_offset", o, EffectParam(off, _OFF_ZERO * 0.1 * size, -size, size, 0.1 * size),
+                                  0.0, f"offset of the sensor of {o}, in its units",
+                                  output_replacement=(o, edit.binop("+", OLD, off))))
     if "output_gain" in families:
         g = f"{tag}_gain"
-        out.append(Candidate("output_gain", o, [EffectParam(g, 1.0, 0.1, 10.0, 0.1)],
-                             Fragment(params=[(g, 1.0, f"gain of the sensor of {o} (1: none)")]),
-                             output_replacement=(o, edit.binop("*", g, OLD))))
+        out.append(_one_parameter("output_gain", o, EffectParam(g, 1.0, 0.1, 10.0, 0.1), 1.0,
+                                  f"gain of the sensor of {o} (1: none)", output_replacement=(o, edit.binop("*", g, OLD))))
     if "output_saturation" in families and y.size > 1 and np.ptp(y) > 0:
         hi, lo, raw = f"{tag}_y_hi", f"{tag}_y_lo", f"{tag}_raw"
         top, bottom = float(y.max()), float(y.min())
