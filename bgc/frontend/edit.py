@@ -249,6 +249,14 @@ def free_model_name(sf: ast.SourceFile, base: str) -> str:
     return name
 
 
+def make_last(sf: ast.SourceFile, name: str) -> ast.ModelDef:
+    """Move model `name` to the end of `sf`: the model that a command without --model takes."""
+    m = find_model(sf, name)
+    sf.models.remove(m)
+    sf.models.append(m)
+    return m
+
+
 def copy_model(sf: ast.SourceFile, name: str, new_name: str, doc: str, before: str | None = None) -> ast.ModelDef:
     """A deep copy of model `name` of `sf` named `new_name` with doc string `doc`, added to `sf` just
     before model `before` (at the end without one).  The original is unchanged; the copy's declarations

@@ -13,7 +13,7 @@ from typing import Callable
 
 import numpy as np
 
-from ...frontend import ast
+from ...frontend import ast, edit
 from ...diagnostics import BgcError, Loc
 from ...frontend.printer import format_source
 from .data import Dataset, load_data
@@ -42,8 +42,11 @@ class Stage:
     warnings: list[str] = field(default_factory=list)   # parameters at a bound, strongly correlated pairs
 
     def calibrated_tree(self) -> ast.SourceFile:
-        """A copy of the tree that carries every fitted value (the base model's and each effect's)."""
-        return with_values(self.tree, self.top, self.fit.values)
+        """A copy of the tree that carries every fitted value (the base model's and each effect's), its
+        calibrated model last in the file (the one `bgc simulate FILE` takes without --model)."""
+        tree = with_values(self.tree, self.top, self.fit.values)
+        edit.make_last(tree, self.top)
+        return tree
 
     @property
     def source(self) -> str:

@@ -69,6 +69,18 @@ def test_a_plain_fit_writes_the_calibrated_model_with_its_values_and_warns_of_a_
     assert "### Stage 0: the plain model" in md and f"**warning:** {warning}" in md
 
 
+def test_the_calibrated_model_is_the_written_file_s_default_model(tmp_path):
+    """A file whose calibrated model is not its last: the written file used to keep the order, so
+    `bgc simulate` of it (no --model) ran the other model, not the calibrated one."""
+    folder, t, q, level = write_case(tmp_path)
+    source = folder / "tank.bg"
+    source.write_text(source.read_text() + '\nmodel Other "a later model"\n  parameter k = 1.0;\nend Other;\n')
+    cal = calibrate(source, tmp_path / "d.csv", inputs={"Qin": "pump"}, outputs={"level": "h"}, model="LeakyTank",
+                    fit=["A0=1e-5:1.4e-4", "tank.q0=0:0.1"], report_dir=tmp_path / "rep")
+    assert written_error(tmp_path / "rep", folder, t, q, level) == pytest.approx(cal.after.fit.errors["level"]["rmse"],
+                                                                             rel=1e-6)
+
+
 def test_a_timeout_after_round_one_leaves_every_finished_stage_and_its_calibrated_model(tmp_path, monkeypatch):
     """The run stops when the time is up after round 1 (the clock is the test's: it jumps once the stage
     with the leak is finished); the report holds both stages, validated, and the calibrated model of
