@@ -31,4 +31,13 @@ def compile(path=None, *, source: str | None = None, tree=None, model: str | Non
     return m
 
 
-__all__ = ["compile", "Model", "Result", "SolverError", "BgcError", "__version__"]
+def export_fmu(path=None, out=None, *, source: str | None = None, tree=None, model: str | None = None,
+               force: bool = False, search_path=None):
+    """Write the model as an FMI 2.0 FMU (Model Exchange and Co-Simulation, Linux x86_64) to the file
+    `out`; see docs/fmu.md.  An existing file is replaced only with `force=True`."""
+    from .pipeline import export_fmu as _export
+
+    return _export(path, out, source=source, tree=tree, model=model, force=force, search_path=search_path)
+
+
+__all__ = ["compile", "export_fmu", "Model", "Result", "SolverError", "BgcError", "__version__"]

@@ -338,6 +338,15 @@ def plot_result(result, path, names) -> None:
     plt.close(fig)
 
 
+def cmd_export_fmu(args) -> int:
+    import bgc
+
+    _check_outputs(args, {"-o": args.output})
+    path = bgc.export_fmu(args.file, args.output, model=args.model, force=args.force)
+    print(f"wrote {path} (FMI 2.0, Model Exchange and Co-Simulation, linux64)")
+    return 0
+
+
 FORCE_HELP = "overwrite existing output files (never a .bg model file or an input of the run)"
 
 
@@ -413,6 +422,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--gradients", choices=["sensitivities", "finite-differences"], default="sensitivities",
                    help="the fits' Jacobian: CVODES forward sensitivities (default) or finite differences")
     c.set_defaults(func=cmd_calibrate)
+    f = sub.add_parser("export-fmu", help="write an FMI 2.0 FMU (Model Exchange and Co-Simulation, docs/fmu.md)")
+    common(f)
+    f.add_argument("-o", "--output", required=True, help="the .fmu file to write")
+    f.add_argument("--force", action="store_true", help=FORCE_HELP)
+    f.set_defaults(func=cmd_export_fmu)
     return p
 
 

@@ -283,3 +283,16 @@ def _run_pass(comp: Compilation, p: Pass, verify: bool) -> None:
             p.verify(comp.results[p.name])
         except IRError as exc:
             raise IRError(f"after the {p.name} pass: {exc}") from None
+
+
+def export_fmu(path=None, out=None, *, source: str | None = None, tree: SourceFile | None = None,
+               model: str | None = None, force: bool = False, search_path=None) -> Path:
+    """Compile a model (the file `path`, the text `source=` or the parsed `tree=`) and write it to `out`
+    as an FMI 2.0 FMU for Model Exchange and Co-Simulation (backend_c/fmu.py, docs/fmu.md); an existing
+    `out` is replaced only with `force`.  Returns the FMU's absolute path."""
+    from .backend_c.fmu import export_fmu as write_fmu
+
+    if out is None:
+        raise BgcError("export_fmu needs the FMU file to write (out=...)", hint="e.g. out='Model.fmu'")
+    comp = run(path, source=source, tree=tree, model=model, until="codegen", search_path=search_path)
+    return write_fmu(comp["equations"], comp["codegen"], comp.experiment, out, force=force)

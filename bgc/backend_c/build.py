@@ -383,20 +383,40 @@ def _build_locked(cmodel, key: str, record: BuildRecord, final: Path, owned: boo
     return final
 
 
+@dataclasses.dataclass
+class CSources:
+    """The C of one compiled model: every file the build writes beside each other (`files`, name ->
+    text: the generated model and bgc's runtime), the .c files among them that are compiled
+    (`sources`, in order), the compiler flags and the libraries (SUNDIALS' and libm) it links."""
+
+    files: dict
+    sources: list
+    cflags: list
+    libraries: list
+
+
+def generated_sources(cmodel) -> CSources:
+    """The one list of a model's C files and flags: the cffi build here and the FMU build
+    (fmu.py) both compile what this returns."""
+    files = {"model.c": cmodel.source}
+    files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
+    big = len(cmodel.source) > 2_000_000
+    return CSources(files, ["model.c"] + RUNTIME_SOURCES, ["-O1" if big else "-O2", "-g0", "-w"], list(LIBRARIES))
+
+
 def _compile(cmodel, key: str, record: BuildRecord, folder: Path) -> None:
     import cffi
 
-    (folder / "model.c").write_text(cmodel.source)
-    for name in RUNTIME_FILES:
-        shutil.copy(HERE / name, folder / name)
+    csrc = generated_sources(cmodel)
+    for name, text in csrc.files.items():
+        (folder / name).write_text(text)
     module = f"_bgc_{key}"
     ffi = cffi.FFI()
     ffi.cdef(_cdef())
-    big = len(cmodel.source) > 2_000_000
     ffi.set_source(module, '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>',
-                   sources=[str(folder / name) for name in ["model.c"] + RUNTIME_SOURCES],
-                   include_dirs=[str(folder)], libraries=LIBRARIES,
-                   extra_compile_args=["-O1" if big else "-O2", "-g0", "-w"])
+                   sources=[str(folder / name) for name in csrc.sources],
+                   include_dirs=[str(folder)], libraries=csrc.libraries,
+                   extra_compile_args=csrc.cflags)
     failure = None
     with _COMPILING, _compiler_output() as output:
         try:
