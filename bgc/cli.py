@@ -347,6 +347,17 @@ def cmd_export_fmu(args) -> int:
     return 0
 
 
+def cmd_draw(args) -> int:
+    from .tools.draw import FORMATS, draw, render
+
+    if os.path.splitext(args.output)[1].lower() not in FORMATS:
+        raise BgcError(f"-o {args.output}: bgc draws .svg or .png files", hint="name the file model.svg or model.png")
+    _check_outputs(args, {"-o": args.output})
+    path = render(draw(args.file, model=args.model, flat=args.flat), args.output, force=args.force)
+    print(f"wrote {path}")
+    return 0
+
+
 FORCE_HELP = "overwrite existing output files (never a .bg model file or an input of the run)"
 
 
@@ -427,6 +438,12 @@ def build_parser() -> argparse.ArgumentParser:
     f.add_argument("-o", "--output", required=True, help="the .fmu file to write")
     f.add_argument("--force", action="store_true", help=FORCE_HELP)
     f.set_defaults(func=cmd_export_fmu)
+    d = sub.add_parser("draw", help="draw the bond graph with causal strokes (SVG or PNG, docs/drawing.md)")
+    common(d)
+    d.add_argument("-o", "--output", required=True, help="the .svg or .png file to write")
+    d.add_argument("--flat", action="store_true", help="expand the modules: one flat graph, dotted names")
+    d.add_argument("--force", action="store_true", help=FORCE_HELP)
+    d.set_defaults(func=cmd_draw)
     return p
 
 
