@@ -228,7 +228,7 @@ def test_the_excavator_boom_step_fmu_matches_bgc_simulate(tmp_path):
     t, u = np.repeat(times, 2)[1:], np.repeat(held, 2)[:-1]
     model = bgc.compile(path)
     ref = model.simulate(t_end=t_end, dt=dt, inputs={"u_boom": (t, u)})
-    names = ["circuit.after_boom.p", "circuit.boom.valve.pa.Q", "circuit.boom.valve.bt.Q"]
+    names = ["boom_angle", "p_boom_a", "circuit.after_boom.p", "circuit.boom.valve.pa.Q", "circuit.boom.valve.bt.Q"]
     assert np.ptp(ref["circuit.after_boom.p"]) > 1e6          # the step moves the boom circuit (Pa)
     signal = np.zeros(len(t), dtype=[("time", float), ("u_boom", float), ("u_arm", float), ("u_bucket", float)])
     signal["time"], signal["u_boom"] = t, u
