@@ -236,3 +236,38 @@ def test_the_excavator_boom_step_fmu_matches_bgc_simulate(tmp_path):
         r = fmpy.simulate_fmu(str(fmu), fmi_type=kind, stop_time=t_end, output_interval=dt, input=signal,
                               relative_tolerance=model.experiment.get("rtol", 1e-6), output=names)
         assert_matches(r, ref, names, 1e-3)
+
+
+def test_a_tunable_parameter_changed_between_co_simulation_steps_acts_from_then_on(fmus, tmp_path):
+    """k doubled at t = 2.5 s: the FMU's run from there is bgc's run with k = 400 started at t = 2.5 s
+    from the states the first 2.5 s reached; a start value cannot be changed after initialisation."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi1 import FMICallException
+    from fmpy.fmi2 import FMU2Slave
+
+    md = read_model_description(str(fmus["msd"]))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmus["msd"]), str(tmp_path / "x")),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="msd")
+    fmu.instantiate()
+    fmu.setupExperiment(tolerance=RTOL, startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    xs, t, h = [], 0.0, 0.01
+    for k in range(500):
+        if k == 250:
+            fmu.setReal([vr["k"]], [400.0])
+            with pytest.raises(FMICallException):
+                fmu.setReal([vr["spring.q0"]], [0.1])
+        fmu.doStep(t, h)
+        t += h
+        xs.append(fmu.getReal([vr["x"]])[0])
+    fmu.terminate()
+    fmu.freeInstance()
+    model = bgc.compile(MSD)
+    first = model.simulate(t_end=2.5, dt=0.01, rtol=RTOL)
+    x0 = {s: first[s][-1] for s in model.states}
+    second = model.simulate(t_start=2.5, t_end=5.0, dt=0.01, rtol=RTOL, params={"k": 400.0}, x0=x0)
+    np.testing.assert_allclose(xs[249], first["x"][-1], rtol=1e-5)
+    np.testing.assert_allclose(xs[249:], second["x"], atol=1e-5 * np.ptp(second["x"]))
+    assert abs(xs[-1] - 1 / 400) < abs(xs[-1] - 1 / 200)
