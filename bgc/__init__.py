@@ -5,6 +5,7 @@
     result = model.simulate(t_end=5, inputs={"F": 1.0})
     model = bgc.compile(source="model A ... end A;")     # source text, explicitly
     model = bgc.compile(tree=source_file, search_path=["my/libs"])   # a parsed (edited) model
+    table = bgc.sweep("m.bg", params={"k": (100, 400, 7)}, metrics={"peak": "max(x)"})   # docs/sweeps.md
 """
 from __future__ import annotations
 
@@ -31,4 +32,14 @@ def compile(path=None, *, source: str | None = None, tree=None, model: str | Non
     return m
 
 
-__all__ = ["compile", "Model", "Result", "SolverError", "BgcError", "__version__"]
+def __getattr__(name):
+    """`bgc.sweep`, the parameter-study tool (bgc/tools/sweep, docs/sweeps.md), re-exported for users and
+    imported on first use: the package's own modules never call it (tests/test_layers.py)."""
+    if name == "sweep":
+        import importlib
+
+        return importlib.import_module("bgc.tools.sweep").sweep
+    raise AttributeError(f"module 'bgc' has no attribute {name!r}")
+
+
+__all__ = ["compile", "Model", "Result", "SolverError", "BgcError", "__version__", "sweep"]

@@ -1,4 +1,4 @@
-"""The `bgc` command line: check, equations, compile, simulate."""
+"""The `bgc` command line: check, equations, compile, simulate, linearize, calibrate, sweep."""
 from __future__ import annotations
 
 import argparse
@@ -227,7 +227,8 @@ def cmd_calibrate(args) -> int:
                             diagnose=args.diagnose, report_dir=args.report, force=args.force, model=args.model,
                             max_effects=args.max_effects, multistart=args.multistart, families=families,
                             timeout=args.timeout, shooting=args.shooting,
-                            gradients=args.gradients, progress=progress_printer() if show_progress else None)
+                            gradients=args.gradients, progress=progress_printer() if show_progress else None,
+                            workers=args.workers, scheduler=args.scheduler)
     except KeyboardInterrupt:
         where = f"; the report in {args.report} holds the stages finished so far" if args.report else ""
         print(f"bgc: calibrate interrupted{where}", file=sys.stderr)
@@ -318,6 +319,29 @@ def cmd_linearize(args) -> int:
     if args.bode:
         bode_plot(lin, args.bode)
         print(f"wrote {args.bode}")
+    return 0
+
+
+def cmd_sweep(args) -> int:
+    from .tools.sweep import sweep
+
+    inputs, input_files = _simulate_inputs(args.input)
+    if not args.out:
+        raise BgcError("sweep needs --out TABLE.parquet or TABLE.csv")
+    protected = [(f, "an input of this run") for f in input_files]
+    table = sweep(args.file, model=args.model, params=args.param, samples=args.sample, runs=args.runs,
+                  seed=args.seed, inputs=inputs, t_end=args.t_end, dt=args.dt, rtol=args.rtol, atol=args.atol,
+                  metrics=args.metric, keep_trajectories=args.keep_trajectories, workers=args.workers,
+                  scheduler=args.scheduler, progress=False if args.quiet else None, out=args.out,
+                  force=args.force, protected=protected)
+    failed = table.failed
+    print(f"{len(table)} runs in {table.seconds:.3g} s: {len(table) - len(failed)} ok, {len(failed)} failed; "
+          f"wrote {args.out}")
+    if failed:
+        first = failed[0]
+        where = ", ".join(f"{n}={first[n]:.6g}" for n in table.set_names)
+        print(f"warning: {len(failed)} of {len(table)} runs failed (status `error` in the table); the first, run "
+              f"{first['run']}" + (f" ({where})" if where else "") + f": {first['error']}", file=sys.stderr)
     return 0
 
 
@@ -412,7 +436,36 @@ def build_parser() -> argparse.ArgumentParser:
                    help="multiple shooting: K re-initialised segments, for outputs that drift open loop")
     c.add_argument("--gradients", choices=["sensitivities", "finite-differences"], default="sensitivities",
                    help="the fits' Jacobian: CVODES forward sensitivities (default) or finite differences")
+    c.add_argument("--workers", type=int, metavar="N",
+                   help="fit the multistart's starts and the diagnosis' candidates in N local processes "
+                        "(default: in series; the results are the same)")
+    c.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="fit them on an existing Dask cluster instead")
     c.set_defaults(func=cmd_calibrate)
+    sw = sub.add_parser("sweep", help="a parameter study (grid, Monte Carlo, load chart) on a Dask cluster: "
+                                      "one row of metrics per run")
+    common(sw)
+    sw.add_argument("--param", action="append", default=[], metavar="NAME=LO:HI:N",
+                    help="a grid axis (or NAME=V1,V2,...): a parameter, start value or constant input")
+    sw.add_argument("--sample", action="append", default=[], metavar="NAME=normal:MEAN:SD",
+                    help="a Monte Carlo draw (also uniform:LO:HI, lognormal:MEDIAN:S); needs --runs")
+    sw.add_argument("--runs", type=int, help="Monte Carlo draws per grid point")
+    sw.add_argument("--seed", type=int, default=0, help="the draws' seed (default 0: the same draws every time)")
+    sw.add_argument("--input", action="append", default=[], metavar="NAME=VALUE|FILE.csv")
+    sw.add_argument("--t-end", type=float)
+    sw.add_argument("--dt", type=float)
+    sw.add_argument("--rtol", type=float)
+    sw.add_argument("--atol", type=float)
+    sw.add_argument("--metric", action="append", default=[], metavar="NAME=EXPR",
+                    help="e.g. peak=max(p1), final(y), integral(relief.Q), at(theta, 2.5) "
+                         "(default: final() of each output)")
+    sw.add_argument("--keep-trajectories", action="store_true",
+                    help="also every run's time series (list columns; needs a .parquet --out)")
+    sw.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="an existing Dask cluster (default: a local one)")
+    sw.add_argument("--workers", type=int, help="local worker processes (default: the CPUs; 1: serial, no cluster)")
+    sw.add_argument("--out", metavar="TABLE.parquet|TABLE.csv", help="the table, one row per run")
+    sw.add_argument("--quiet", action="store_true", help="no progress bar, not even on a terminal")
+    sw.add_argument("--force", action="store_true", help=FORCE_HELP)
+    sw.set_defaults(func=cmd_sweep)
     return p
 
 

@@ -29,6 +29,7 @@ from scipy.optimize import least_squares
 
 from ...backend_c.runtime import Model, SensitivitiesUnavailable, SolverError
 from ...diagnostics import BgcError
+from ..executor import Executor, ModelRef, SerialExecutor
 from .data import Dataset
 
 
@@ -135,6 +136,18 @@ class Problem:
         self.measured = {m: data.column(c) for m, c in self.outputs.items()}
         self.spread = {m: (float(np.std(y[: self.fit_samples])) or 1.0) for m, y in self.measured.items()}
         self._inputs = {m: (data.time, data.column(c)) for m, c in self.inputs.items()}
+
+    def __getstate__(self) -> dict:
+        """A Problem travels to a worker (a multistart's starts in parallel) with a reference to its
+        compiled model, which the worker loads from the cache (executor.ModelRef), not the library."""
+        state = dict(self.__dict__)
+        state["model"] = ModelRef.of(self.model)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        state = dict(state)
+        state["model"] = state["model"].load()
+        self.__dict__.update(state)
 
     @property
     def segment_bounds(self) -> list[int]:
@@ -349,11 +362,39 @@ def _inside(z, lo, hi, x0, rng) -> np.ndarray:
     return a + u * (b - a)
 
 
+@dataclass
+class _Objective:
+    """The scaled residual and its sensitivities' Jacobian in the optimizer's variables `z` (plain
+    data: a start can be solved in another process)."""
+
+    problem: Problem
+    names: list[str]
+    var: _Variables
+
+    def residual(self, z):
+        return self.problem.scaled_residual(dict(zip(self.names, self.var.value(z))), self.problem.fit_rtol)
+
+    def analytic(self, z):
+        """The sensitivities' Jacobian in the optimizer's variables (dp/dz = 1/(dz/dp))."""
+        var = self.var
+        p = var.value(z)
+        steps = dict(zip(self.names, DIFF_STEP * np.maximum(np.abs(z), 1.0) / var.dz_dp(z)))
+        J = self.problem.jacobian(dict(zip(self.names, p)), self.names, steps)
+        return None if J is None else J / var.dz_dp(z)[None, :]
+
+
+def _solve_start(task):
+    """One start of a fit, `(objective, z0, lo, hi, n_res, max_nfev)`: the task an executor runs."""
+    objective, z0, lo, hi, n_res, max_nfev = task
+    return _solve(objective.residual, z0, lo, hi, n_res, max_nfev, objective.analytic)
+
+
 def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, seed: int = 0,
-              max_nfev: int = 200, restarts: int = 2) -> FitResult:
+              max_nfev: int = 200, restarts: int = 2, executor: Executor | None = None) -> FitResult:
     """Least-squares fit of `params`; `multistart` extra starts drawn inside finite bounds; when the
     best fit ends with a parameter on a bound, up to `restarts` more starts with those parameters
-    drawn inside (a restart is kept only where its cost is lower)."""
+    drawn inside (a restart is kept only where its cost is lower).  The starts are independent fits:
+    `executor` (bgc/tools/executor.py) runs them in parallel, with the same result as in series."""
     seg = problem.segment_guess({p.name: p.initial for p in params})
     seg_scale = {k: max(abs(v), 1e-12) for k, v in seg.items()}
     fitted = params + [FitParam(k, v, -np.inf, np.inf, seg_scale[k]) for k, v in seg.items()]
@@ -367,16 +408,8 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
     x0 = np.minimum(np.maximum(x0, lo + 1e-3 * width), hi - 1e-3 * width)
     n_res = problem.fit_samples * len(problem.outputs)
 
-    def fun(z):
-        return problem.scaled_residual(dict(zip(names, var.value(z))), problem.fit_rtol)
-
-    def analytic(z):
-        """The sensitivities' Jacobian in the optimizer's variables (dp/dz = 1/(dz/dp))."""
-        p = var.value(z)
-        steps = dict(zip(names, DIFF_STEP * np.maximum(np.abs(z), 1.0) / var.dz_dp(z)))
-        J = problem.jacobian(dict(zip(names, p)), names, steps)
-        return None if J is None else J / var.dz_dp(z)[None, :]
-
+    objective = _Objective(problem, names, var)
+    fun, analytic = objective.residual, objective.analytic
     starts = [x0]
     rng = np.random.default_rng(seed)
     for _ in range(multistart):
@@ -385,8 +418,8 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
         starts.append(rng.uniform(finite_lo, finite_hi))
     best, nfev, njev = None, 0, 0
     if names:
-        for z0 in starts:
-            sol = _solve(fun, z0, lo, hi, n_res, max_nfev, analytic)
+        parallel = executor if executor is not None and len(starts) > 1 else SerialExecutor()
+        for sol in parallel.map(_solve_start, [(objective, z0, lo, hi, n_res, max_nfev) for z0 in starts]):
             nfev, njev = nfev + sol.nfev, njev + (sol.njev or 0)
             if best is None or sol.cost < best.cost:
                 best = sol

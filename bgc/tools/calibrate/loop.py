@@ -18,7 +18,8 @@ from ...diagnostics import BgcError, Loc
 from ...frontend.printer import format_source
 from .data import Dataset, load_data
 from .effects import THRESHOLD_FAMILIES, Candidate, augment, candidates, probe_outputs, with_probes, with_values
-from .fit import FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
+from ..executor import Executor, ModelRef, SerialExecutor, make_executor
+from .fit import _DEFAULT_GRADIENTS, FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
 from .report import bias_test, stage_warnings, verdict
 from .residuals import analyse
 from . import selection
@@ -143,7 +144,8 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
               max_effects: int = 3, multistart: int = 0, families=None, significance: float = 10.0,
               source: str | None = None, force: bool = False, timeout: float | None = None,
               progress: Callable[[str], None] | None = None, shooting: int = 1,
-              holdout: float = selection.HOLDOUT, gradients: str = "sensitivities") -> Calibration:
+              holdout: float = selection.HOLDOUT, gradients: str = "sensitivities", workers: int | None = None,
+              scheduler: str | None = None, executor: Executor | None = None) -> Calibration:
     """Run the loop on the .bg file `model_path` (or the text `source=`, model_path None); returns a
     Calibration and, with report_dir, writes report.json/report.md/plots and `<Model>_calibrated.bg`
     there, again after every stage (atomically), so a run that stops early leaves a usable report.
@@ -156,16 +158,26 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     called with a line per candidate tried (the CLI prints them on a terminal).  `shooting` K >= 2:
     multiple shooting (fit.Problem); `holdout`: the share at the end of the estimation record that
     selection predicts (selection.py); `gradients` ("sensitivities" or "finite-differences"): how every
-    fit of the run gets its least-squares Jacobian (fit.Problem)."""
-    with default_gradients(gradients):
-        return _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, report_dir, model,
-                          max_effects, multistart, families, significance, source, force, timeout, progress,
-                          shooting, holdout)
+    fit of the run gets its least-squares Jacobian (fit.Problem).
+
+    The independent fits (the starts of a multistart, the candidates of a diagnosis round) run on
+    `executor`, else on a process pool of `workers` or the Dask cluster at `scheduler`
+    (bgc/tools/executor.py), with the same results as in series (the default)."""
+    own = executor is None and (workers is not None or scheduler is not None)
+    ex = make_executor(workers=workers, scheduler=scheduler) if own else (executor or SerialExecutor())
+    try:
+        with default_gradients(gradients):
+            return _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, report_dir, model,
+                              max_effects, multistart, families, significance, source, force, timeout, progress,
+                              shooting, holdout, ex)
+    finally:
+        if own:
+            ex.close()
 
 
 def _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, report_dir, model, max_effects,
                multistart, families, significance, source, force, timeout, progress, shooting,
-               holdout) -> Calibration:
+               holdout, executor: Executor) -> Calibration:
     """The body of `calibrate`, run with its gradient setting in force."""
     from ...frontend.loader import select_model
     from ...frontend.parser import parse_source
@@ -186,12 +198,12 @@ def _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, repor
     if report_dir is not None:   # the calibrated model it writes carries every fitted value
         with_values(tree, top, {p.name: p.initial for p in fit_params})
     run = _Run(top, data, inputs, outputs, vdata, watch, _writer(report_dir, top, data, vdata, inputs, outputs),
-               shooting, holdout)
+               shooting, holdout, executor)
     cal = Calibration(diagnosed=diagnose)
     interrupted = False
     try:
         first = fit_model(Problem(base_model, data, inputs, outputs, shooting=shooting), fit_params,
-                          multistart=multistart)
+                          multistart=multistart, executor=executor)
         current = _finish_stage(cal, run, Stage(tree, top, [], first, fit_params, base_model))
         if diagnose:
             _diagnosis_rounds(cal, run, current, compiler, max_effects, multistart, families, significance)
@@ -223,6 +235,7 @@ class _Run:
     writer: object | None            # report.ReportWriter, None without report_dir
     shooting: int = 1                # multiple shooting segments (fit.Problem)
     holdout: float = selection.HOLDOUT  # the share of the estimation record that selection predicts
+    executor: Executor = field(default_factory=SerialExecutor)   # runs the independent fits
 
 
 class _TimeUp(Exception):
@@ -277,7 +290,7 @@ def _diagnosis_rounds(cal: Calibration, run: _Run, current: Stage, compiler, max
     for round_no in range(1, max_effects + 1):
         run.watch.check()
         ranked = _diagnose(current, compiler, run.data, run.inputs, run.outputs, families, run.watch, round_no,
-                           run.shooting)
+                           run.shooting, run.executor)
         best, rejection = _accept(ranked, current, run.data, run.inputs, run.outputs, significance, run.shooting,
                                   run.holdout)
         cal.rounds.append([r["summary"] for r in ranked])
@@ -301,7 +314,7 @@ def _augmented(current: Stage, best: dict, compiler, run: _Run, multistart: int)
             **dict(zip(best["candidate"].param_names(), best["values"]))}
     params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in params]
     refit = fit_model(Problem(new_model, run.data, run.inputs, run.outputs, shooting=run.shooting), params,
-                      multistart=multistart)
+                      multistart=multistart, executor=run.executor)
     return Stage(new_tree, current.top, current.effects + [best["candidate"]], refit, params, new_model)
 
 
@@ -446,10 +459,11 @@ def _holdout_error(model, fit_params: list[FitParam], warm: dict, data, inputs, 
 
 
 def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families, watch: _Watch | None = None,
-              round_no: int = 1, shooting: int = 1) -> list[dict]:
+              round_no: int = 1, shooting: int = 1, executor: Executor | None = None) -> list[dict]:
     """Rank every candidate at every place by a short refit of its own parameters (the others fixed):
     the score is the fraction of the residual it explains, the test a BIC difference with the
-    effective sample size of the candidate's residual (selection.effective_n)."""
+    effective sample size of the candidate's residual (selection.effective_n).  The candidates are
+    independent: `executor` fits them in parallel (`_fit_candidate`), ranked as in series."""
     base = stage.calibrated_tree()
     flat = compiler.flatten(base)
     probe_model = compiler.compile(with_probes(base, stage.top, probe_outputs(flat, list(outputs))))
@@ -465,53 +479,101 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
                        float(data.time[-1] - data.time[0]), families, measured_outputs=list(outputs))
     taken = {(c.effect, c.location) for c in stage.effects}
     base_problem = Problem(stage.model, data, inputs, outputs, shooting=shooting)
-    sse0 = _sse(stage.fit, base_problem)
-    n = stage.fit.n_samples
-    ranked = []
     cands = [c for c in cands if (c.effect, c.location) not in taken]
     watch = watch or _Watch()
-    for number, c in enumerate(cands, 1):
-        watch.check([r["summary"] for r in sorted(ranked, key=lambda r: r["delta_bic"])])
-        try:
-            m = compiler.compile(augment(base, stage.top, [c]))
-        except BgcError:
-            continue          # this place does not accept the fragment (causality): not a candidate
-        # refit the effect's parameters together with the model's own (warm-started), so that a
-        # parameter that compensated for the missing effect (a viscous term standing in for Coulomb
-        # friction) is released
-        cp = Problem(m, data, inputs, outputs, shooting=shooting)
-        names = c.param_names()
-        alone = Problem(m, data, inputs, outputs, fixed=fixed_values, shooting=shooting)
-        starts = [[p.initial for p in c.params]]
-        if c.effect in THRESHOLD_FAMILIES:
-            starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
-        own = [FitParam(fp.name, fixed_values.get(fp.name, fp.initial), fp.lo, fp.hi, fp.scale) for fp in stage.fit_params]
-        # first the effect alone (the model's parameters fixed: cheap), then everything from there
-        first = None
-        for s0 in starts:
-            res = fit_model(alone, [FitParam(nm, v, p.lo, p.hi, p.scale) for nm, v, p in zip(names, s0, c.params)],
-                            max_nfev=25, restarts=0)
-            if first is None or res.cost < first.cost:
-                first = res
-        fps = own + [FitParam(nm, first.values[nm], p.lo, p.hi, p.scale) for nm, p in zip(names, c.params)]
-        best = fit_model(cp, fps, max_nfev=25, restarts=0)
-        sse = _sse(best, cp)
-        k = len(names)
-        n_eff = selection.effective_n({m_: r_ / cp.spread[m_] for m_, r_ in best.residuals.items()})
-        delta_bic = selection.delta_bic(sse0, sse, k, n_eff)
-        score = 1.0 - sse / sse0 if sse0 > 0 else 0.0
-        ranked.append({"candidate": c, "values": [best.values[nm] for nm in names], "delta_bic": delta_bic,
-                       "own_values": {fp.name: best.values[fp.name] for fp in own}, "n_eff": n_eff,
-                       "fit": best, "model": m, "fit_params": fps,
-                       "conditional_stderr": {nm: first.stderr.get(nm, math.inf) for nm in names},
-                       "summary": {"effect": c.effect, "location": c.location, "score": score,
-                                   "delta_bic": delta_bic, "n_eff": n_eff,
-                                   "delta_bic_plain": selection.delta_bic(sse0, sse, k, n),
-                                   "params": {nm: best.values[nm] for nm in names},
-                                   "stderr": {nm: best.stderr.get(nm) for nm in names}}})
-        watch.candidate(round_no, number, len(cands), ranked[-1]["summary"])
+    own = [FitParam(fp.name, fixed_values.get(fp.name, fp.initial), fp.lo, fp.hi, fp.scale) for fp in stage.fit_params]
+    tasks = [_CandidateTask(compiler, base, stage.top, c, data, dict(inputs), dict(outputs), fixed_values, own,
+                            shooting, _DEFAULT_GRADIENTS.get(), _sse(stage.fit, base_problem), stage.fit.n_samples)
+             for c in cands]
+    ranked: list[dict] = []
+
+    def finished(i: int, r: dict | None) -> None:
+        """As each candidate's fit comes back: its progress line, then the timeout (not after the last)."""
+        if r is None:
+            return
+        ranked.append(r)
+        watch.candidate(round_no, i + 1, len(cands), r["summary"])
+        if len(ranked) < len(cands):
+            watch.check([x["summary"] for x in sorted(ranked, key=lambda x: x["delta_bic"])])
+
+    watch.check([])
+    results = (executor or SerialExecutor()).map(_fit_candidate, tasks, on_result=finished)
+    ranked = [r for r in results if r is not None]       # in the candidates' order, as in series
+    for r in ranked:
+        r["model"] = r.pop("model_ref").load()
     ranked.sort(key=lambda r: r["delta_bic"])
     return ranked
+
+
+@dataclass
+class _CandidateTask:
+    """What the fit of one candidate needs (plain data: it runs in a worker): the stage's calibrated
+    tree and top model, the candidate, the data and its mapping, the stage's fitted values and
+    parameters, the shooting segments, the gradient mode, the stage's scaled SSE and its N."""
+
+    compiler: _Compiler
+    base: ast.SourceFile
+    top: str
+    candidate: Candidate
+    data: Dataset
+    inputs: dict
+    outputs: dict
+    fixed_values: dict
+    own: list[FitParam]
+    shooting: int
+    gradients: str
+    sse0: float
+    n_samples: int                   # the stage's fitted residuals (the plain BIC's N)
+
+
+def _fit_candidate(task: _CandidateTask) -> dict | None:
+    """One candidate compiled into the stage's model and fitted: its ranking entry (the compiled model
+    as a ModelRef), or None where the place does not accept the fragment (a causality error)."""
+    with default_gradients(task.gradients):
+        return _fit_candidate_now(task)
+
+
+def _fit_candidate_now(task: _CandidateTask) -> dict | None:
+    c, data, inputs, outputs, shooting = task.candidate, task.data, task.inputs, task.outputs, task.shooting
+    tree = augment(task.base, task.top, [c])
+    try:
+        m = task.compiler.compile(tree)
+    except BgcError:
+        return None           # this place does not accept the fragment (causality): not a candidate
+    # refit the effect's parameters together with the model's own (warm-started), so that a
+    # parameter that compensated for the missing effect (a viscous term standing in for Coulomb
+    # friction) is released
+    cp = Problem(m, data, inputs, outputs, shooting=shooting)
+    names = c.param_names()
+    alone = Problem(m, data, inputs, outputs, fixed=task.fixed_values, shooting=shooting)
+    starts = [[p.initial for p in c.params]]
+    if c.effect in THRESHOLD_FAMILIES:
+        starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
+    own = task.own
+    # first the effect alone (the model's parameters fixed: cheap), then everything from there
+    first = None
+    for s0 in starts:
+        res = fit_model(alone, [FitParam(nm, v, p.lo, p.hi, p.scale) for nm, v, p in zip(names, s0, c.params)],
+                        max_nfev=25, restarts=0)
+        if first is None or res.cost < first.cost:
+            first = res
+    fps = own + [FitParam(nm, first.values[nm], p.lo, p.hi, p.scale) for nm, p in zip(names, c.params)]
+    best = fit_model(cp, fps, max_nfev=25, restarts=0)
+    sse = _sse(best, cp)
+    k = len(names)
+    n, sse0 = task.n_samples, task.sse0
+    n_eff = selection.effective_n({m_: r_ / cp.spread[m_] for m_, r_ in best.residuals.items()})
+    delta_bic = selection.delta_bic(sse0, sse, k, n_eff)
+    score = 1.0 - sse / sse0 if sse0 > 0 else 0.0
+    return {"candidate": c, "values": [best.values[nm] for nm in names], "delta_bic": delta_bic,
+            "own_values": {fp.name: best.values[fp.name] for fp in own}, "n_eff": n_eff,
+            "fit": best, "model_ref": ModelRef.of(m, tree=tree, model=task.top, search_path=task.compiler.search_path), "fit_params": fps,
+            "conditional_stderr": {nm: first.stderr.get(nm, math.inf) for nm in names},
+            "summary": {"effect": c.effect, "location": c.location, "score": score,
+                        "delta_bic": delta_bic, "n_eff": n_eff,
+                        "delta_bic_plain": selection.delta_bic(sse0, sse, k, n),
+                        "params": {nm: best.values[nm] for nm in names},
+                        "stderr": {nm: best.stderr.get(nm) for nm in names}}}
 
 
 def _grid_start(problem: Problem, c: Candidate, names: list[str]) -> list[float]:
