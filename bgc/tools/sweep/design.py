@@ -4,7 +4,7 @@
     --param NAME=V1,V2,...     the values given
     --sample NAME=normal:MEAN:SD      (SD >= 0)
     --sample NAME=uniform:LO:HI
-    --sample NAME=lognormal:MEDIAN:S  exp(ln MEDIAN + S z), z standard normal: a positive quantity
+    --sample NAME=lognormal:MEDIAN:S  MEDIAN exp(S z), z standard normal: a positive quantity
 
 With samples, every grid point gets the same `runs` draws (common random numbers: a difference
 between grid points is not drawn noise), drawn from numpy's default generator seeded with `seed`:
@@ -46,7 +46,7 @@ class Distribution:
             return rng.normal(self.a, self.b, size=n)
         if self.kind == "uniform":
             return rng.uniform(self.a, self.b, size=n)
-        return np.exp(math.log(self.a) + self.b * rng.standard_normal(size=n))
+        return self.a * np.exp(self.b * rng.standard_normal(size=n))
 
 
 @dataclass(frozen=True)

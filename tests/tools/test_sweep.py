@@ -1,0 +1,221 @@
+"""`bgc sweep` / `bgc.sweep`: parameter studies on a Dask LocalCluster of two worker processes (one
+cluster for the module).  The distributed table equals the serial one bit for bit, a worker killed
+mid-sweep loses no run, a bad value fails its own row only, a bad metric stops before any run; the
+numbers are checked against the closed-form step response of the mass-spring-damper."""
+import math
+import os
+import re
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+import bgc
+from bgc import BgcError
+from bgc.cli import main
+from bgc.tools.executor import DaskExecutor, SerialExecutor
+from bgc.tools.sweep import sweep
+
+from ..conftest import EXAMPLES
+
+MSD = str(EXAMPLES / "mass_spring_damper.bg")       # m = 2 kg, k = 200 N/m, b = 3 N s/m, F = 1 N step
+
+
+@pytest.fixture(scope="module")
+def client():
+    from distributed import Client, LocalCluster
+
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as c:
+        c.wait_for_workers(2, timeout=60)
+        yield c
+
+
+def _stable(message: str) -> str:
+    """An error message without the driver's "largest weighted local error" clause where CVODE failed at
+    its first call: no step was taken, so the error estimates it reads are not set yet (they differ
+    between processes; backend_c/driver.c, worst_state)."""
+    if "CV_FIRST_RHSFUNC_ERR" in message:
+        return re.sub(r" \[largest weighted local error in [^\]]*\]", "", message)
+    return message
+
+
+def same_tables(a, b):
+    """Every column of two sweep tables identical, floats compared by their bits (NaN included)."""
+    assert a.columns == b.columns and len(a) == len(b)
+    for c in a.columns:
+        x, y = a[c], b[c]
+        if x.dtype == float:
+            assert x.tobytes() == y.tobytes(), c
+        elif c == "error":
+            assert [_stable(m) for m in x] == [_stable(m) for m in y]
+        else:
+            assert list(x) == list(y), c
+
+
+def overshoot_peak(F, k, m, b):
+    """The peak of the underdamped step response x(t) = F/k (1 - e^(-z w t)(cos wd t + z/sqrt(1-z^2) sin wd t)):
+    F/k (1 + exp(-pi z / sqrt(1 - z^2))) at t = pi / wd."""
+    wn = math.sqrt(k / m)
+    z = b / (2 * math.sqrt(k * m))
+    return F / k * (1 + math.exp(-math.pi * z / math.sqrt(1 - z * z))), math.pi / (wn * math.sqrt(1 - z * z))
+
+
+STUDY = dict(params={"k": (100.0, 400.0, 4), "m": [2.0, 0.0]}, samples={"b": ("uniform", 2.0, 4.0)}, runs=3, seed=5,
+             inputs={"F": 1.0}, t_end=1.5, dt=0.001, metrics={"peak": "max(x)", "t_peak": "argmax(x)",
+                                                             "rel": "max(x) * k"})
+
+
+def test_the_distributed_sweep_equals_the_serial_one_bit_for_bit_and_the_closed_form(client):
+    serial = sweep(MSD, executor=SerialExecutor(), **STUDY)
+    distributed = sweep(MSD, executor=DaskExecutor(client), chunk_size=2, **STUDY)
+    same_tables(serial, distributed)
+    assert len(serial) == 4 * 2 * 3
+    assert serial.columns == ["run", "draw", "k", "m", "b", "peak", "t_peak", "rel", "status", "error"]
+    draws = np.random.default_rng(5).uniform(2.0, 4.0, 3)
+    for row in serial.rows:
+        assert row["b"] == draws[row["draw"]]
+        if row["m"] == 0.0:
+            continue
+        peak, t_peak = overshoot_peak(1.0, row["k"], row["m"], row["b"])
+        assert row["status"] == "ok"
+        assert row["peak"] == pytest.approx(peak, rel=1e-4)         # sampled every 1 ms near the peak
+        assert row["t_peak"] == pytest.approx(t_peak, abs=1e-3)
+        assert row["rel"] == pytest.approx(row["peak"] * row["k"], rel=1e-15)
+
+
+def test_a_bad_value_fails_its_own_row_and_the_others_finish(client):
+    """m = 0 divides by zero in der(mass.p): that row is an error with the solver's message."""
+    table = sweep(MSD, executor=DaskExecutor(client), **STUDY)
+    bad = [r for r in table.rows if r["m"] == 0.0]
+    good = [r for r in table.rows if r["m"] != 0.0]
+    assert len(bad) == 12 and len(good) == 12
+    assert {r["status"] for r in bad} == {"error"} and {r["status"] for r in good} == {"ok"}
+    assert all("der(mass.p)" in r["error"] and math.isnan(r["peak"]) for r in bad)
+    assert all(r["error"] == "" and np.isfinite(r["peak"]) for r in good)
+    assert table.failed == bad
+
+
+def test_a_worker_killed_mid_sweep_loses_no_run(client):
+    """Runs of ~0.1 s (a small max_step), one per task; a worker is killed (SIGKILL) while it holds
+    tasks; the scheduler gives them to the other worker and the restarted one."""
+    slow = dict(params={"k": (100.0, 400.0, 8)}, inputs={"F": 1.0}, t_end=2.0, dt=0.01, max_step=2e-5,
+                metrics={"peak": "max(x)", "final": "final(x)"})
+    killed = {}
+
+    def kill_a_busy_worker():
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and not killed:
+            busy = [w for w, keys in client.processing().items() if keys]
+            if busy:
+                time.sleep(0.05)
+                pids = client.run(os.getpid)
+                held = client.processing().get(busy[0], ())
+                if held:
+                    os.kill(pids[busy[0]], signal.SIGKILL)
+                    killed.update(worker=busy[0], held=len(held))
+                    return
+            time.sleep(0.01)
+
+    killer = threading.Thread(target=kill_a_busy_worker)
+    killer.start()
+    try:
+        table = sweep(MSD, executor=DaskExecutor(client), chunk_size=1, **slow)
+    finally:
+        killer.join()
+    assert killed and killed["held"] >= 1, "no worker was killed while it held runs"
+    serial = sweep(MSD, executor=SerialExecutor(), **slow)
+    same_tables(serial, table)
+    assert [r["status"] for r in table.rows] == ["ok"] * 8
+    client.wait_for_workers(2, timeout=60)         # the nanny restarted it: the next test has two again
+
+
+class CountingExecutor(SerialExecutor):
+    calls = 0
+
+    def map(self, fn, items, on_result=None, on_error=None):
+        CountingExecutor.calls += 1
+        return super().map(fn, items, on_result, on_error)
+
+
+@pytest.mark.parametrize("metric, message", [
+    ("max(xx)", "the model has no result or parameter named `xx`"),
+    ("x * 2", "is a time series"),
+    ("open('/etc/passwd')", "`open` is not a metric function"),
+])
+def test_a_bad_metric_is_an_error_before_anything_runs(metric, message):
+    CountingExecutor.calls = 0
+    with pytest.raises(BgcError) as err:
+        sweep(MSD, params={"k": [100.0, 200.0]}, metrics=[f"bad={metric}"], executor=CountingExecutor())
+    assert message in err.value.message and err.value.loc.file == "<metric bad>"
+    assert CountingExecutor.calls == 0
+
+
+def test_an_unknown_name_is_an_error_before_anything_runs():
+    CountingExecutor.calls = 0
+    with pytest.raises(BgcError, match="no parameter or input `kk`") as err:
+        sweep(MSD, params={"kk": [1.0]}, executor=CountingExecutor())
+    assert "did you mean k" in err.value.hint and CountingExecutor.calls == 0
+
+
+def test_an_input_is_swept_as_a_constant_a_load_chart():
+    """The input F as an axis: the static deflection final(x) -> F/k after the oscillation has decayed."""
+    table = bgc.sweep(MSD, params={"F": [0.5, 1.0, 2.0], "k": [200.0, 400.0]}, t_end=60, dt=0.5,
+                      metrics=["final(x)"], workers=1)
+    for row in table.rows:
+        assert row["final(x)"] == pytest.approx(row["F"] / row["k"], rel=1e-6)
+
+
+def test_trajectories_come_back_only_when_asked_and_go_into_parquet(tmp_path):
+    import pyarrow.parquet as pq
+
+    out = tmp_path / "s.parquet"
+    table = sweep(MSD, params={"k": [200.0, 400.0]}, t_end=0.5, dt=0.1, metrics={"peak": "max(x)"},
+                  keep_trajectories=True, workers=1, out=out)
+    direct = bgc.compile(MSD).simulate(t_end=0.5, dt=0.1, params={"k": 400.0})
+    assert np.array_equal(table.trajectories[1]["x"], direct["x"])
+    read = pq.read_table(out).to_pydict()
+    assert read["k"] == [200.0, 400.0] and read["trajectory:x"][1] == direct["x"].tolist()
+    assert read["trajectory:time"][0] == pytest.approx([0, 0.1, 0.2, 0.3, 0.4, 0.5])
+    assert sweep(MSD, params={"k": [200.0]}, t_end=0.5, workers=1).trajectories is None
+
+
+def test_the_cli_writes_one_row_per_run_and_replaces_a_table_only_with_force(tmp_path, capsys):
+    out = tmp_path / "s.csv"
+    argv = ["sweep", MSD, "--param", "k=100:400:4", "--param", "m=2,0", "--metric", "peak=max(x)",
+            "--metric", "final(x)", "--t-end", "1", "--workers", "1", "--out", str(out)]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    assert "8 runs in" in captured.out and "4 ok, 4 failed" in captured.out
+    assert "warning: 4 of 8 runs failed" in captured.err and "run 1 (k=100, m=0)" in captured.err
+    lines = out.read_text().splitlines()
+    assert lines[0] == "run,k,m,peak,final(x),status,error" and len(lines) == 9
+    api = sweep(MSD, params={"k": (100.0, 400.0, 4), "m": [2.0, 0.0]}, metrics=["peak=max(x)", "final(x)"],
+                t_end=1, workers=1)
+    assert [float(line.split(",")[3]) for line in lines[1:] if ",ok," in line] == \
+           [r["peak"] for r in api.rows if r["status"] == "ok"]
+    assert main(argv) == 1
+    assert "the file exists" in capsys.readouterr().err
+    assert main(argv + ["--force"]) == 0
+
+
+def test_the_cli_refuses_bad_requests_before_compiling(tmp_path, capsys):
+    base = ["sweep", MSD, "--param", "k=1,2", "--workers", "1"]
+    assert main(base) == 1 and "--out" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "s.csv"), "--keep-trajectories"]) == 1
+    assert "need a .parquet table" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "s.txt")]) == 1
+    assert "write a .parquet or a .csv file" in capsys.readouterr().err
+    force = tmp_path / "F.csv"
+    force.write_text("time,value\n0,1\n1,2\n")
+    assert main(base + ["--input", f"F={force}", "--out", str(force), "--force"]) == 1
+    assert "refusing to write over an input of this run" in capsys.readouterr().err
+    assert force.read_text() == "time,value\n0,1\n1,2\n"
+    assert main(base + ["--out", str(tmp_path / "s.csv"), "--metric", "p=max(x"]) == 1
+    err = capsys.readouterr().err
+    assert "<metric p>:1:" in err and "syntax error" in err
+    assert not (tmp_path / "s.csv").exists()
+    assert main(["sweep", MSD, "--sample", "m=normal:2:0.1", "--out", str(tmp_path / "s.csv")]) == 1
+    assert "--sample needs --runs N" in capsys.readouterr().err
