@@ -131,3 +131,22 @@ def test_an_unreachable_scheduler_is_a_clear_error():
     with pytest.raises(BgcError, match="cannot reach a Dask scheduler") as err:
         DaskExecutor(scheduler="tcp://127.0.0.1:9", connect_timeout=1)
     assert "dask scheduler" in err.value.hint
+
+
+def test_calibrate_on_the_command_line_passes_workers_and_scheduler_to_the_loop(monkeypatch, tmp_path, capsys):
+    import bgc.tools.calibrate as calibrate_package
+    from bgc.cli import main
+
+    seen = {}
+
+    def record(*args, **kw):
+        seen.update(kw)
+        raise KeyboardInterrupt            # stop there: the CLI reports an interrupted calibration
+
+    monkeypatch.setattr(calibrate_package, "calibrate", record)
+    argv = ["calibrate", MSD, "--data", str(tmp_path / "d.csv"), "--output", "x=x", "--fit", "k"]
+    assert main(argv + ["--workers", "2"]) == 130
+    assert seen["workers"] == 2 and seen["scheduler"] is None
+    assert main(argv + ["--scheduler", "tcp://10.0.0.1:8786"]) == 130
+    assert seen["workers"] is None and seen["scheduler"] == "tcp://10.0.0.1:8786"
+    assert main(argv) == 130 and seen["workers"] is None and seen["scheduler"] is None   # in series
