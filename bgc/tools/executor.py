@@ -220,7 +220,7 @@ class ModelRef:
 
     def load(self):
         """The Model, loaded once per process."""
-        key = (self.folder, self.path, self.source, self.model)
+        key = (self.folder, self.path, self.source, self.model, repr(sorted(self.experiment.items())))
         if key not in _LOADED:
             _LOADED[key] = self._load()
         return _LOADED[key]
