@@ -5,6 +5,7 @@
     result = model.simulate(t_end=5, inputs={"F": 1.0})
     model = bgc.compile(source="model A ... end A;")     # source text, explicitly
     model = bgc.compile(tree=source_file, search_path=["my/libs"])   # a parsed (edited) model
+    table = bgc.sweep("m.bg", params={"k": (100, 400, 7)}, metrics={"peak": "max(x)"})   # docs/sweeps.md
 """
 from __future__ import annotations
 
@@ -40,4 +41,12 @@ def export_fmu(path=None, out=None, *, source: str | None = None, tree=None, mod
     return _export(path, out, source=source, tree=tree, model=model, force=force, search_path=search_path)
 
 
-__all__ = ["compile", "export_fmu", "Model", "Result", "SolverError", "BgcError", "__version__"]
+def sweep(*args, **kwargs):
+    """A parameter study (grid, Monte Carlo, load chart), one row of metrics per run, on a Dask cluster or
+    in series: bgc.tools.sweep.sweep, documented in docs/sweeps.md.  Imported on first use (Dask is heavy)."""
+    from .tools.sweep import sweep as _sweep
+
+    return _sweep(*args, **kwargs)
+
+
+__all__ = ["compile", "export_fmu", "sweep", "Model", "Result", "SolverError", "BgcError", "__version__"]

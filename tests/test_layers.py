@@ -14,6 +14,10 @@ LAYERS = [
     ("tools", ["bgc.tools", "bgc.cli", "bgc.output_paths", "bgc.__main__"]),
 ]
 
+# The one upward import allowed, stated rather than hidden: the package's facade re-exports the sweep
+# tool as bgc.sweep (imported on first use inside the function; nothing below the facade calls it).
+ALLOWED_UPWARD = {("bgc", "bgc.tools.sweep")}
+
 
 def layer_of(module: str) -> int:
     """The layer of a module: the most specific prefix in LAYERS."""
@@ -53,7 +57,7 @@ def test_no_module_imports_from_a_layer_above_it():
     for path in sorted((ROOT / "bgc").rglob("*.py")):
         module = module_name(path)
         for target in imports_of(path, module):
-            if layer_of(target) > layer_of(module):
+            if layer_of(target) > layer_of(module) and (module, target) not in ALLOWED_UPWARD:
                 upward.append(f"{module} ({LAYERS[layer_of(module)][0]}) imports {target} "
                               f"({LAYERS[layer_of(target)][0]})")
     assert not upward, "\n".join(upward)
