@@ -25,7 +25,8 @@ def compile(path=None, *, source: str | None = None, tree=None, model: str | Non
 
     comp = run(path, source=source, tree=tree, model=model, until="build", out_dir=out_dir,
                search_path=search_path)
-    m = Model(comp.results["build"], experiment=comp.experiment)   # a cache entry may be another's
+    m = Model(comp.results["build"], experiment=comp.experiment,   # a cache entry may be another's
+              presentation=comp.presentation)
     m.cache_hit = comp.cache_hit
     m.timings = comp.timings
     return m

@@ -193,8 +193,7 @@ def cmd_simulate(args) -> int:
     else:
         result.to_csv(sys.stdout)
     if args.plot:
-        top = [o for o in model.outputs if "." not in o]      # the top model's own outputs
-        plot_result(result, args.plot, top or model.outputs or result.names)
+        plot_result(result, args.plot)       # the top model's own outputs, in their display units
     return status
 
 
@@ -321,21 +320,14 @@ def cmd_linearize(args) -> int:
     return 0
 
 
-def plot_result(result, path, names) -> None:
+def plot_result(result, path, names=None) -> None:
+    """A PNG of `names` (default: the top model's own outputs) in their display units (Result.plot)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(8, 1.8 + 1.6 * len(names)), squeeze=False)
-    for ax, name in zip(axes[:, 0], names):
-        ax.plot(result.time, result[name])
-        ax.set_ylabel(name)
-        ax.grid(True, alpha=0.3)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plt.close(result.plot(names, path))
 
 
 FORCE_HELP = "overwrite existing output files (never a .bg model file or an input of the run)"

@@ -65,6 +65,11 @@ class Compilation:
         """The run-time settings of the model compiled now (not part of the cache key)."""
         return self.results["flatten"].experiment
 
+    @property
+    def presentation(self) -> dict:
+        """The output docs and display units of the model compiled now (not part of the cache key)."""
+        return presentation(self.results["flatten"])
+
     def dump(self, name: str) -> str:
         return PASS[name].dump(self.results[name])
 
@@ -178,7 +183,20 @@ def _codegen(eq, jac):
 def _build(cm, flat, cg, eq, jac, key: str, out_dir) -> Path:
     """The build pass: the C model compiled into its library folder, with its build record."""
     record = BuildRecord.of_model(cm, flat.name, flat.experiment, summary(cg, eq, jac))
+    shown = presentation(flat)
+    record.output_docs, record.display_units = shown["output_docs"], shown["display_units"]
     return build_library(cm, key, record, out_dir)
+
+
+def presentation(flat) -> dict:
+    """What the runtime shows besides the numbers, from the flat graph: the doc strings of the
+    parameters (by name) and outputs (in order), whose unit comes first, and the display unit of
+    each parameter and output that declares one (bgc/units.py).  Not part of the cache key, like
+    experiment(...): `bgc.compile` hands it to the Model (a cache entry may be another model's)."""
+    display = {d.name: d.display for group in (flat.params, flat.outputs) for d in group.values()
+               if getattr(d, "display", "")}
+    return {"param_docs": {p.name: p.doc for p in flat.params.values()},
+            "output_docs": [o.doc for o in flat.outputs.values()], "display_units": display}
 
 
 def cache_key_of(flat) -> str:

@@ -5,7 +5,7 @@ from pathlib import Path
 from .conftest import ROOT
 
 LAYERS = [
-    ("base", ["bgc.version", "bgc.resources", "bgc.diagnostics"]),
+    ("base", ["bgc.version", "bgc.resources", "bgc.diagnostics", "bgc.units"]),
     ("ir", ["bgc.middle.symbols", "bgc.middle.elements", "bgc.middle.graph", "bgc.middle.finite"]),
     ("frontend", ["bgc.frontend"]),
     ("middle", ["bgc.middle"]),

@@ -50,6 +50,8 @@ class BuildRecord:
     files: list[str] = field(default_factory=list)          # every file bgc wrote, but meta.json
     sha256: dict[str, str] = field(default_factory=dict)    # file name -> digest, for CHECKED
     version: str = ""                          # of the bgc that wrote it (for people reading the folder)
+    output_docs: list[str] = field(default_factory=list)    # per output, its doc string (its unit first)
+    display_units: dict[str, str] = field(default_factory=dict)   # parameter or output -> its display unit
 
     @classmethod
     def of_model(cls, cmodel, name: str, experiment: dict, report: str) -> "BuildRecord":
@@ -85,13 +87,18 @@ class BuildRecord:
             blocks = [NewtonInfo(**b) for b in merged["newton_blocks"]]
         except TypeError:
             raise RecordError("meta.json has a malformed `newton_blocks`") from None
-        return cls(**dict({k: merged[k] for k in _TYPES}, newton_blocks=blocks))
+        optional = {k: merged[k] for k, kind in _OPTIONAL.items() if isinstance(merged.get(k), kind)}
+        return cls(**dict({k: merged[k] for k in _TYPES}, newton_blocks=blocks, **optional))
 
 
 _TYPES = {"name": str, "states": list, "state_starts": list, "params": list, "param_docs": list,
           "inputs": list, "input_defaults": list, "outputs": list, "experiment": dict, "report": str,
           "newton_blocks": list, "key": str, "module": str, "library": str, "files": list, "sha256": dict,
           "version": str}
+
+
+#: fields a record of this schema may lack (written by an earlier bgc of the same schema): their defaults
+_OPTIONAL = {"output_docs": list, "display_units": dict}
 
 
 def written_files(data) -> list[str] | None:

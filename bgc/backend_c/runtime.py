@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import present
 from .build import load_module
 
 _MSG_LEN = 1024
@@ -81,6 +82,8 @@ class Result:
     columns: dict[str, np.ndarray] = field(default_factory=dict)
     stats: dict = field(default_factory=dict)   # CVODE counters: steps, rhs_evals, jac_evals, ...
     sensitivities: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)   # param -> column -> d/dp
+    units: dict = field(default_factory=dict)       # column -> bgc.units.Unit (SI and display unit), outputs only
+    outputs: list[str] = field(default_factory=list)   # which columns are the model's outputs (the rest: states)
 
     def sensitivity(self, column: str, param: str) -> np.ndarray:
         """d(column)/d(param) at every output time (a state or output; a parameter named in
@@ -121,22 +124,31 @@ class Result:
         for row in zip(*cols):
             w.writerow([repr(float(v)) for v in row])
 
-    def to_dataframe(self):
-        import pandas as pd
+    def to_dataframe(self, display: bool = False):
+        """`time` and every column as a pandas DataFrame, in SI (or in the display units with
+        `display=True`); `df.attrs["units"]` maps each column to its values' unit."""
+        return present.to_dataframe(self, display)
 
-        return pd.DataFrame({"time": self.time, **self.columns})
+    def plot(self, names=None, path=None, title: str | None = None):
+        """A matplotlib Figure of `names` (default: the top model's outputs) against time, each in its
+        display unit (`output p = ... "Pa" display "bar"`); also written to `path` when given."""
+        return present.plot(self, names, path, title)
+
+    def _repr_html_(self) -> str:
+        return present.result_html(self)
 
 
 class Model:
     """A compiled bond graph model.
 
     `parameters`, `parameter_docs`, `inputs` (name -> default or None), `states` (name -> start
-    value), `outputs` (names), `experiment` (the run-time settings of experiment(...)).  Simulate
+    value), `outputs` (names), `experiment` (the run-time settings of experiment(...)), `units`
+    (parameter or output -> bgc.units.Unit: the doc string's SI unit and the display unit).  Simulate
     with `simulate()`.  `experiment` is that of the build folder unless given: the settings are not
     part of the cache key, so a cached library serves models that differ only in them.
     """
 
-    def __init__(self, folder: str | Path, experiment: dict | None = None):
+    def __init__(self, folder: str | Path, experiment: dict | None = None, presentation: dict | None = None):
         self.folder = Path(folder)
         mod, self.record = load_module(self.folder)
         self._ffi, self._lib = mod.ffi, mod.lib
@@ -155,6 +167,20 @@ class Model:
         self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
         self.experiment = dict(self.record.experiment if experiment is None else experiment)
         self.report = self.record.report
+        self._present(presentation)
+
+    def _present(self, presentation: dict | None) -> None:
+        """`units` (parameter or output -> bgc.units.Unit), `output_docs` and the parameters' docs, from
+        the flat graph compiled now when given (`presentation`), else from the build record."""
+        self.units = present.units_of(self.record, presentation)
+        if presentation:
+            self.parameter_docs.update({k: v for k, v in presentation.get("param_docs", {}).items()
+                                        if k in self.parameter_docs})
+        self.output_docs = list((presentation or {}).get("output_docs") or self.record.output_docs
+                                or [""] * len(self.outputs))
+
+    def _repr_html_(self) -> str:
+        return present.model_html(self)
 
     @property
     def meta(self) -> dict:
@@ -307,7 +333,8 @@ class Model:
                                       self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
                                       stats, msg, _MSG_LEN, len(sens), self._ptr(directions), self._ptr(pbar),
                                       self._ptr(sxs), self._ptr(sys_))
-        result = Result(times[:rows].copy())
+        result = Result(times[:rows].copy(), units={o: self.units[o] for o in self.outputs if o in self.units},
+                        outputs=list(self.outputs))
         for k, name in enumerate(sens):
             columns = {s: sxs[:rows, k, j].copy() for j, s in enumerate(self._state_names)}
             columns.update({o: sys_[:rows, k, j].copy() for j, o in enumerate(self.outputs)})

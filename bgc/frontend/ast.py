@@ -73,6 +73,8 @@ class Param:
     default: object | None
     doc: str
     loc: Loc
+    display: str = ""               # the unit plots and tables show (`display "bar"`); "" for the SI unit
+    display_loc: Loc | None = None
 
 
 @dataclass
@@ -104,6 +106,8 @@ class Output:
     expr: object
     doc: str
     loc: Loc
+    display: str = ""               # the unit plots and tables show (`display "bar"`); "" for the SI unit
+    display_loc: Loc | None = None
 
 
 @dataclass

@@ -23,6 +23,7 @@ from ..middle.graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutp
 from ..middle.symbols import FLAT_NESTING, G_STANDARD, T, Delay, Interp, expression_depth, sym
 from . import ast, typecheck
 from ..diagnostics import BgcError, ErrorCollector, Loc, Note
+from ..units import check_display, doc_unit
 from .elaborate import Instance
 from .printer import format_expr
 
@@ -368,7 +369,9 @@ class _Flattener:
                            hint="`time` is the time column of every result (CSV, Result, DataFrame); rename it")
         value = self.output_value(full, o.name, o, inst, o.loc)
         self.check_finite(value, o.loc, f"output `{full}`")
-        self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
+        if o.display:
+            check_display(doc_unit(o.doc), o.display, f"output `{full}`", o.display_loc or o.loc)
+        self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc, o.display)
 
     def constant(self, e, inst, what: str) -> float:
         v = self.expr(e, inst)
@@ -430,7 +433,9 @@ class _Flattener:
                                 f"(`{inst.model.name} {inst.name or 'x'}({p.name} = ...)`)")
         self.check_finite(value, loc, f"parameter `{full}`")
         self.check_parametric(value, p.loc, f"parameter `{full}`")
-        self.g.params[full] = FlatParam(full, value, p.doc, p.loc)
+        if p.display:
+            check_display(doc_unit(p.doc), p.display, f"parameter `{full}`", p.display_loc or p.loc)
+        self.g.params[full] = FlatParam(full, value, p.doc, p.loc, p.display)
 
     def check_parametric(self, value, loc, what: str) -> None:
         """Note that `value` may use only parameters; checked by `check_parameters` once all are

@@ -261,7 +261,8 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Import(names, wildcard, self._loc(meta))
 
     def param_decl(self, meta, c):
-        return ast.Param(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
+        display, display_loc = c[3] or ("", None)
+        return ast.Param(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]), display, display_loc)
 
     def input_decl(self, meta, c):
         return ast.Input(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
@@ -282,7 +283,12 @@ class _ToAst(Transformer_NonRecursive):
         return [ast.Port(str(t), doc, self._tokloc(t)) for t in c[:-1]]
 
     def output_decl(self, meta, c):
-        return ast.Output(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
+        display, display_loc = c[3] or ("", None)
+        return ast.Output(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]), display, display_loc)
+
+    def display_unit(self, meta, c):
+        """`display "UNIT"`: the unit's text and where it is written."""
+        return _doc(c[0]), self._tokloc(c[0])
 
     def bond_stmt(self, meta, c):
         return [ast.Bond(a, b, a.loc) for a, b in zip(c, c[1:])]

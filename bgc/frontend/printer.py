@@ -91,6 +91,12 @@ def _doc(doc: str) -> str:
     return f' "{doc}"' if doc else ""
 
 
+def _display(decl) -> str:
+    """` display "UNIT"` of a parameter or output that declares a display unit (inputs have none)."""
+    display = getattr(decl, "display", "")
+    return f' display "{display}"' if display else ""
+
+
 def _args(args: list[ast.Arg]) -> str:
     return ", ".join(f"{a.name} = {format_expr(a.expr)}" for a in args)
 
@@ -101,7 +107,7 @@ def format_model(m: ast.ModelDef) -> str:
     for kind, decls in (("parameter", m.params), ("input", m.inputs)):
         for d in decls:
             value = f" = {format_expr(d.default)}" if d.default is not None else ""
-            lines.append(f"  {kind} {d.name}{value}{_doc(d.doc)};")
+            lines.append(f"  {kind} {d.name}{value}{_doc(d.doc)}{_display(d)};")
     for t in m.tables:
         rows = "; ".join(", ".join(_number(v) for v in row) for row in t.rows)
         lines.append(f"  table {t.name} = [{rows}]{_doc(t.doc)};")
@@ -110,7 +116,7 @@ def format_model(m: ast.ModelDef) -> str:
         args = f"({_args(el.args)})" if el.args else ""
         lines.append(f"  {el.type_name} {el.name}{args}{_doc(el.doc)};")
     lines += [f"  bond {b.src.name} -> {b.dst.name};" for b in m.bonds]
-    lines += [f"  output {o.name} = {format_expr(o.expr)}{_doc(o.doc)};" for o in m.outputs]
+    lines += [f"  output {o.name} = {format_expr(o.expr)}{_doc(o.doc)}{_display(o)};" for o in m.outputs]
     if m.experiment is not None:
         lines.append(f"  experiment({_args(m.experiment.args)});")
     lines.append(f"end {m.name};")

@@ -53,6 +53,7 @@ class FlatParam:
     expr: sp.Expr
     doc: str
     loc: Loc
+    display: str = ""          # the display unit (bgc/units.py); not part of the cache key
 
 
 @dataclass
@@ -78,6 +79,7 @@ class FlatOutput:
     expr: sp.Expr
     doc: str
     loc: Loc
+    display: str = ""          # the display unit (bgc/units.py); not part of the cache key
 
 
 @dataclass

@@ -1,0 +1,142 @@
+"""Results people read: units per column, DataFrames, plots and the HTML that Jupyter shows.
+
+The numbers of a `Model` and a `Result` are SI throughout (the arrays, `to_csv`); what this module
+adds only changes how they are shown.  Each parameter and output has a `Unit` (bgc/units.py): the SI
+unit its doc string starts with and, where the model declares one, a display unit (`display "bar"`)
+that plots and tables convert to with pint.  States have no unit here: a C element's q is a volume
+in one model and a displacement in another, and the model does not say which.
+"""
+from __future__ import annotations
+
+import html
+
+import numpy as np
+
+from ..units import Unit, unit_of
+
+#: the rows an HTML table shows before it says how many it left out
+HTML_ROWS = 40
+
+
+def units_of(record, presentation: dict | None = None) -> dict[str, Unit]:
+    """The Unit of every parameter and output of a build record; `presentation` (from the flat graph
+    compiled now, `pipeline.presentation`) takes precedence over what the record says."""
+    shown = presentation or {}
+    param_docs = dict(zip(record.params, record.param_docs))
+    param_docs.update({k: v for k, v in shown.get("param_docs", {}).items() if k in param_docs})
+    output_docs = shown.get("output_docs") or record.output_docs or [""] * len(record.outputs)
+    display = shown.get("display_units", record.display_units) if presentation else record.display_units
+    units = {name: unit_of(doc, display.get(name, "")) for name, doc in param_docs.items()}
+    units.update({name: unit_of(doc, display.get(name, "")) for name, doc in zip(record.outputs, output_docs)})
+    return units
+
+
+def column_unit(result, name: str) -> Unit:
+    """The Unit of a result column (an empty Unit for a state or a column without one)."""
+    return result.units.get(name, Unit())
+
+
+def to_dataframe(result, display: bool = False):
+    """`time` and every column as a pandas DataFrame, SI values (or, with `display=True`, each column
+    in its display unit); `df.attrs["units"]` maps each column to the unit of its values ("" when the
+    model does not say) and `df.attrs["si_units"]` to its SI unit."""
+    import pandas as pd
+
+    cols = {"time": result.time}
+    units, si = {"time": "s"}, {"time": "s"}
+    for name in result.names:
+        unit = column_unit(result, name)
+        cols[name] = unit.convert(result[name]) if display else result[name]
+        units[name] = unit.shown if display else (unit.si if unit.shown else "")
+        si[name] = unit.si if unit.shown else ""
+    df = pd.DataFrame(cols)
+    df.attrs["units"] = units
+    df.attrs["si_units"] = si
+    return df
+
+
+def default_names(result, outputs: list[str]) -> list[str]:
+    """What a plot shows when not told: the top model's own outputs, else every output, else every column."""
+    top = [o for o in outputs if "." not in o]
+    return top or list(outputs) or result.names
+
+
+def plot(result, names=None, path=None, title: str | None = None):
+    """One axis per column in `names` (default: the top model's outputs), in display units, against time;
+    returns the matplotlib Figure, and writes it to `path` (PNG, SVG, PDF by the extension) when given."""
+    import matplotlib.pyplot as plt
+
+    names = [names] if isinstance(names, str) else list(names or default_names(result, result.outputs))
+    for name in names:
+        result[name]          # a KeyError naming the columns when one is not there
+    fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(8, 1.8 + 1.6 * len(names)), squeeze=False)
+    for ax, name in zip(axes[:, 0], names):
+        unit = column_unit(result, name)
+        ax.plot(result.time, unit.convert(result[name]))
+        ax.set_ylabel(unit.label(name))
+        ax.grid(True, alpha=0.3)
+    axes[-1, 0].set_xlabel("time [s]")
+    if title:
+        axes[0, 0].set_title(title)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=110)
+    return fig
+
+
+# ------------------------------------------------------------------------------------------ HTML
+
+def _table(caption: str, header: list[str], rows: list[list[str]]) -> str:
+    """An HTML table of at most HTML_ROWS rows (escaped), with a note of how many were left out."""
+    shown = rows[:HTML_ROWS]
+    more = (f"<tr><td colspan='{len(header)}'><i>... and {len(rows) - len(shown)} more</i></td></tr>"
+            if len(rows) > len(shown) else "")
+    head = "".join(f"<th style='text-align:left'>{html.escape(h)}</th>" for h in header)
+    body = "".join("<tr>" + "".join(f"<td style='text-align:left'>{html.escape(c)}</td>" for c in r) + "</tr>"
+                   for r in shown)
+    return (f"<details open><summary><b>{html.escape(caption)}</b> ({len(rows)})</summary>"
+            f"<table><tr>{head}</tr>{body}{more}</table></details>")
+
+
+def _value(value: float, unit: Unit) -> str:
+    """A parameter value as people read it: in its display unit when it has one, with the unit."""
+    if unit.display:
+        return f"{float(unit.convert(value)):.6g} {unit.display}"
+    return f"{value:.6g}" + (f" {unit.shown}" if unit.shown else "")
+
+
+def model_html(model) -> str:
+    """The HTML Jupyter shows for a Model: its parameters with values and units, states with start
+    values, inputs with defaults, outputs with units and doc strings."""
+    units = model.units
+    params = [[n, _value(v, units.get(n, Unit())), model.parameter_docs.get(n, "")]
+              for n, v in model.parameters.items()]
+    states = [[n, f"{v:.6g}"] for n, v in model.states.items()]
+    inputs = [[n, "(none: must be given)" if d is None else f"{d:.6g}"] for n, d in model.inputs.items()]
+    outputs = [[n, units.get(n, Unit()).shown, docs] for n, docs in zip(model.outputs, _output_docs(model))]
+    return (f"<div><b>bgc model {html.escape(model.name)}</b>: {len(states)} states, {len(inputs)} inputs, "
+            f"{len(outputs)} outputs, {len(params)} parameters"
+            + _table("parameters", ["name", "value", "doc"], params)
+            + _table("states", ["name", "start"], states)
+            + _table("inputs", ["name", "default"], inputs)
+            + _table("outputs", ["name", "shown in", "doc"], outputs) + "</div>")
+
+
+def _output_docs(model) -> list[str]:
+    docs = getattr(model, "output_docs", None) or []
+    return list(docs) + [""] * (len(model.outputs) - len(docs))
+
+
+def result_html(result) -> str:
+    """The HTML Jupyter shows for a Result: its time span and, per column, the unit it is shown in and
+    its first, last, smallest and largest value (in that unit)."""
+    rows = []
+    for name in result.names:
+        unit = column_unit(result, name)
+        v = np.asarray(unit.convert(result[name]), dtype=float)
+        stats = [f"{x:.6g}" for x in (v[0], v[-1], np.min(v), np.max(v))] if v.size else ["", "", "", ""]
+        rows.append([name, unit.shown] + stats)
+    span = (f"t = {result.time[0]:.6g} to {result.time[-1]:.6g} s, {result.time.size} samples"
+            if result.time.size else "no samples")
+    return (f"<div><b>bgc result</b>: {span}, {len(rows)} columns"
+            + _table("columns", ["name", "unit", "first", "last", "min", "max"], rows) + "</div>")
