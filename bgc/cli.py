@@ -28,7 +28,7 @@ def cmd_check(args) -> int:
     if args.dump:
         print(comp.dump(args.dump))
     else:
-        print(comp.report())
+        print(comp.report(states=args.states, verbose=args.verbose))
     if args.timings:
         total = sum(comp.timings.values())
         for name, t in comp.timings.items():
@@ -347,6 +347,9 @@ def build_parser() -> argparse.ArgumentParser:
     common(c)
     c.add_argument("--dump", choices=NAMES, help="print the form after this pass")
     c.add_argument("--timings", action="store_true", help="print the time each pass took")
+    c.add_argument("--states", action="store_true", help="list every state (long lists are cut otherwise)")
+    c.add_argument("--verbose", "-v", action="store_true",
+                   help="list every state, input, output, parameter, loop and warning")
     c.set_defaults(func=cmd_check)
     e = sub.add_parser("equations", help="print the explicit first-order system")
     common(e)

@@ -73,41 +73,78 @@ class Compilation:
     def dump(self, name: str) -> str:
         return PASS[name].dump(self.results[name])
 
-    def report(self) -> str:
-        """The `bgc check` summary: states, causality, loops, eliminated storage."""
-        return summary(self.results["causality"], self.results["equations"], self.results.get("jacobian"))
+    def report(self, states: bool = False, verbose: bool = False) -> str:
+        """The `bgc check` summary: counts, states, causality, loops, eliminated storage (`summary`)."""
+        return summary(self.results["causality"], self.results["equations"], self.results.get("jacobian"),
+                       states=states, verbose=verbose)
 
 
-def summary(cg, eq, jac=None) -> str:
-    """The `bgc check` summary of a causal graph, its equations and (if built) its Jacobian."""
+#: how many names a list of the `bgc check` summary shows before it gives the count of the rest
+SUMMARY_NAMES = 12
+#: how many loop and warning lines it shows before it gives the count of the rest
+SUMMARY_LINES = 10
+
+
+def _names(names: list[str], full: bool, flag: str) -> str:
+    """`a, b, c` -- or, past SUMMARY_NAMES and not `full`, the first ones and `... (N more; FLAG lists all)`."""
+    if full or len(names) <= SUMMARY_NAMES:
+        return ", ".join(names)
+    return ", ".join(names[:SUMMARY_NAMES]) + f", ... ({len(names) - SUMMARY_NAMES} more; {flag} lists all)"
+
+
+def _lines(lines: list[str], full: bool, what: str) -> list[str]:
+    """`lines`, or past SUMMARY_LINES and not `full`, the first ones and a line with the count of the rest."""
+    if full or len(lines) <= SUMMARY_LINES:
+        return lines
+    return lines[:SUMMARY_LINES] + [f"... and {len(lines) - SUMMARY_LINES} more {what} (--verbose lists all)"]
+
+
+def _plural(n: int, word: str) -> str:
+    return f"{n} {word}" + ("" if n == 1 else "s")
+
+
+def summary(cg, eq, jac=None, states: bool = False, verbose: bool = False) -> str:
+    """The `bgc check` summary of a causal graph, its equations and (if built) its Jacobian: counts
+    first, then the names, each list cut after SUMMARY_NAMES names (all of the states with `states`,
+    all of everything with `verbose`, which also lists the inputs, outputs and parameters)."""
     g = cg.graph
     kinds = {}
     for el in g.elements.values():
         kind = f"{el.kind}-junction" if elements.kind(el.kind).ports == elements.JUNCTION else el.kind
         kinds[kind] = kinds.get(kind, 0) + 1
+    starts = {s.start for s in eq.states}
+    n_loops = sum(1 for lp in eq.loops if not (lp.derivative_causality and not lp.r_elements))
     lines = [f"model {g.name}: {len(eq.states)} states, {len(g.bonds)} bonds, "
              + ", ".join(f"{n} {k}" for k, n in sorted(kinds.items())),
-             "states: " + (", ".join(s.name for s in eq.states) or "none")]
+             f"{_plural(len(eq.inputs), 'input')}, {_plural(len(eq.outputs), 'output')}, "
+             f"{_plural(len(eq.params), 'parameter')} ({len(starts)} of them start values), "
+             f"{_plural(n_loops, 'algebraic loop')}, {len(cg.derivative)} storage in derivative causality",
+             "states: " + (_names([s.name for s in eq.states], states or verbose, "--states") or "none")]
+    if verbose:
+        lines.append("inputs: " + (", ".join(eq.inputs) or "none"))
+        lines.append("outputs: " + (", ".join(name for name, _ in eq.outputs) or "none"))
+        lines.append("parameters: " + (", ".join(p.name for p in eq.params if p.name not in starts) or "none"))
     integral = [n for n, e in g.elements.items() if elements.kind(e.kind).is_storage and n not in cg.derivative]
     lines.append(f"causality: {len(integral)} storage in integral causality, "
                  f"{len(cg.derivative)} in derivative causality"
-                 + (f" ({', '.join(cg.derivative)})" if cg.derivative else ""))
+                 + (f" ({_names(list(cg.derivative), verbose, '--verbose')})" if cg.derivative else ""))
     if not eq.loops:
         lines.append("algebraic loops: none")
+    loop_lines = []
     for lp in eq.loops:
-        what = ", ".join(lp.r_elements or lp.elements)
         if lp.derivative_causality and not lp.r_elements:
             how = {"linear": "symbolically", "linear-numeric": "as a linear system (mass matrix) in C",
                    "newton": "by Newton iteration in C"}[lp.method]
-            lines.append(f"dependent storage eliminated: {', '.join(lp.derivative_causality)} "
-                         f"(solved {how} for {', '.join(lp.tears)})")
+            loop_lines.append(f"dependent storage eliminated: {_names(lp.derivative_causality, verbose, '--verbose')} "
+                              f"(solved {how} for {_names(lp.tears, verbose, '--verbose')})")
         else:
             how = {"linear": "symbolically (linear)", "linear-numeric": "as a linear system in C",
                    "newton": "by Newton iteration in C"}[lp.method]
-            lines.append(f"algebraic loop solved {how}: {what} (tear: {', '.join(lp.tears)})")
-    for k, m, loc in cg.diagnostics.items + eq.diagnostics.items:
-        if k == "warning":
-            lines.append(f"{loc}: warning: {m}")
+            loop_lines.append(f"algebraic loop solved {how}: {_names(lp.r_elements or lp.elements, verbose, '--verbose')} "
+                              f"(tear: {_names(lp.tears, verbose, '--verbose')})")
+    lines += _lines(loop_lines, verbose, "loops")
+    warnings = [f"{loc}: warning: {m}" for k, m, loc in cg.diagnostics.items + eq.diagnostics.items if k == "warning"]
+    lines += _lines(warnings, verbose, "warnings")
     if not jac or jac.analytic:
         lines.append("jacobian: analytic")
     else:

@@ -22,6 +22,33 @@ def test_check_prints_summary():
     assert "states: mass.p, spring.q, v.x" in r.stdout and "algebraic loops: none" in r.stdout
 
 
+def test_check_summary_gives_counts_and_cuts_long_lists(tmp_path):
+    """Issue 12.3: a big model's summary stays short: counts first, a long list of names cut after
+    SUMMARY_NAMES with the count of the rest; --states lists every state, --verbose everything."""
+    from bgc.pipeline import SUMMARY_NAMES
+
+    n = 30                                       # an RC ladder of 30 stages: 30 states
+    stages = "\n".join(f"  0 n{i}; C c{i}(c = 1); bond n{i} -> c{i};" for i in range(n))
+    links = "\n".join(f"  1 j{i}; R r{i}(r = 1); bond n{i} -> j{i} -> n{i + 1}; bond j{i} -> r{i};"
+                      for i in range(n - 1))
+    path = write(tmp_path, f"model Wide\n  parameter q = 1 \"m^3/s\";\n  input u = 0;\n  Sf s(f = q*u);\n"
+                           f"  bond s -> n0;\n{stages}\n{links}\n  output y = c0.e \"Pa\";\nend Wide;\n")
+    r = bgc("check", path)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith(f"model Wide: {n} states, {1 + n + 3 * (n - 1)} bonds")
+    assert lines[1] == (f"1 input, 1 output, {1 + n} parameters ({n} of them start values), "
+                        "0 algebraic loops, 0 storage in derivative causality")
+    shown = ", ".join(f"c{i}.q" for i in range(SUMMARY_NAMES))
+    assert lines[2] == f"states: {shown}, ... ({n - SUMMARY_NAMES} more; --states lists all)"
+    assert not any(line.startswith(("inputs:", "parameters:")) for line in lines)
+    every = "states: " + ", ".join(f"c{i}.q" for i in range(n))
+    assert every in bgc("check", path, "--states").stdout.splitlines()
+    verbose = bgc("check", path, "--verbose").stdout.splitlines()
+    assert every in verbose and "inputs: u" in verbose and "outputs: y" in verbose
+    assert "parameters: q" in verbose
+
+
 def test_check_reports_solved_loop():
     r = bgc("check", ROOT / "tests" / "fixtures" / "r_loop.bg")
     assert r.returncode == 0 and "algebraic loop solved symbolically (linear): " in r.stdout

@@ -217,8 +217,9 @@ def test_meta_json_is_one_typed_build_record(clean_build, tmp_path):
     data = json.loads((folder / "meta.json").read_text())
     record = read_record(folder)
     assert record.to_json() == data and BuildRecord.from_json(data) == record
-    assert sorted(data) == ["bgc", "experiment", "input_defaults", "inputs", "key", "library", "module", "name",
-                            "newton_blocks", "outputs", "param_docs", "params", "report", "state_starts", "states"]
+    assert sorted(data) == ["bgc", "display_units", "experiment", "input_defaults", "inputs", "key", "library",
+                            "module", "name", "newton_blocks", "output_docs", "outputs", "param_docs", "params",
+                            "report", "state_starts", "states"]
     assert sorted(data["bgc"]) == ["files", "format", "sha256", "version"] and data["bgc"]["format"] == SCHEMA == 2
     assert (record.name, record.states, record.params) == ("MassSpringDamper", ["mass.p", "spring.q", "v.x"],
                                                            ["m", "k", "b", "mass.p0", "spring.q0", "v.x0"])
