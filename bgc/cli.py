@@ -183,7 +183,7 @@ def cmd_simulate(args) -> int:
     _check_names(model, params, inputs)
     try:
         result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,
-                                rtol=args.rtol, atol=args.atol)
+                                rtol=args.rtol, atol=args.atol, progress=_show_progress(args))
         status = 0
     except bgc.SolverError as exc:
         print(f"bgc: error: {exc}", file=sys.stderr)
@@ -195,6 +195,11 @@ def cmd_simulate(args) -> int:
     if args.plot:
         plot_result(result, args.plot)       # the top model's own outputs, in their display units
     return status
+
+
+def _show_progress(args) -> bool:
+    """Whether to draw a progress bar: on a terminal (stderr) unless --quiet, and with --progress always."""
+    return not args.quiet and (args.progress or sys.stderr.isatty())
 
 
 def _mapping(items: list[str], what: str) -> dict[str, str]:
@@ -218,7 +223,7 @@ def cmd_calibrate(args) -> int:
         unknown = [f for f in families if f not in FAMILIES]
         if unknown:
             raise BgcError(f"--effects: unknown effect `{unknown[0]}`", hint="effects: " + ", ".join(FAMILIES))
-    show_progress = not args.quiet and (args.progress or sys.stderr.isatty())
+    show_progress = _show_progress(args)
     try:
         with _sigterm_as_interrupt():
             cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"),
@@ -368,8 +373,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     s.add_argument("--input", action="append", default=[], metavar="NAME=VALUE|FILE.csv")
     s.add_argument("--out", help="output CSV (default: standard output)")
-    s.add_argument("--plot", help="write a PNG plot of the outputs")
+    s.add_argument("--plot", help="write a PNG plot of the outputs (in their display units)")
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
+    s.add_argument("--progress", action="store_true",
+                   help="a progress bar on stderr also when it is not a terminal (drawn once a run takes 0.5 s)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar, not even on a terminal")
     s.set_defaults(func=cmd_simulate)
     lz = sub.add_parser("linearize", help="state-space matrices and transfer functions at an operating point")
     common(lz)

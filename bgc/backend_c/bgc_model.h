@@ -49,4 +49,10 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
                  double rtol, double atol, double max_step, long max_steps,
                  int *flag, double *t_reached, long *stats, char *msg, int msg_len,
                  int n_sens, const double *sens_p, const double *sens_pbar, double *sx_out, double *sy_out);
+
+/* Progress of the runs on this thread: with fn set, bgc_simulate calls fn(rows, t) after every
+ * `every`-th output row (and the last), rows being the rows written so far and t their last time;
+ * NULL: no calls.  For a progress bar only: the integration is the same with and without it. */
+typedef void (*bgc_progress_fn)(int rows, double t);
+void bgc_set_progress(bgc_progress_fn fn, int every);
 #endif

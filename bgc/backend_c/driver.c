@@ -310,6 +310,20 @@ static int worst_state(void *mem, N_Vector y) {
     return worst;
 }
 
+static _Thread_local bgc_progress_fn bgc_progress;
+static _Thread_local int bgc_progress_every = 1;
+
+void bgc_set_progress(bgc_progress_fn fn, int every) {
+    bgc_progress = fn;
+    bgc_progress_every = every > 0 ? every : 1;
+}
+
+/* Tell the progress callback (if any) that `rows` rows are written, every bgc_progress_every rows
+ * and at the last one. */
+static void report_progress(int rows, int n_times, const double *times) {
+    if (bgc_progress && (rows % bgc_progress_every == 0 || rows == n_times)) bgc_progress(rows, times[rows - 1]);
+}
+
 int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
@@ -349,6 +363,7 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
             if (n_sens > 0 && sens_row(&ud, times[rows], x0, n_sens, NULL, s0, sx_out + (size_t)rows * n_sens * n,
                                        sy_out + (size_t)rows * n_sens * ny) != 0) { *flag = -102; break; }
             *t_reached = times[rows];
+            report_progress(rows + 1, n_times, times);
         }
         goto done;
     }
@@ -400,6 +415,7 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
             if (sens_row(&ud, times[rows], xr, n_sens, yS, NULL, sx_out + (size_t)rows * n_sens * n,
                          sy_out + (size_t)rows * n_sens * ny) != 0) { *flag = -102; break; }
         }
+        report_progress(rows + 1, n_times, times);
     }
 done:
     if (mem) {

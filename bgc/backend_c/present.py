@@ -9,6 +9,8 @@ in one model and a displacement in another, and the model does not say which.
 from __future__ import annotations
 
 import html
+import sys
+from contextlib import contextmanager
 
 import numpy as np
 
@@ -140,3 +142,45 @@ def result_html(result) -> str:
             if result.time.size else "no samples")
     return (f"<div><b>bgc result</b>: {span}, {len(rows)} columns"
             + _table("columns", ["name", "unit", "first", "last", "min", "max"], rows) + "</div>")
+
+
+# -------------------------------------------------------------------------------------- progress
+
+#: how many times a run calls its progress callback at most (every n_times // PROGRESS_CALLS rows)
+PROGRESS_CALLS = 200
+
+
+@contextmanager
+def progress(ffi, lib, show, times: np.ndarray):
+    """While a run is in C, report its output rows: `show` False/None: nothing; True: a tqdm bar on
+    stderr (drawn only once the run has taken half a second); a callable: called as show(rows, t).
+    The driver calls back between output rows (bgc_set_progress), so the integration is the same
+    with and without it."""
+    if not show:
+        yield
+        return
+    bar = None
+    if callable(show):
+        report = show
+    else:
+        from tqdm import tqdm
+
+        bar = tqdm(total=int(times.size), unit="row", delay=0.5, file=sys.stderr, leave=False,
+                   desc="simulate", dynamic_ncols=True)
+
+        def report(rows, t):
+            bar.set_postfix_str(f"t = {t:.6g} s", refresh=False)
+            bar.update(rows - bar.n)
+    try:
+        callback = ffi.callback("void(int, double)", report)
+    except MemoryError:             # a system that refuses executable memory for callbacks: no bar
+        callback = None
+    if callback is not None:
+        lib.bgc_set_progress(callback, max(1, int(times.size) // PROGRESS_CALLS))
+    try:
+        yield
+    finally:
+        if callback is not None:
+            lib.bgc_set_progress(ffi.NULL, 0)
+        if bar is not None:
+            bar.close()

@@ -290,7 +290,7 @@ class Model:
                  atol: float | None = None,
                  t_start: float | None = None, times=None, max_step: float = 0.0,
                  max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES,
-                 sensitivities: list[str] | None = None) -> Result:
+                 sensitivities: list[str] | None = None, progress=False) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
 
         `sensitivities`: parameter names; the Result then also carries d(column)/d(param) for every
@@ -305,7 +305,11 @@ class Model:
         0 < rtol < 1, atol >= 0 (0 only while no state is zero: CVODE's error weights are 1/(rtol |x| + atol)),
         max_step >= 0 (0: no limit), max_steps >= 1; every time, parameter,
         start value and input sample finite.  A run whose results (time, states, outputs as doubles)
-        would exceed max_result_bytes is refused before it starts.  Bad arguments raise ValueError."""
+        would exceed max_result_bytes is refused before it starts.  Bad arguments raise ValueError.
+
+        `progress`: True draws a tqdm bar on stderr while the run takes longer than half a second; a
+        callable is called as progress(rows, t) with the output rows done (about 200 times a run).
+        The results are the same with and without it (the C driver calls back between rows)."""
         rtol, atol = self._tolerances(rtol, atol)
         max_step = float(max_step)
         if not (math.isfinite(max_step) and max_step >= 0):
@@ -328,11 +332,12 @@ class Model:
         directions, pbar = self._directions(sens, p, fixed)
         sxs = np.zeros((times.size, max(len(sens), 1), max(ns, 1)))
         sys_ = np.zeros((times.size, max(len(sens), 1), max(ny, 1)))
-        rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
-                                      self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
-                                      self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
-                                      stats, msg, _MSG_LEN, len(sens), self._ptr(directions), self._ptr(pbar),
-                                      self._ptr(sxs), self._ptr(sys_))
+        with present.progress(self._ffi, self._lib, progress, times):
+            rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
+                                          self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
+                                          self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
+                                          stats, msg, _MSG_LEN, len(sens), self._ptr(directions), self._ptr(pbar),
+                                          self._ptr(sxs), self._ptr(sys_))
         result = Result(times[:rows].copy(), units={o: self.units[o] for o in self.outputs if o in self.units},
                         outputs=list(self.outputs))
         for k, name in enumerate(sens):

@@ -1,0 +1,171 @@
+"""Issue 12.3, results people read: display units (checked, converted by pint), DataFrames with
+units, plots in display units, the HTML Jupyter shows, and a progress bar that changes no number."""
+import math
+
+import matplotlib
+import numpy as np
+import pytest
+
+import bgc
+from bgc.backend_c.present import HTML_ROWS
+from bgc.frontend.parser import parse_source
+from bgc.frontend.printer import format_source
+from bgc.units import Unit, doc_unit
+
+from ..conftest import EXAMPLES
+
+matplotlib.use("Agg")
+
+# A tank filled at Q0 and drained through a linear R: p -> Q0 * r (750 bar), Q -> Q0 (6 L/min), time
+# constant r V / beta = 0.5 s
+TANK = """model Tank
+  parameter V = 1e-3 "m^3";
+  parameter beta = 1.5e9 "Pa, bulk modulus" display "MPa";
+  parameter Q0 = 1e-4 "m^3/s, supply" display "L/min";
+  parameter r = 7.5e11 "Pa*s/m^3";
+  Sf pump(f = Q0);
+  C tank(c = V/beta);
+  R drain(r = r);
+  0 node;
+  bond pump -> node;
+  bond node -> tank;
+  bond node -> drain;
+  output p = tank.e "Pa, tank pressure" display "bar";
+  output Q = drain.f "m^3/s" display "L/min";
+  output angle = atan(tank.q / V) "rad" display "deg";
+  output q = tank.q "m^3";
+  output twice = 2 * tank.q "twice q";
+end Tank;
+"""
+
+
+@pytest.fixture(scope="module")
+def tank():
+    return bgc.compile(source=TANK)
+
+
+@pytest.fixture(scope="module")
+def run(tank):
+    return tank.simulate(t_end=2.0, dt=0.01, rtol=1e-9, atol=1e-15)
+
+
+def test_display_unit_is_parsed_printed_and_optional():
+    sf = parse_source(TANK)
+    out = {o.name: o for o in sf.models[0].outputs}
+    assert (out["p"].doc, out["p"].display) == ("Pa, tank pressure", "bar") and out["q"].display == ""
+    line = TANK.splitlines()[12]
+    assert (out["p"].display_loc.line, out["p"].display_loc.col) == (13, line.index('"bar"') + 1)
+    printed = format_source(sf)
+    assert 'output p = tank.e "Pa, tank pressure" display "bar";' in printed
+    assert '"m^3/s, supply" display "L/min";' in printed
+    assert format_source(parse_source(printed)) == printed
+    # `display` stays an ordinary name where a name is expected
+    named = parse_source('model A\n  parameter display = 2;\n  output y = display "m" display "mm";\nend A;')
+    assert named.models[0].params[0].name == "display" and named.models[0].outputs[0].display == "mm"
+
+
+def test_model_units_from_doc_strings(tank):
+    assert tank.units["p"] == Unit("Pa", "bar") and tank.units["Q0"] == Unit("m^3/s", "L/min")
+    assert tank.units["q"].shown == "m^3" and tank.units["twice"].shown == ""   # prose names no unit
+    assert doc_unit("m^3/s, flow into the head side") == "m^3/s" and doc_unit("") == ""
+
+
+def test_result_columns_stay_si_and_display_conversion_is_exact(run):
+    t = run.time
+    Q0, r, V, beta = 1e-4, 7.5e11, 1e-3, 1.5e9
+    p_exact = Q0 * r * (1 - np.exp(-t / (r * V / beta)))          # the RC step response, in Pa
+    np.testing.assert_allclose(run["p"], p_exact, rtol=1e-6, atol=1e-3)
+    df = run.to_dataframe()
+    assert df.attrs["units"]["p"] == "Pa" and df.attrs["units"]["twice"] == "" and df.attrs["units"]["time"] == "s"
+    np.testing.assert_array_equal(df["p"].to_numpy(), run["p"])
+    shown = run.to_dataframe(display=True)
+    assert shown.attrs["units"]["p"] == "bar" and shown.attrs["si_units"]["p"] == "Pa"
+    np.testing.assert_allclose(shown["p"].to_numpy(), run["p"] / 1e5, rtol=1e-14)
+    np.testing.assert_allclose(shown["Q"].to_numpy(), run["Q"] * 60_000, rtol=1e-14)      # m^3/s -> L/min
+    np.testing.assert_allclose(shown["angle"].to_numpy(), np.degrees(run["angle"]), rtol=1e-14)
+    np.testing.assert_array_equal(shown["q"].to_numpy(), run["q"])
+
+
+def test_csv_keeps_si(run, tmp_path):
+    run.to_csv(tmp_path / "r.csv")
+    rows = np.loadtxt(tmp_path / "r.csv", delimiter=",", skiprows=1)
+    header = (tmp_path / "r.csv").read_text().splitlines()[0].split(",")
+    np.testing.assert_array_equal(rows[:, header.index("p")], run["p"])
+
+
+def test_plot_shows_display_units(run, tmp_path):
+    fig = run.plot(["p", "Q", "q", "twice"], path=tmp_path / "p.png")
+    assert [a.get_ylabel() for a in fig.axes] == ["p [bar]", "Q [L/min]", "q [m^3]", "twice"]
+    np.testing.assert_allclose(fig.axes[0].lines[0].get_ydata(), run["p"] / 1e5, rtol=1e-14)
+    assert (tmp_path / "p.png").stat().st_size > 1000
+    default = run.plot()                                  # the top model's outputs
+    assert [a.get_ylabel() for a in default.axes][:3] == ["p [bar]", "Q [L/min]", "angle [deg]"]
+    with pytest.raises(KeyError, match="no result column 'nope'"):
+        run.plot(["nope"])
+
+
+def test_cli_plot_uses_display_units(tmp_path):
+    from bgc.cli import main
+
+    src = tmp_path / "tank.bg"
+    src.write_text(TANK)
+    assert main(["simulate", str(src), "--t-end", "0.5", "--out", str(tmp_path / "o.csv"),
+                 "--plot", str(tmp_path / "o.png"), "--quiet"]) == 0
+    assert (tmp_path / "o.png").stat().st_size > 1000
+
+
+def test_html_of_model_and_result(tank, run):
+    html = tank._repr_html_()
+    assert "<b>bgc model Tank</b>: 1 states, 0 inputs, 5 outputs" in html
+    assert "<td style='text-align:left'>1500 MPa</td>" in html          # beta in its display unit
+    assert "<td style='text-align:left'>6 L/min</td>" in html
+    assert "<td style='text-align:left'>0.001 m^3</td>" in html
+    assert "tank pressure" in html and "tank.q" in html
+    rhtml = run._repr_html_()
+    assert f"{run.time.size} samples" in rhtml and "<td style='text-align:left'>bar</td>" in rhtml
+    last_bar = f"{run['p'][-1] / 1e5:.6g}"
+    assert f"<td style='text-align:left'>{last_bar}</td>" in rhtml
+
+
+def test_html_cuts_long_tables():
+    n = HTML_ROWS + 5
+    params = "\n".join(f"  parameter k{i} = {i} \"N/m\";" for i in range(n))
+    model = bgc.compile(source=f"model Many\n{params}\n  Se s(e = k0);\n  C c(c = 1);\n  bond s -> c;\nend Many;")
+    html = model._repr_html_()
+    assert f"<b>parameters</b> ({n + 1})" in html and f"... and {n + 1 - HTML_ROWS} more" in html
+    assert f"k{HTML_ROWS - 1}<" in html and f">k{n - 1}<" not in html
+
+
+@pytest.mark.parametrize("decl, message", [
+    ('"Pa" display "L/min"', "the display unit `L/min` ([length] ** 3 / [time]) is not a unit of `Pa`"),
+    ('"Pa" display "furlongs_per_fortnight_x"', "`furlongs_per_fortnight_x` is not a unit pint knows"),
+    ('display "bar"', "the display unit `bar` needs the SI unit at the start of the doc string"),
+    ('"pressure of the tank" display "bar"', "`pressure of the tank`, the unit its doc string starts with"),
+    ('"bar" display "Pa"', "its doc string's unit `bar` is not an SI unit"),
+])
+def test_bad_display_unit_is_a_located_error(decl, message):
+    src = TANK.replace('"Pa, tank pressure" display "bar"', decl)
+    with pytest.raises(bgc.BgcError) as exc:
+        bgc.compile(source=src)
+    e = exc.value
+    assert message in e.message and e.loc.line == 13 and e.hint
+    assert "output `p`" in e.message
+
+
+def test_progress_changes_no_number():
+    """The bar is drawn from a callback the C driver calls between output rows: the results and
+    CVODE's counters are bit for bit those of a run without it."""
+    model = bgc.compile(EXAMPLES / "quarter_car.bg")
+    plain = model.simulate(t_end=2.0, dt=1e-3)
+    calls = []
+    watched = model.simulate(t_end=2.0, dt=1e-3, progress=lambda rows, t: calls.append((rows, t)))
+    barred = model.simulate(t_end=2.0, dt=1e-3, progress=True)
+    for r in (watched, barred):
+        assert r.stats == plain.stats
+        np.testing.assert_array_equal(r.time, plain.time)
+        for name in plain.names:
+            np.testing.assert_array_equal(r[name], plain[name])
+    n = plain.time.size
+    assert calls[-1] == (n, plain.time[-1]) and 150 <= len(calls) <= 210
+    assert all(b[0] > a[0] and b[1] > a[1] for a, b in zip(calls, calls[1:]))
+    assert math.isclose(calls[0][1], plain.time[calls[0][0] - 1])
