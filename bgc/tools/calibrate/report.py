@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ...output_paths import check_output_folder
+from ...units import Unit
 
 #: a bias is significant when |mean| > BIAS_Z standard errors of the mean (0.3 % false alarms on white noise)
 BIAS_Z = 3.0
@@ -268,6 +269,11 @@ class ReportWriter:
         _atomic_write(self.folder / "report.json", json.dumps(rep, indent=1))
 
 
+def _display_unit(stage, output: str) -> Unit:
+    """How a plot shows `output`: its unit (and display unit) in the stage's model, if it has one."""
+    return getattr(stage.model, "units", {}).get(output, Unit())
+
+
 def _plots(cal, folder: Path, data, vdata, outputs) -> None:
     """fit_<output>.png (estimation record: measured vs the first and last stage, and the residuals) and,
     with a validation record, validation_<output>.png (the same on it)."""
@@ -282,15 +288,18 @@ def _plots(cal, folder: Path, data, vdata, outputs) -> None:
     stages = [("before", cal.before)] + ([("after", cal.after)] if len(cal.stages) > 1 else [])
     for kind, record, simulated in records:
         for m, col in outputs.items():
+            unit = _display_unit(cal.before, m)       # the data are in the output's SI unit, as the model
             measured = record.column(col)
             fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(9, 6))
-            a1.plot(record.time, measured, "k.", ms=2, label=f"measured {col}")
+            a1.plot(record.time, unit.convert(measured), "k.", ms=2, label=f"measured {col}")
             for label, stage in stages:
-                a1.plot(record.time, simulated(stage)[m], label=label)
-                a2.plot(record.time, measured - simulated(stage)[m], label=f"residual {label}")
+                a1.plot(record.time, unit.convert(simulated(stage)[m]), label=label)
+                a2.plot(record.time, unit.convert(measured) - unit.convert(simulated(stage)[m]),
+                        label=f"residual {label}")
             a1.set_title(f"{m}: {'estimation' if kind == 'fit' else 'validation'} record")
             a1.legend()
-            a1.set_ylabel(m)
+            a1.set_ylabel(unit.label(m))
+            a2.set_ylabel(f"residual [{unit.shown}]" if unit.shown else "residual")
             a2.legend()
             a2.set_xlabel("time")
             for a in (a1, a2):
