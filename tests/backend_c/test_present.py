@@ -169,3 +169,20 @@ def test_progress_changes_no_number():
     assert calls[-1] == (n, plain.time[-1]) and 150 <= len(calls) <= 210
     assert all(b[0] > a[0] and b[1] > a[1] for a, b in zip(calls, calls[1:]))
     assert math.isclose(calls[0][1], plain.time[calls[0][0] - 1])
+
+
+def test_display_units_are_not_part_of_the_cache_key(tank):
+    """Two models that differ only in a display unit share one library; each Model shows its own."""
+    other = bgc.compile(source=TANK.replace('display "bar"', 'display "kPa"'))
+    assert other.cache_hit and other.folder == tank.folder
+    assert other.units["p"] == Unit("Pa", "kPa") and tank.units["p"] == Unit("Pa", "bar")
+    r = other.simulate(t_end=0.1, dt=0.05)
+    np.testing.assert_allclose(r.to_dataframe(display=True)["p"], r["p"] / 1e3, rtol=1e-14)
+
+
+def test_a_build_folder_alone_knows_its_units(tmp_path):
+    """Model(folder) of a `-o DIR` build reads the output docs and display units from meta.json."""
+    bgc.compile(source=TANK, out_dir=tmp_path / "build")
+    model = bgc.Model(tmp_path / "build")
+    assert model.units["p"] == Unit("Pa", "bar") and model.units["beta"] == Unit("Pa", "MPa")
+    assert model.output_docs[0] == "Pa, tank pressure"
