@@ -49,6 +49,15 @@ def test_check_summary_gives_counts_and_cuts_long_lists(tmp_path):
     assert "parameters: q" in verbose
 
 
+def test_simulate_progress_flags_change_no_number(tmp_path):
+    """--progress and --quiet are taken; the CSV is the same (the bar itself: test_present.py)."""
+    args = ["simulate", EXAMPLES / "quarter_car.bg", "--t-end", "1", "--dt", "0.001"]
+    loud = bgc(*args, "--progress", "--out", tmp_path / "a.csv")
+    quiet = bgc(*args, "--quiet", "--out", tmp_path / "b.csv")
+    assert loud.returncode == quiet.returncode == 0, loud.stderr + quiet.stderr
+    assert quiet.stderr == "" and (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
+
+
 def test_check_reports_solved_loop():
     r = bgc("check", ROOT / "tests" / "fixtures" / "r_loop.bg")
     assert r.returncode == 0 and "algebraic loop solved symbolically (linear): " in r.stdout

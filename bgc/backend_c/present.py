@@ -76,6 +76,7 @@ def plot(result, names=None, path=None, title: str | None = None):
         unit = column_unit(result, name)
         ax.plot(result.time, unit.convert(result[name]))
         ax.set_ylabel(unit.label(name))
+        ax.ticklabel_format(axis="y", useOffset=False)     # 108.8 deg, not -0.06 + 1.088e2
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
     if title:
@@ -148,6 +149,8 @@ def result_html(result) -> str:
 
 #: how many times a run calls its progress callback at most (every n_times // PROGRESS_CALLS rows)
 PROGRESS_CALLS = 200
+#: seconds a run must take before its bar is drawn (short runs stay quiet)
+PROGRESS_DELAY = 0.5
 
 
 @contextmanager
@@ -165,7 +168,7 @@ def progress(ffi, lib, show, times: np.ndarray):
     else:
         from tqdm import tqdm
 
-        bar = tqdm(total=int(times.size), unit="row", delay=0.5, file=sys.stderr, leave=False,
+        bar = tqdm(total=int(times.size), unit="row", delay=PROGRESS_DELAY, file=sys.stderr, leave=False,
                    desc="simulate", dynamic_ncols=True)
 
         def report(rows, t):

@@ -186,3 +186,13 @@ def test_a_build_folder_alone_knows_its_units(tmp_path):
     model = bgc.Model(tmp_path / "build")
     assert model.units["p"] == Unit("Pa", "bar") and model.units["beta"] == Unit("Pa", "MPa")
     assert model.output_docs[0] == "Pa, tank pressure"
+
+
+def test_progress_bar_is_drawn_on_stderr(monkeypatch, capsys):
+    from bgc.backend_c import present
+
+    monkeypatch.setattr(present, "PROGRESS_DELAY", 0.0)
+    model = bgc.compile(EXAMPLES / "quarter_car.bg")
+    r = model.simulate(t_end=1.0, dt=1e-3, progress=True)
+    err = capsys.readouterr().err
+    assert "simulate:" in err and f"/{r.time.size} " in err      # the bar of this run, cleared at its end
