@@ -49,6 +49,23 @@ def test_check_summary_gives_counts_and_cuts_long_lists(tmp_path):
     assert "parameters: q" in verbose
 
 
+def test_check_summary_cuts_many_loops(tmp_path):
+    """15 algebraic loops: the first SUMMARY_LINES are printed and the count of the rest; --verbose all."""
+    from bgc.pipeline import SUMMARY_LINES
+
+    n = 15
+    stage = "\n".join(f"  Se src{i}(e = 1); 1 s{i}; R a{i}(r = 1); 0 p{i}; R b{i}(r = 3); 1 t{i}; R c{i}(r = 5); "
+                      f"C cap{i}(c = 1); bond src{i} -> s{i} -> p{i} -> t{i} -> cap{i}; bond s{i} -> a{i}; "
+                      f"bond p{i} -> b{i}; bond t{i} -> c{i};" for i in range(n))
+    path = write(tmp_path, f"model Loops\n{stage}\nend Loops;\n")
+    lines = bgc("check", path).stdout.splitlines()
+    loops = [line for line in lines if line.startswith("algebraic loop solved")]
+    assert len(loops) == SUMMARY_LINES and "15 algebraic loops" in lines[1]
+    assert f"... and {n - SUMMARY_LINES} more loops (--verbose lists all)" in lines
+    verbose = bgc("check", path, "--verbose").stdout.splitlines()
+    assert len([line for line in verbose if line.startswith("algebraic loop solved")]) == n
+
+
 def test_simulate_progress_flags_change_no_number(tmp_path):
     """--progress and --quiet are taken; the CSV is the same (the bar itself: test_present.py)."""
     args = ["simulate", EXAMPLES / "quarter_car.bg", "--t-end", "1", "--dt", "0.001"]
