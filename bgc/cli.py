@@ -28,7 +28,7 @@ def cmd_check(args) -> int:
     if args.dump:
         print(comp.dump(args.dump))
     else:
-        print(comp.report())
+        print(comp.report(states=args.states, verbose=args.verbose))
     if args.timings:
         total = sum(comp.timings.values())
         for name, t in comp.timings.items():
@@ -183,7 +183,7 @@ def cmd_simulate(args) -> int:
     _check_names(model, params, inputs)
     try:
         result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,
-                                rtol=args.rtol, atol=args.atol)
+                                rtol=args.rtol, atol=args.atol, progress=_show_progress(args))
         status = 0
     except bgc.SolverError as exc:
         print(f"bgc: error: {exc}", file=sys.stderr)
@@ -193,9 +193,13 @@ def cmd_simulate(args) -> int:
     else:
         result.to_csv(sys.stdout)
     if args.plot:
-        top = [o for o in model.outputs if "." not in o]      # the top model's own outputs
-        plot_result(result, args.plot, top or model.outputs or result.names)
+        plot_result(result, args.plot)       # the top model's own outputs, in their display units
     return status
+
+
+def _show_progress(args) -> bool:
+    """Whether to draw a progress bar: on a terminal (stderr) unless --quiet, and with --progress always."""
+    return not args.quiet and (args.progress or sys.stderr.isatty())
 
 
 def _mapping(items: list[str], what: str) -> dict[str, str]:
@@ -219,7 +223,7 @@ def cmd_calibrate(args) -> int:
         unknown = [f for f in families if f not in FAMILIES]
         if unknown:
             raise BgcError(f"--effects: unknown effect `{unknown[0]}`", hint="effects: " + ", ".join(FAMILIES))
-    show_progress = not args.quiet and (args.progress or sys.stderr.isatty())
+    show_progress = _show_progress(args)
     try:
         with _sigterm_as_interrupt():
             cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"),
@@ -345,21 +349,14 @@ def cmd_sweep(args) -> int:
     return 0
 
 
-def plot_result(result, path, names) -> None:
+def plot_result(result, path, names=None) -> None:
+    """A PNG of `names` (default: the top model's own outputs) in their display units (Result.plot)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(len(names), 1, sharex=True, figsize=(8, 1.8 + 1.6 * len(names)), squeeze=False)
-    for ax, name in zip(axes[:, 0], names):
-        ax.plot(result.time, result[name])
-        ax.set_ylabel(name)
-        ax.grid(True, alpha=0.3)
-    axes[-1, 0].set_xlabel("time [s]")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    plt.close(result.plot(names, path))
 
 
 def cmd_export_fmu(args) -> int:
@@ -399,6 +396,9 @@ def build_parser() -> argparse.ArgumentParser:
     common(c)
     c.add_argument("--dump", choices=NAMES, help="print the form after this pass")
     c.add_argument("--timings", action="store_true", help="print the time each pass took")
+    c.add_argument("--states", action="store_true", help="list every state (long lists are cut otherwise)")
+    c.add_argument("--verbose", "-v", action="store_true",
+                   help="list every state, input, output, parameter, loop and warning")
     c.set_defaults(func=cmd_check)
     e = sub.add_parser("equations", help="print the explicit first-order system")
     common(e)
@@ -417,8 +417,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--param", action="append", default=[], metavar="NAME=VALUE")
     s.add_argument("--input", action="append", default=[], metavar="NAME=VALUE|FILE.csv")
     s.add_argument("--out", help="output CSV (default: standard output)")
-    s.add_argument("--plot", help="write a PNG plot of the outputs")
+    s.add_argument("--plot", help="write a PNG plot of the outputs (in their display units)")
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
+    s.add_argument("--progress", action="store_true",
+                   help="a progress bar on stderr also when it is not a terminal (drawn once a run takes 0.5 s)")
+    s.add_argument("--quiet", action="store_true", help="no progress bar, not even on a terminal")
     s.set_defaults(func=cmd_simulate)
     lz = sub.add_parser("linearize", help="state-space matrices and transfer functions at an operating point")
     common(lz)

@@ -22,6 +22,59 @@ def test_check_prints_summary():
     assert "states: mass.p, spring.q, v.x" in r.stdout and "algebraic loops: none" in r.stdout
 
 
+def test_check_summary_gives_counts_and_cuts_long_lists(tmp_path):
+    """Issue 12.3: a big model's summary stays short: counts first, a long list of names cut after
+    SUMMARY_NAMES with the count of the rest; --states lists every state, --verbose everything."""
+    from bgc.pipeline import SUMMARY_NAMES
+
+    n = 30                                       # an RC ladder of 30 stages: 30 states
+    stages = "\n".join(f"  0 n{i}; C c{i}(c = 1); bond n{i} -> c{i};" for i in range(n))
+    links = "\n".join(f"  1 j{i}; R r{i}(r = 1); bond n{i} -> j{i} -> n{i + 1}; bond j{i} -> r{i};"
+                      for i in range(n - 1))
+    path = write(tmp_path, f"model Wide\n  parameter q = 1 \"m^3/s\";\n  input u = 0;\n  Sf s(f = q*u);\n"
+                           f"  bond s -> n0;\n{stages}\n{links}\n  output y = c0.e \"Pa\";\nend Wide;\n")
+    r = bgc("check", path)
+    assert r.returncode == 0, r.stderr
+    lines = r.stdout.splitlines()
+    assert lines[0].startswith(f"model Wide: {n} states, {1 + n + 3 * (n - 1)} bonds")
+    assert lines[1] == (f"1 input, 1 output, {1 + n} parameters ({n} of them start values), "
+                        "0 algebraic loops, 0 storage in derivative causality")
+    shown = ", ".join(f"c{i}.q" for i in range(SUMMARY_NAMES))
+    assert lines[2] == f"states: {shown}, ... ({n - SUMMARY_NAMES} more; --states lists all)"
+    assert not any(line.startswith(("inputs:", "parameters:")) for line in lines)
+    every = "states: " + ", ".join(f"c{i}.q" for i in range(n))
+    assert every in bgc("check", path, "--states").stdout.splitlines()
+    verbose = bgc("check", path, "--verbose").stdout.splitlines()
+    assert every in verbose and "inputs: u" in verbose and "outputs: y" in verbose
+    assert "parameters: q" in verbose
+
+
+def test_check_summary_cuts_many_loops(tmp_path):
+    """15 algebraic loops: the first SUMMARY_LINES are printed and the count of the rest; --verbose all."""
+    from bgc.pipeline import SUMMARY_LINES
+
+    n = 15
+    stage = "\n".join(f"  Se src{i}(e = 1); 1 s{i}; R a{i}(r = 1); 0 p{i}; R b{i}(r = 3); 1 t{i}; R c{i}(r = 5); "
+                      f"C cap{i}(c = 1); bond src{i} -> s{i} -> p{i} -> t{i} -> cap{i}; bond s{i} -> a{i}; "
+                      f"bond p{i} -> b{i}; bond t{i} -> c{i};" for i in range(n))
+    path = write(tmp_path, f"model Loops\n{stage}\nend Loops;\n")
+    lines = bgc("check", path).stdout.splitlines()
+    loops = [line for line in lines if line.startswith("algebraic loop solved")]
+    assert len(loops) == SUMMARY_LINES and "15 algebraic loops" in lines[1]
+    assert f"... and {n - SUMMARY_LINES} more loops (--verbose lists all)" in lines
+    verbose = bgc("check", path, "--verbose").stdout.splitlines()
+    assert len([line for line in verbose if line.startswith("algebraic loop solved")]) == n
+
+
+def test_simulate_progress_flags_change_no_number(tmp_path):
+    """--progress and --quiet are taken; the CSV is the same (the bar itself: test_present.py)."""
+    args = ["simulate", EXAMPLES / "quarter_car.bg", "--t-end", "1", "--dt", "0.001"]
+    loud = bgc(*args, "--progress", "--out", tmp_path / "a.csv")
+    quiet = bgc(*args, "--quiet", "--out", tmp_path / "b.csv")
+    assert loud.returncode == quiet.returncode == 0, loud.stderr + quiet.stderr
+    assert quiet.stderr == "" and (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
+
+
 def test_check_reports_solved_loop():
     r = bgc("check", ROOT / "tests" / "fixtures" / "r_loop.bg")
     assert r.returncode == 0 and "algebraic loop solved symbolically (linear): " in r.stdout
