@@ -37,6 +37,24 @@ class Call:
 
 
 @dataclass
+class Index:
+    """`base[index]`: one component of a vector (one row of a matrix); indices count from 0.
+    `w[2].f` and `w.f[2]` both parse as Index(Ref(w.f), 2)."""
+
+    base: object
+    index: object
+    loc: Loc
+
+
+@dataclass
+class Matrix:
+    """A literal: `[a, b, c]` (one row: a vector of 3) or `[a, b; c, d]` (rows: a 2x2 matrix)."""
+
+    rows: list[list]
+    loc: Loc
+
+
+@dataclass
 class BinOp:
     op: str          # + - * / ^ < <= > >= == != and or
     left: object
@@ -73,6 +91,7 @@ class Param:
     default: object | None
     doc: str
     loc: Loc
+    dims: tuple[int, ...] = ()      # () a number, (3,) a vector, (3, 3) a matrix
 
 
 @dataclass
@@ -96,6 +115,7 @@ class Port:
     name: str
     doc: str
     loc: Loc
+    size: int = 1                   # the components of its (multi)bond: `port a[3];`
 
 
 @dataclass
@@ -108,10 +128,11 @@ class Output:
 
 @dataclass
 class Bond:
-    """`bond a -> b;` (a chain is split into single bonds by the parser)."""
+    """`bond a -> b;` (a chain is split into single bonds by the parser).  An end is a Ref, or
+    an Index of a Ref (`w[1]`: one component of a vector junction or port)."""
 
-    src: Ref
-    dst: Ref
+    src: object
+    dst: object
     loc: Loc
 
 
@@ -131,6 +152,7 @@ class Element:
     args: list[Arg]
     doc: str
     loc: Loc
+    size: int | None = None         # `1 w[3];`: a vector element of 3 components (None: not given)
 
 
 @dataclass
@@ -161,6 +183,11 @@ class SourceFile:
     models: list[ModelDef]
 
 
+def end_text(end) -> str:
+    """The text of a bond end: `w`, `inst.a`, `w[1]`."""
+    return format_expr(end)
+
+
 def format_expr(e) -> str:
     """Source-like text of an expression (for dumps and messages); iterative, so that a
     10 000-term sum (a left-deep chain of BinOps) prints without recursion."""
@@ -186,6 +213,15 @@ def _format_pieces(e) -> list:
         return [T(repr(e.value))]
     if isinstance(e, Ref):
         return [T(e.name)]
+    if isinstance(e, Index):
+        return [e.base, T("["), e.index, T("]")]
+    if isinstance(e, Matrix):
+        pieces = [T("[")]
+        for r, row in enumerate(e.rows):
+            pieces += [T("; ")] * (r > 0)
+            for k, a in enumerate(row):
+                pieces += [T(", ")] * (k > 0) + [a]
+        return pieces + [T("]")]
     if isinstance(e, Call):
         pieces: list = [T(f"{e.func}(")]
         for k, a in enumerate(e.args):
@@ -222,6 +258,10 @@ def children(e) -> list:
         return [e.cond, e.then, e.orelse]
     if isinstance(e, Call):
         return list(e.args)
+    if isinstance(e, Index):
+        return [e.base, e.index]
+    if isinstance(e, Matrix):
+        return [a for row in e.rows for a in row]
     return []
 
 
@@ -230,7 +270,7 @@ def too_deep(e, limit: int):
     todo = [(e, 1)]
     while todo:
         node, level = todo.pop()
-        if not isinstance(node, (BinOp, UnaryOp, IfExpr, Call)):
+        if not isinstance(node, (BinOp, UnaryOp, IfExpr, Call, Index, Matrix)):
             continue
         if level > limit:
             return node
@@ -288,7 +328,7 @@ def format_source_file(sf: SourceFile) -> str:
             args = ", ".join(f"{a.name}={format_expr(a.expr)}" for a in e.args)
             out.append(f"  {e.type_name} {e.name}({args})")
         for b in m.bonds:
-            out.append(f"  bond {b.src.name} -> {b.dst.name}")
+            out.append(f"  bond {end_text(b.src)} -> {end_text(b.dst)}")
         for o in m.outputs:
             out.append(f"  output {o.name} = {format_expr(o.expr)}")
         if m.experiment:

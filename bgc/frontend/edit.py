@@ -181,7 +181,8 @@ def replace_uses(m: ast.ModelDef, name: str, replacement) -> int:
     return count
 
 
-_CHILDREN = {ast.BinOp: ("left", "right"), ast.UnaryOp: ("operand",), ast.IfExpr: ("cond", "then", "orelse")}
+_CHILDREN = {ast.BinOp: ("left", "right"), ast.UnaryOp: ("operand",), ast.IfExpr: ("cond", "then", "orelse"),
+             ast.Index: ("base", "index")}
 
 
 def _substitute(e, name: str, replacement):
@@ -198,6 +199,8 @@ def _substitute(e, name: str, replacement):
         node = stack.pop()
         if isinstance(node, ast.Call):
             slots = [(node.args, i) for i in range(len(node.args))]
+        elif isinstance(node, ast.Matrix):
+            slots = [(row, i) for row in node.rows for i in range(len(row))]
         else:
             slots = [(node, attr) for attr in _CHILDREN.get(type(node), ())]
         for holder, key in slots:
@@ -227,6 +230,10 @@ def copy_tree(e):
         return ast.UnaryOp(e.op, copy_tree(e.operand), e.loc)
     if isinstance(e, ast.IfExpr):
         return ast.IfExpr(copy_tree(e.cond), copy_tree(e.then), copy_tree(e.orelse), e.loc)
+    if isinstance(e, ast.Index):
+        return ast.Index(copy_tree(e.base), copy_tree(e.index), e.loc)
+    if isinstance(e, ast.Matrix):
+        return ast.Matrix([[copy_tree(a) for a in row] for row in e.rows], e.loc)
     raise TypeError(f"not an expression: {e!r}")
 
 

@@ -21,7 +21,7 @@ import sympy as sp
 from ..middle import elements, finite
 from ..middle.graph import FlatBond, FlatElement, FlatGraph, FlatInput, FlatOutput, FlatParam, FlatTable
 from ..middle.symbols import FLAT_NESTING, G_STANDARD, T, Delay, Interp, expression_depth, sym
-from . import ast, typecheck
+from . import ast, multibond, typecheck, vectors
 from ..diagnostics import BgcError, ErrorCollector, Loc, Note
 from .elaborate import Instance
 from .printer import format_expr
@@ -75,6 +75,8 @@ class _RawBond:
     loc: Loc
     owner: str  # prefix of the instance that declared it
     declared_at: Loc | None = None  # where this bond was written (loc may move when ports join)
+    group: str = ""     # the multibond it is one component of (`w -> body`), "" for a scalar bond
+    component: int = 0
 
     def __post_init__(self):
         self.declared_at = self.declared_at or self.loc
@@ -94,6 +96,8 @@ class _Flattener:
         self._ill_typed: set[int] = set()    # ids of expressions with a type error (reported)
         self._failed: set[str] = set()       # full names of outputs and tables whose error is reported
         self._skipped = 0                    # declarations skipped for an error already reported
+        self.vector_nodes: dict[str, tuple[list[str], list[str]]] = {}   # vector element -> (in, out) components
+        self._failed_elements: set[str] = set()
 
     # ---- checks
     def typecheck(self) -> None:
@@ -129,6 +133,10 @@ class _Flattener:
     @staticmethod
     def check_finite(value: sp.Expr, loc: Loc, what: str) -> None:
         """A value that is infinite, NaN, complex, beyond a double or nested too deep is an error at `loc`."""
+        if vectors.is_matrix(value):
+            for v in value:
+                _Flattener.check_finite(v, loc, what)
+            return
         why = finite.problem(value)
         if why:
             raise BgcError(f"{what} is {why}", loc, hint=finite.HINT)
@@ -178,7 +186,7 @@ class _Flattener:
             else:
                 if isinstance(node, ast.Call):
                     self.check_call(node)
-                elif not isinstance(node, (ast.BinOp, ast.UnaryOp, ast.IfExpr)):
+                elif not isinstance(node, (ast.BinOp, ast.UnaryOp, ast.IfExpr, ast.Index, ast.Matrix)):
                     raise BgcError(f"unsupported expression {node!r}")
                 kids = _operands(node)
                 todo.append((node, kids))
@@ -188,10 +196,28 @@ class _Flattener:
 
     def _combine(self, node, operands: list, args: list, inst):
         """The sympy value of `node` from the values of its operands."""
+        if isinstance(node, ast.Index):
+            return vectors.index(args[0], args[1], node.loc, format_expr(node.base))
+        if isinstance(node, ast.Matrix):
+            rows, at = [], 0
+            for row in node.rows:
+                rows.append(args[at:at + len(row)])
+                at += len(row)
+            return vectors.literal(rows, node.loc, [row[0].loc for row in node.rows])
         if isinstance(node, ast.UnaryOp):
             return sp.Not(args[0]) if node.op == "not" else -args[0]
         if isinstance(node, ast.IfExpr):
+            if vectors.is_matrix(args[1]) or vectors.is_matrix(args[2]):
+                return self._vector_if(node, args)
             return sp.Piecewise((args[1], args[0]), (args[2], True))
+        if isinstance(node, ast.Call) and node.func in vectors.FUNCTIONS:
+            return vectors.call(node.func, args, node.loc)
+        if any(vectors.is_matrix(v) for v in args) and not (isinstance(node, ast.BinOp) and node.op in "+-*/"):
+            what = f"`{node.func}`" if isinstance(node, ast.Call) else f"`{node.op}`"
+            bad = next(v for v in args if vectors.is_matrix(v))
+            raise BgcError(f"{what} takes numbers, got {vectors.describe(bad)} in `{ast.format_expr(node)}`",
+                           node.loc, hint="index a component (`v[0]`), or use a vector function "
+                                          "(dot, cross, norm)")
         if isinstance(node, ast.Call):
             if node.func == "interp":
                 return Interp(sp.Integer(self.table_ref(node.args[0], inst).index), args[0])
@@ -209,16 +235,44 @@ class _Flattener:
         if node.op == "^":
             return args[0] ** args[1]
         ops = _chain_ops(node)
+        if any(vectors.is_matrix(v) for v in args):
+            return self._vector_chain(node, ops, args)
         if ops[0] in "+-":
             return sp.Add(*[v if op == "+" else -v for op, v in zip(ops, args)])
         return sp.Mul(*[v if op == "*" else 1 / v for op, v in zip(ops, args)])
 
+    @staticmethod
+    def _vector_chain(node, ops: list[str], args: list):
+        """A chain `a + b - c` or `a * b / c` with a vector or matrix among its operands, left to right."""
+        text = ast.format_expr(node)
+        acc = args[0] if ops[0] != "-" else -args[0]
+        for op, v in zip(ops[1:], args[1:]):
+            if vectors.is_matrix(acc) or vectors.is_matrix(v):
+                acc = vectors.arithmetic(op, acc, v, node.loc, text)
+            else:
+                acc = {"+": lambda: acc + v, "-": lambda: acc - v, "*": lambda: acc * v, "/": lambda: acc / v}[op]()
+        return acc
+
+    @staticmethod
+    def _vector_if(node, args: list):
+        """`if C then A else B` of two vectors or matrices of one shape: component by component."""
+        a, b = args[1], args[2]
+        if not (vectors.is_matrix(a) and vectors.is_matrix(b)) or a.shape != b.shape:
+            raise BgcError(f"the branches of `if` are {vectors.describe(a)} and {vectors.describe(b)}", node.loc,
+                           hint="both branches need the same shape")
+        return vectors.Matrix(a.shape[0], a.shape[1],
+                              [sp.Piecewise((x, args[0]), (y, True)) for x, y in zip(a, b)])
+
     def check_call(self, e: ast.Call) -> None:
         """A known function with the right number of arguments."""
-        lo, hi = _ARITY.get(e.func, (1, 1))
-        if e.func not in _FUNCS and e.func not in _SPECIAL:
+        if e.func in vectors.FUNCTIONS:
+            lo, hi, _ = vectors.FUNCTIONS[e.func]
+        else:
+            lo, hi = _ARITY.get(e.func, (1, 1))
+        if e.func not in _FUNCS and e.func not in _SPECIAL and e.func not in vectors.FUNCTIONS:
             raise BgcError(f"unknown function `{e.func}`", e.loc,
-                           hint="functions: " + ", ".join(sorted(list(_FUNCS) + list(_SPECIAL))))
+                           hint="functions: " + ", ".join(sorted(list(_FUNCS) + list(_SPECIAL)
+                                                                 + list(vectors.FUNCTIONS))))
         if not lo <= len(e.args) <= hi:
             raise BgcError(f"`{e.func}` takes {lo if lo == hi else f'{lo} or more'} argument(s), "
                            f"got {len(e.args)}", e.loc)
@@ -284,10 +338,15 @@ class _Flattener:
         if kind in ("param", "input", "output", "table") and len(parts) > 1:
             raise BgcError(f"`{head}` is a {kind} and has no member `{parts[1]}`", loc)
         if kind == "param":
-            return sym(full)
+            return multibond.symbols(full, node.dims) if node.dims else sym(full)
         if kind == "input":
             if head in inst.modifiers:
-                return self.expr(inst.modifiers[head].expr, inst.parent)
+                value = self.expr(inst.modifiers[head].expr, inst.parent)
+                if vectors.is_matrix(value):
+                    raise BgcError(f"input `{full}` is bound to {vectors.describe(value)}",
+                                   inst.modifiers[head].loc, hint="an input is a number; bind each component "
+                                                                  "to an input of its own")
+                return value
             return sym(full)
         if kind == "table":
             raise BgcError(f"table `{head}` used as a value", loc, hint=f"write interp({head}, x)")
@@ -299,9 +358,16 @@ class _Flattener:
             what = f"{node.type_name} element" if kind == "element" else "port"
             hint = f"a {what} has " + (", ".join(f"{head}.{v}" for v in allowed) if allowed else "no readable variables")
             raise BgcError(f"`{'.'.join(parts)}` is not a variable of {what} `{head}`", loc, hint=hint)
-        if entry and entry.state_if_read and parts[1] == entry.state and full not in self.g.displacements:
-            self.g.displacements.append(full)
-        return sym(f"{full}.{parts[1]}")
+        size = (node.size or 1) if kind == "element" else node.size
+        if kind == "element" and node.size is not None:
+            names = [multibond.component(full, k) for k in range(node.size)]
+        else:
+            names = [full] if size == 1 else [multibond.component(full, k) for k in range(size)]
+        if entry and entry.state_if_read and parts[1] == entry.state:
+            self.g.displacements.extend(n for n in names if n not in self.g.displacements)
+        if len(names) == 1 and not (kind == "element" and node.size is not None):
+            return sym(f"{names[0]}.{parts[1]}")
+        return vectors.vector([sym(f"{n}.{parts[1]}") for n in names])
 
     def output_value(self, full: str, head: str, node: ast.Output, inst: Instance, loc: Loc) -> sp.Expr:
         """The flattened expression of an output, computed once: a chain of outputs each using the
@@ -335,8 +401,9 @@ class _Flattener:
                 with self.declaration():
                     self.input(i, inst)
         for p in m.ports:
-            self.port_owner["port:" + inst.prefix + p.name] = inst.prefix
-            self.port_loc["port:" + inst.prefix + p.name] = p.loc
+            for port in _port_nodes(inst.prefix + p.name, p.size):
+                self.port_owner[port] = inst.prefix
+                self.port_loc[port] = p.loc
         for el in m.elements:
             if elements.is_primitive(el.type_name):
                 with self.declaration():
@@ -356,10 +423,20 @@ class _Flattener:
         self.g.inputs[inst.prefix + i.name] = FlatInput(inst.prefix + i.name, default, i.doc, i.loc)
 
     def bond(self, b: ast.Bond, inst: Instance) -> None:
-        src, dst = self.node(b.src, inst), self.node(b.dst, inst)
+        src, dst = self.ends(b.src, inst, "out"), self.ends(b.dst, inst, "in")
+        a_text, b_text = format_expr(b.src), format_expr(b.dst)
+        if len(src) != len(dst):
+            def size(n):
+                return "a scalar" if n == 1 else f"a multibond of {n}"
+            raise BgcError(f"bond `{a_text} -> {b_text}` joins ends of different sizes: `{a_text}` is "
+                           f"{size(len(src))}, `{b_text}` is {size(len(dst))}", b.loc,
+                           hint="both ends need the same number of components; bond one component with "
+                                "`w[k]`, or declare the sizes alike (`port a[3];`, `1 w[3];`)")
         if src == dst:
-            raise BgcError(f"bond from `{b.src.name}` to itself", b.loc)
-        self.bonds.append(_RawBond(src, dst, b.loc, inst.prefix))
+            raise BgcError(f"bond from `{a_text}` to itself", b.loc)
+        group = f"{inst.prefix}{a_text} -> {inst.prefix}{b_text}" if len(src) > 1 else ""
+        for k, (s_k, d_k) in enumerate(zip(src, dst)):
+            self.bonds.append(_RawBond(s_k, d_k, b.loc, inst.prefix, group=group, component=k))
 
     def output(self, o: ast.Output, inst: Instance) -> None:
         full = inst.prefix + o.name
@@ -368,11 +445,19 @@ class _Flattener:
                            hint="`time` is the time column of every result (CSV, Result, DataFrame); rename it")
         value = self.output_value(full, o.name, o, inst, o.loc)
         self.check_finite(value, o.loc, f"output `{full}`")
+        if vectors.is_matrix(value):     # a vector output is a column per component: `h[0]`, `h[1]`, ...
+            dims = value.shape if not vectors.is_vector(value) else value.shape[:1]
+            for index, v in multibond.entries(value if len(dims) == 2 else list(value), dims):
+                name = multibond.component(full, *index)
+                self.g.outputs[name] = FlatOutput(name, v, o.doc, o.loc)
+            return
         self.g.outputs[full] = FlatOutput(full, value, o.doc, o.loc)
 
     def constant(self, e, inst, what: str) -> float:
         v = self.expr(e, inst)
         self.check_finite(v, e.loc, what)
+        if vectors.is_matrix(v):
+            raise BgcError(f"{what} is {vectors.describe(v)}; it must be a number", e.loc)
         if not v.is_number:
             raise BgcError(f"{what} must be a constant number", e.loc)
         return float(v)
@@ -429,8 +514,29 @@ class _Flattener:
                            hint=f"give it a default (`parameter {p.name} = ...;`) or a modifier "
                                 f"(`{inst.model.name} {inst.name or 'x'}({p.name} = ...)`)")
         self.check_finite(value, loc, f"parameter `{full}`")
+        if p.dims or vectors.is_matrix(value):
+            self.vector_param(p, full, value, loc)
+            return
         self.check_parametric(value, p.loc, f"parameter `{full}`")
         self.g.params[full] = FlatParam(full, value, p.doc, p.loc)
+
+    def vector_param(self, p: ast.Param, full: str, value, loc: Loc) -> None:
+        """`parameter r[3] = [...]`: one parameter per component, `r[0]`, `r[1]`, `r[2]`."""
+        shape = p.dims if len(p.dims) != 1 else (p.dims[0], 1)
+        if not p.dims:
+            size = "[" + ", ".join(map(str, value.shape if value.shape[1] != 1 else value.shape[:1])) + "]"
+            raise BgcError(f"parameter `{full}` is {vectors.describe(value)}, but it is declared as a number", loc,
+                           hint=f"declare its size: `parameter {p.name}{size} = ...;`")
+        if not vectors.is_matrix(value) or value.shape != shape:
+            want = f"a vector of {p.dims[0]}" if len(p.dims) == 1 else f"a {p.dims[0]}x{p.dims[1]} matrix"
+            raise BgcError(f"parameter `{full}` is declared {want} but its value is {vectors.describe(value)}", loc,
+                           hint="write a vector as [a, b, c] and a matrix row by row, [a, b; c, d]")
+        if len(p.dims) > 2:
+            raise BgcError(f"parameter `{full}` has {len(p.dims)} sizes; vectors and matrices take 1 or 2", p.loc)
+        for index, v in multibond.entries(value if len(p.dims) == 2 else list(value), p.dims):
+            name = multibond.component(full, *index)
+            self.check_parametric(v, p.loc, f"parameter `{name}`")
+            self.g.params[name] = FlatParam(name, v, p.doc, p.loc)
 
     def check_parametric(self, value, loc, what: str) -> None:
         """Note that `value` may use only parameters; checked by `check_parameters` once all are
@@ -458,10 +564,18 @@ class _Flattener:
                            notes=[Note(params[n].loc, f"`{n}` is declared here") for n in cycle[1:]], hint=hint)
 
     def element(self, el: ast.Element, inst: Instance) -> None:
+        try:
+            self._element(el, inst)
+        except (BgcError, _AlreadyReported):
+            self._failed_elements.add(inst.prefix + el.name)     # its bonds are skipped quietly
+            raise
+
+    def _element(self, el: ast.Element, inst: Instance) -> None:
         kind, full = el.type_name, inst.prefix + el.name
         entry = elements.kind(kind)
         allowed = entry.attributes
         attrs: dict[str, sp.Expr] = {}
+        locs: dict[str, Loc] = {}
         for a in el.args:
             if a.name not in allowed:
                 raise BgcError(f"{kind} element `{el.name}` has no attribute `{a.name}`", a.loc,
@@ -469,8 +583,13 @@ class _Flattener:
             if a.name in attrs:
                 raise BgcError(f"attribute `{a.name}` given twice", a.loc)
             law_var = entry.law_locals.get(a.name)
-            local = {law_var: sym(f"{full}.{law_var}")} if law_var else None
+            if law_var and el.size is not None:      # a vector law reads the vector of its own variable
+                local = {law_var: vectors.vector([sym(f"{multibond.component(full, k)}.{law_var}")
+                                                  for k in range(el.size)])}
+            else:
+                local = {law_var: sym(f"{full}.{law_var}")} if law_var else None
             attrs[a.name] = self.expr(a.expr, inst, local)
+            locs[a.name] = a.expr.loc
             self.check_finite(attrs[a.name], a.loc, f"attribute `{a.name}` of {kind} `{el.name}`")
         required = entry.laws
         given = [r for r in required if r in attrs]
@@ -478,6 +597,32 @@ class _Flattener:
             laws = " or ".join(f"{kind} {el.name}({r} = ...)" for r in required)
             msg = "needs" if not given else "takes only one of"
             raise BgcError(f"{kind} element `{el.name}` {msg} {', '.join(required)}", el.loc, hint=f"write {laws}")
+        vector_attr = next((a for a, v in attrs.items() if vectors.is_matrix(v)), None)
+        if el.size is not None or (vector_attr and entry.ports == elements.TWO_PORT):
+            self.vector_element(el, full, kind, attrs, locs)
+            return
+        if vector_attr:
+            raise BgcError(f"attribute `{vector_attr}` of {kind} `{el.name}` is "
+                           f"{vectors.describe(attrs[vector_attr])}, but `{el.name}` is a scalar element",
+                           locs[vector_attr], hint=f"declare its size, `{kind} {el.name}[3](...)`, or give a number")
+        self.add_element(full, kind, attrs, el.loc, el.doc)
+
+    def vector_element(self, el: ast.Element, full: str, kind: str, attrs: dict, locs: dict) -> None:
+        """A vector element: its scalar components, the bonds between them, and the component
+        nodes outside bonds reach (`multibond.expand`)."""
+        plan = multibond.expand(full, kind, attrs, el.size, locs, el.loc)
+        for name, kind_k, attrs_k in plan.elements:
+            self.add_element(name, kind_k, attrs_k, el.loc, el.doc)
+        label = f"{full} (inside)"
+        for src, dst in plan.bonds:
+            self.bonds.append(_RawBond(src, dst, el.loc, full.rsplit(".", 1)[0] + "." if "." in full else "",
+                                       group=label))
+        self.vector_nodes[full] = (plan.ins, plan.outs)
+
+    def add_element(self, full: str, kind: str, attrs: dict, loc: Loc, doc: str) -> None:
+        """One scalar element of the flat graph (with the parameter of its start value)."""
+        entry = elements.kind(kind)
+        el = ast.Element(kind, full.rsplit(".", 1)[-1], [], doc, loc)
         for a in entry.parametric:
             self.check_parametric(attrs[a], el.loc, f"the modulus of {kind} `{el.name}`")
         if entry.is_storage:
@@ -487,17 +632,49 @@ class _Flattener:
             self.g.params[f"{full}.{start}"] = FlatParam(f"{full}.{start}", value, f"start value of {full}.{state}", el.loc)
         self.g.elements[full] = FlatElement(full, kind, attrs, el.loc, el.doc)
 
-    def node(self, ref: ast.Ref, inst: Instance) -> str:
+    def ends(self, end, inst: Instance, side: str) -> list[str]:
+        """The flat nodes a bond end reaches, one per component: `w` (all of them), `w[1]` (one)."""
+        if not isinstance(end, ast.Index):
+            return self.node(end, inst, side)
+        ref, index = end.base, end.index
+        if not isinstance(ref, ast.Ref):
+            raise BgcError(f"cannot bond `{format_expr(end)}`: one subscript selects one component", end.loc,
+                           hint="bond `w[1]`: component 1 of vector junction or port `w`")
+        if not (isinstance(index, ast.Num) and float(index.value).is_integer()):
+            raise BgcError(f"the component of a bond end must be a whole number, not `{format_expr(index)}`",
+                           index.loc, hint="components count from 0: `w[0]`, `w[1]`, `w[2]`")
+        nodes = self.node(ref, inst, side)
+        decl = inst.names.get(ref.parts[0])
+        if decl and decl[0] == "element" and elements.kind(decl[1].type_name).ports == elements.TWO_PORT:
+            raise BgcError(f"cannot bond one component of {decl[1].type_name} `{ref.name}`", end.loc,
+                           hint="bond the whole two-port, and pick the component at a vector junction")
+        k = int(index.value)
+        if not 0 <= k < len(nodes):
+            raise BgcError(f"component {k} is out of range: `{ref.name}` has {len(nodes)} "
+                           f"component{'s' if len(nodes) != 1 else ''}", index.loc,
+                           hint=f"components count from 0 to {len(nodes) - 1}" if len(nodes) > 1 else
+                           f"`{ref.name}` is a scalar: bond it without a subscript")
+        return [nodes[k]] if len(nodes) > 1 else nodes
+
+    def node(self, ref: ast.Ref, inst: Instance, side: str = "in") -> list[str]:
+        """The flat nodes of a bond end that names an element or a port: one per component; `side`
+        ('in' or 'out') picks a vector two-port's input or output components."""
         decl = inst.names.get(ref.parts[0])
         kind = decl[0] if decl else None
         if len(ref.parts) == 1 and kind == "element" and elements.is_primitive(decl[1].type_name):
-            return inst.prefix + ref.parts[0]
+            full = inst.prefix + ref.parts[0]
+            if full in self.vector_nodes:
+                return self.vector_nodes[full][0 if side == "in" else 1]
+            if full in self._failed_elements:
+                raise _AlreadyReported()
+            return [full]
         if len(ref.parts) == 1 and kind == "port":
-            return "port:" + inst.prefix + ref.parts[0]
+            return _port_nodes(inst.prefix + ref.parts[0], decl[1].size)
         if kind == "instance":
             child = inst.children[ref.parts[0]]
-            if len(ref.parts) == 2 and child.names.get(ref.parts[1], (None,))[0] == "port":
-                return "port:" + child.prefix + ref.parts[1]
+            found = child.names.get(ref.parts[1]) if len(ref.parts) == 2 else None
+            if found and found[0] == "port":
+                return _port_nodes(child.prefix + ref.parts[1], found[1].size)
             ports = [n for n, (k, _) in child.names.items() if k == "port"]
             raise BgcError(f"`{ref.name}` is not a port of `{ref.parts[0]}`", ref.loc,
                            hint=f"{child.model.name} has ports: " + (", ".join(ports) or "none"))
@@ -551,7 +728,7 @@ class _Flattener:
         self.join_ports()
         g = self.g
         for n, rb in enumerate(self.bonds):
-            g.bonds.append(FlatBond(n, rb.src, rb.dst, rb.loc))
+            g.bonds.append(FlatBond(n, rb.src, rb.dst, rb.loc, group=rb.group, component=rb.component))
         ids = {id(rb): n for n, rb in enumerate(self.bonds)}
         for name, rb in sorted(self.port_bond.items()):
             g.ports[name] = (ids[id(rb)], 1)
@@ -592,6 +769,13 @@ class _Flattener:
         self.check_parametric(x0, el.loc, f"the start value of `{el.name}.{state}`")
         self.g.params[f"{el.name}.{start}"] = FlatParam(f"{el.name}.{start}", x0, f"start value of {el.name}.{state}",
                                                         el.loc)
+
+
+def _port_nodes(full: str, size: int) -> list[str]:
+    """The flat nodes of a port: `port:a`, or one per component of a vector port (`port:a[0]`, ...)."""
+    if size == 1:
+        return ["port:" + full]
+    return ["port:" + multibond.component(full, k) for k in range(size)]
 
 
 def _first_cycle(deps: dict[str, list[str]]) -> list[str] | None:

@@ -15,7 +15,7 @@ from ..diagnostics import BgcError, ErrorCollector, Loc, register_source
 _TOKEN_NAMES = {
     "SEMICOLON": "';'", "LPAR": "'('", "RPAR": "')'", "EQUAL": "'='", "NAME": "a name",
     "NUMBER": "a number", "STRING": "a doc string", "COMMA": "','", "__ANON_0": "'->'",
-    "RSQB": "']'", "LSQB": "'['", "DOT": "'.'", "END": "'end'",
+    "RSQB": "']'", "LSQB": "'['", "DOT": "'.'", "END": "'end'", "SEMICOLON_": "';'",
 }
 
 
@@ -204,7 +204,35 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Num(float(c[0]), self._tokloc(c[0]))
 
     def ref(self, meta, c):
-        return ast.Ref(tuple(str(t) for t in c), self._tokloc(c[0]))
+        """A dotted name; its subscripts apply to the value of the whole name, in order
+        (`w[2].f` is component 2 of `w.f`, as is `w.f[2]`)."""
+        names = tuple(str(t) for t in c if isinstance(t, Token))
+        node = ast.Ref(names, self._tokloc(c[0]))
+        for index in (x for x in c if not isinstance(x, Token)):
+            node = ast.Index(node, index, index.loc)
+        return node
+
+    def indexed(self, meta, c):
+        node = c[0]
+        for index in c[1:]:
+            node = ast.Index(node, index, index.loc)
+        return node
+
+    def matrix_row(self, meta, c):
+        return list(c)
+
+    def matrix(self, meta, c):
+        return ast.Matrix(list(c), self._loc(meta))
+
+    def dims(self, meta, c):
+        sizes = []
+        for tok in c:
+            value = float(tok)
+            if not value.is_integer() or value < 1:
+                raise BgcError(f"a size must be a whole number >= 1, not `{tok}`", self._tokloc(tok),
+                               hint="write e.g. `port a[3];` or `1 w[3];`")
+            sizes.append(int(value))
+        return tuple(sizes)
 
     def call(self, meta, c):
         args = [a for a in c[1:] if a is not None]
@@ -261,7 +289,7 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Import(names, wildcard, self._loc(meta))
 
     def param_decl(self, meta, c):
-        return ast.Param(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
+        return ast.Param(str(c[0]), c[2], _doc(c[3]), self._tokloc(c[0]), c[1] or ())
 
     def input_decl(self, meta, c):
         return ast.Input(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
@@ -277,9 +305,18 @@ class _ToAst(Transformer_NonRecursive):
         rows = [r for r in c[1:-1] if isinstance(r, list)]
         return ast.Table(str(c[0]), rows, _doc(c[-1]), self._tokloc(c[0]))
 
+    def port_name(self, meta, c):
+        return c[0], c[1]
+
     def port_decl(self, meta, c):
         doc = _doc(c[-1])
-        return [ast.Port(str(t), doc, self._tokloc(t)) for t in c[:-1]]
+        ports = []
+        for tok, dims in c[:-1]:
+            if dims is not None and len(dims) != 1:
+                raise BgcError(f"port `{tok}` has a size of {len(dims)} numbers; a port takes one",
+                               self._tokloc(tok), hint=f"write `port {tok}[3];` for a multibond of 3")
+            ports.append(ast.Port(str(tok), doc, self._tokloc(tok), dims[0] if dims else 1))
+        return ports
 
     def output_decl(self, meta, c):
         return ast.Output(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
@@ -294,9 +331,12 @@ class _ToAst(Transformer_NonRecursive):
         return (".".join(str(t) for t in c), self._tokloc(c[0]))
 
     def element_decl(self, meta, c):
-        (type_name, loc), name = c[0], c[1]
-        args = [a for a in c[2:] if isinstance(a, ast.Arg)]
-        return ast.Element(type_name, str(name), args, _doc(c[-1]), loc)
+        (type_name, loc), name, dims = c[0], c[1], c[2]
+        args = [a for a in c[3:] if isinstance(a, ast.Arg)]
+        if dims is not None and len(dims) != 1:
+            raise BgcError(f"element `{name}` has a size of {len(dims)} numbers; an element takes one",
+                           self._tokloc(name), hint=f"write `{type_name} {name}[3]` for 3 components")
+        return ast.Element(type_name, str(name), args, _doc(c[-1]), loc, dims[0] if dims else None)
 
     def model_def(self, meta, c):
         name, doc, items, end_name = c[0], c[1], c[2:-1], c[-1]

@@ -66,6 +66,18 @@ def _parts(e) -> list[tuple]:
         return [("text", _number(e.value))]
     if isinstance(e, ast.Ref):
         return [("text", e.name)]
+    if isinstance(e, ast.Index):
+        return [("node", e.base, _ATOM), ("text", "["), ("node", e.index, _IF), ("text", "]")]
+    if isinstance(e, ast.Matrix):
+        parts = [("text", "[")]
+        for r, row in enumerate(e.rows):
+            if r:
+                parts.append(("text", "; "))
+            for i, a in enumerate(row):
+                if i:
+                    parts.append(("text", ", "))
+                parts.append(("node", a, _IF))
+        return parts + [("text", "]")]
     if isinstance(e, ast.Call):
         parts: list[tuple] = [("text", f"{e.func}(")]
         for i, a in enumerate(e.args):
@@ -87,6 +99,11 @@ def _parts(e) -> list[tuple]:
     raise TypeError(f"not an expression: {e!r}")
 
 
+def _dims(dims) -> str:
+    """`[3]`, `[3, 3]`, or nothing for a scalar."""
+    return f"[{', '.join(map(str, dims))}]" if dims else ""
+
+
 def _doc(doc: str) -> str:
     return f' "{doc}"' if doc else ""
 
@@ -101,15 +118,17 @@ def format_model(m: ast.ModelDef) -> str:
     for kind, decls in (("parameter", m.params), ("input", m.inputs)):
         for d in decls:
             value = f" = {format_expr(d.default)}" if d.default is not None else ""
-            lines.append(f"  {kind} {d.name}{value}{_doc(d.doc)};")
+            dims = _dims(getattr(d, "dims", ()))
+            lines.append(f"  {kind} {d.name}{dims}{value}{_doc(d.doc)};")
     for t in m.tables:
         rows = "; ".join(", ".join(_number(v) for v in row) for row in t.rows)
         lines.append(f"  table {t.name} = [{rows}]{_doc(t.doc)};")
-    lines += [f"  port {p.name}{_doc(p.doc)};" for p in m.ports]
+    lines += [f"  port {p.name}{_dims((p.size,) if p.size != 1 else ())}{_doc(p.doc)};" for p in m.ports]
     for el in m.elements:
         args = f"({_args(el.args)})" if el.args else ""
-        lines.append(f"  {el.type_name} {el.name}{args}{_doc(el.doc)};")
-    lines += [f"  bond {b.src.name} -> {b.dst.name};" for b in m.bonds]
+        size = _dims((el.size,) if el.size is not None else ())
+        lines.append(f"  {el.type_name} {el.name}{size}{args}{_doc(el.doc)};")
+    lines += [f"  bond {format_expr(b.src)} -> {format_expr(b.dst)};" for b in m.bonds]
     lines += [f"  output {o.name} = {format_expr(o.expr)}{_doc(o.doc)};" for o in m.outputs]
     if m.experiment is not None:
         lines.append(f"  experiment({_args(m.experiment.args)});")

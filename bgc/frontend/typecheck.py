@@ -119,6 +119,10 @@ def _operands(e) -> list[tuple[object, str, str]]:
                 (e.orelse, NUMBER, "a branch of `if`")]
     if isinstance(e, ast.Call):
         return [(a, NUMBER, f"an argument of `{e.func}`") for a in e.args]
+    if isinstance(e, ast.Index):
+        return [(e.base, NUMBER, "an indexed value"), (e.index, NUMBER, "an index")]
+    if isinstance(e, ast.Matrix):
+        return [(a, NUMBER, "an entry of a vector or matrix") for row in e.rows for a in row]
     return []
 
 
@@ -138,6 +142,8 @@ def _describe(node) -> str:
         return f"`{node.name}`"
     if isinstance(node, ast.Call):
         return f"`{node.func}(...)`"
+    if isinstance(node, (ast.Index, ast.Matrix)):
+        return "a vector value"
     if isinstance(node, ast.IfExpr):
         return "the result of `if`"
     return f"the result of `{node.op}`"

@@ -2,8 +2,10 @@
 
 One `FlatGraph` holds the model after elaboration and flattening: dotted element
 names, bonds between them, parameters (with default expressions), inputs,
-tables and outputs.  A bond carries `size` components (1 for scalar bonds; the
-vector bonds of 3D mechanics use size 3).  What each element kind is (its
+tables and outputs.  A bond carries `size` components (1 for scalar bonds).  The
+frontend expands a multibond (a vector bond of 3D mechanics) into scalar component bonds, so
+every bond the middle end sees has size 1; `group` names the multibond a component bond belongs
+to (`w -> body`) and `component` which one it is, for the dumps.  What each element kind is (its
 attributes, ports, state, causality, equations) lives in `elements.py`.
 """
 from __future__ import annotations
@@ -36,6 +38,8 @@ class FlatBond:
     dst: str
     loc: Loc
     size: int = 1
+    group: str = ""        # the multibond it is a component of, "" for a scalar bond
+    component: int = 0
 
     @property
     def name(self) -> str:
@@ -120,7 +124,8 @@ class FlatGraph:
             attrs = ", ".join(f"{k}={v}" for k, v in e.attrs.items())
             out.append(f"  {e.kind} {e.name}({attrs})" + (f" [size {e.size}]" if e.size != 1 else ""))
         for b in self.bonds:
-            out.append(f"  bond {b.name}: {b.src} -> {b.dst}" + (f" [size {b.size}]" if b.size != 1 else ""))
+            out.append(f"  bond {b.name}: {b.src} -> {b.dst}" + (f" [size {b.size}]" if b.size != 1 else "")
+                       + (f"  (component {b.component} of {b.group})" if b.group else ""))
         for name, (bid, sign) in self.ports.items():
             out.append(f"  port {name} = {self.bonds[bid].name}")
         for j in self.displacements:
