@@ -214,6 +214,8 @@ def _format_pieces(e) -> list:
     if isinstance(e, Ref):
         return [T(e.name)]
     if isinstance(e, Index):
+        if isinstance(e.index, Num) and float(e.index.value).is_integer():
+            return [e.base, T(f"[{int(e.index.value)}]")]
         return [e.base, T("["), e.index, T("]")]
     if isinstance(e, Matrix):
         pieces = [T("[")]

@@ -152,7 +152,7 @@ def substitute(template, name: str, replacement):
 def remove_bond(m: ast.ModelDef, src: str, dst: str) -> ast.Bond:
     """Remove the bond `src -> dst` (and return it)."""
     for i, b in enumerate(m.bonds):
-        if b.src.name == src and b.dst.name == dst:
+        if ast.end_text(b.src) == src and ast.end_text(b.dst) == dst:
             return m.bonds.pop(i)
     raise BgcError(f"model `{m.name}` has no bond `{src} -> {dst}`", m.loc)
 

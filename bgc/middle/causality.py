@@ -33,10 +33,19 @@ class CausalGraph:
         """The flat graph with causal strokes: `|` marks the end that sets the flow... as
         in 20-sim, the stroke sits at the end that receives the effort."""
         out = [f"causal model {self.graph.name}"]
+        groups: dict[str, list[FlatBond]] = {}
         for b in self.graph.bonds:
-            stroke_at_dst = self.effort_by[b.id] == b.src
-            arrow = f"{b.src} ---|> {b.dst}" if stroke_at_dst else f"{b.src} |---> {b.dst}"
-            out.append(f"  {b.name}: {arrow}    (effort set by {self.effort_by[b.id]})")
+            if b.group:
+                groups.setdefault(b.group, []).append(b)
+        group = None
+        for b in self.graph.bonds:
+            if b.group != group and b.group:
+                members = groups[b.group]
+                out.append(f"  multibond {b.group} [{len(members)}]: " + " ".join(self._stroke(c) for c in members))
+            group = b.group
+            pad = "    " if b.group else "  "
+            arrow = f"{b.src} {self._stroke(b)} {b.dst}"
+            out.append(f"{pad}{b.name}: {arrow}    (effort set by {self.effort_by[b.id]})")
         for el in self.graph.elements.values():
             if elements.kind(el.kind).is_storage:
                 kind = "derivative" if el.name in self.derivative else "integral"
@@ -46,6 +55,11 @@ class CausalGraph:
         if self.inverted:
             out.append("  one-way law solved for its input (Newton): " + ", ".join(self.inverted))
         return "\n".join(out)
+
+
+    def _stroke(self, b: FlatBond) -> str:
+        """`---|>` (the effort is set at the source end: the stroke at the destination) or `|--->`."""
+        return "---|>" if self.effort_by[b.id] == b.src else "|--->"
 
 
 class _Assigner:
