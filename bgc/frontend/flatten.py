@@ -215,7 +215,7 @@ class _Flattener:
         if any(vectors.is_matrix(v) for v in args) and not (isinstance(node, ast.BinOp) and node.op in "+-*/"):
             what = f"`{node.func}`" if isinstance(node, ast.Call) else f"`{node.op}`"
             bad = next(v for v in args if vectors.is_matrix(v))
-            raise BgcError(f"{what} takes numbers, got {vectors.describe(bad)} in `{ast.format_expr(node)}`",
+            raise BgcError(f"{what} takes numbers, got {vectors.describe(bad)} in `{format_expr(node)}`",
                            node.loc, hint="index a component (`v[0]`), or use a vector function "
                                           "(dot, cross, norm)")
         if isinstance(node, ast.Call):
@@ -244,7 +244,7 @@ class _Flattener:
     @staticmethod
     def _vector_chain(node, ops: list[str], args: list):
         """A chain `a + b - c` or `a * b / c` with a vector or matrix among its operands, left to right."""
-        text = ast.format_expr(node)
+        text = format_expr(node)
         acc = args[0] if ops[0] != "-" else -args[0]
         for op, v in zip(ops[1:], args[1:]):
             if vectors.is_matrix(acc) or vectors.is_matrix(v):
@@ -430,6 +430,7 @@ class _Flattener:
                 return "a scalar" if n == 1 else f"a multibond of {n}"
             raise BgcError(f"bond `{a_text} -> {b_text}` joins ends of different sizes: `{a_text}` is "
                            f"{size(len(src))}, `{b_text}` is {size(len(dst))}", b.loc,
+                           notes=self.end_notes(inst, (b.src, b.dst)),
                            hint="both ends need the same number of components; bond one component with "
                                 "`w[k]`, or declare the sizes alike (`port a[3];`, `1 w[3];`)")
         if src == dst:
@@ -655,6 +656,19 @@ class _Flattener:
                            hint=f"components count from 0 to {len(nodes) - 1}" if len(nodes) > 1 else
                            f"`{ref.name}` is a scalar: bond it without a subscript")
         return [nodes[k]] if len(nodes) > 1 else nodes
+
+    @staticmethod
+    def end_notes(inst: Instance, ends) -> list[Note]:
+        """Where the elements or ports that bond ends name are declared (instances: their port)."""
+        notes = []
+        for end in ends:
+            ref = end.base if isinstance(end, ast.Index) else end
+            decl = inst.names.get(ref.parts[0]) if isinstance(ref, ast.Ref) else None
+            if decl and decl[0] == "instance" and len(ref.parts) == 2:
+                decl = inst.children[ref.parts[0]].names.get(ref.parts[1])
+            if decl:
+                notes.append(Note(decl[1].loc, f"`{format_expr(ref)}` is declared here"))
+        return notes
 
     def node(self, ref: ast.Ref, inst: Instance, side: str = "in") -> list[str]:
         """The flat nodes of a bond end that names an element or a port: one per component; `side`

@@ -143,9 +143,7 @@ def _two_port(full: str, kind: str, r, size: int | None, loc: Loc) -> Expansion:
                            hint=f"an m x n modulus maps n input components to m output components")
         matrix = r
     else:
-        if size is None:
-            raise BgcError(f"{kind} `{full}` has a modulus of {vectors.describe(r)} and no size", loc,
-                           hint=f"declare the size, `{kind} {full.rsplit('.', 1)[-1]}[3](r = ...)`, or give a matrix")
+        size = r.shape[0] if size is None else size      # a vector modulus: its diagonal
         matrix = vectors.Matrix(sp.diag(*_per_component(r, size, f"the modulus of {kind} `{full}`", loc)))
         rows = cols = size
     out = Expansion()
