@@ -611,7 +611,10 @@ class _Flattener:
     def vector_element(self, el: ast.Element, full: str, kind: str, attrs: dict, locs: dict) -> None:
         """A vector element: its scalar components, the bonds between them, and the component
         nodes outside bonds reach (`multibond.expand`)."""
-        plan = multibond.expand(full, kind, attrs, el.size, locs, el.loc)
+        plan = multibond.expand(full, kind, attrs, el.size, locs, el.loc, self.is_parameter)
+        for name, value in plan.params:
+            self.check_parametric(value, el.loc, f"parameter `{name}`")
+            self.g.params[name] = FlatParam(name, value, f"derived from the matrix of {kind} {full}", el.loc)
         for name, kind_k, attrs_k in plan.elements:
             self.add_element(name, kind_k, attrs_k, el.loc, el.doc)
         label = f"{full} (inside)"
@@ -619,6 +622,24 @@ class _Flattener:
             self.bonds.append(_RawBond(src, dst, el.loc, full.rsplit(".", 1)[0] + "." if "." in full else "",
                                        group=label))
         self.vector_nodes[full] = (plan.ins, plan.outs)
+
+    def is_parameter(self, s: sp.Symbol) -> bool:
+        """Is `s` a parameter of the model (of any instance, declared before or after this point)?"""
+        if not hasattr(self, "_parameter_names"):
+            names, todo = set(), [self.top]
+            while todo:
+                inst = todo.pop()
+                for p in inst.model.params:
+                    full = inst.prefix + p.name
+                    names.add(full)
+                    if len(p.dims) == 1:
+                        names.update(multibond.component(full, k) for k in range(p.dims[0]))
+                    elif len(p.dims) == 2:
+                        names.update(multibond.component(full, i, j) for i in range(p.dims[0])
+                                     for j in range(p.dims[1]))
+                todo.extend(inst.children.values())
+            self._parameter_names = names
+        return s.name in self._parameter_names or s.name in self.g.params
 
     def add_element(self, full: str, kind: str, attrs: dict, loc: Loc, doc: str) -> None:
         """One scalar element of the flat graph (with the parameter of its start value)."""

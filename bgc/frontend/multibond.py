@@ -10,7 +10,9 @@ unchanged.  How each kind expands:
 - I, C, R: a number (isotropic), a vector (diagonal) or a diagonal matrix gives one linear scalar
   element per component.  A full n x n matrix couples them: component k gets the explicit law
   I: f_k = (M^-1 p)_k, C: e_k = (c^-1 q)_k, R: e_k = (R f)_k, in the states (flows) of all n
-  components -- exactly the vector law, solved for each component.
+  components -- exactly the vector law, solved for each component.  A coupled I or C also gets
+  the attribute `inverse`, its state from the variables its law gives (I: p_k = (M f)_k, C:
+  q_k = (c e)_k), which derivative causality uses (two bodies joined rigidly).
 - TF, MTF, GY, MGY with an m x n matrix modulus M (n in, m out; a number or a vector is a diagonal
   n x n one): one scalar two-port `NAME[i][j]` of modulus M_ij per non-zero entry (`NAME[k]` when
   the matrix is diagonal), a 1-junction `NAME.in[j]` per input component with more than one entry
@@ -58,6 +60,7 @@ class Expansion:
 
     elements: list[tuple[str, str, dict]] = field(default_factory=list)
     bonds: list[tuple[str, str]] = field(default_factory=list)
+    params: list[tuple[str, object]] = field(default_factory=list)   # derived parameters (name, value)
     ins: list[str] = field(default_factory=list)
     outs: list[str] = field(default_factory=list)
 
@@ -88,9 +91,12 @@ def _square(value, n: int, what: str, loc: Loc) -> None:
                        hint=f"give a number, a vector of {n} (a diagonal) or an {n}x{n} matrix")
 
 
-def expand(full: str, kind: str, attrs: dict, size: int | None, locs: dict[str, Loc], loc: Loc) -> Expansion:
+def expand(full: str, kind: str, attrs: dict, size: int | None, locs: dict[str, Loc], loc: Loc,
+           is_parameter=lambda s: False) -> Expansion:
     """The scalar elements of vector element `full` of `kind` with `size` components (None: a
-    two-port whose size comes from its matrix modulus)."""
+    two-port whose size comes from its matrix modulus).  `is_parameter(symbol)` tells the
+    parameters: a full matrix of parameters is inverted once per parameter change (derived
+    parameters), not in every law."""
     entry = elements.kind(kind)
     if entry.ports == elements.TWO_PORT:
         return _two_port(full, kind, attrs["r"], size, locs["r"])
@@ -106,7 +112,7 @@ def expand(full: str, kind: str, attrs: dict, size: int | None, locs: dict[str, 
             _square(value, n, what, locs[a])
             diag = _diagonal(value, n)
             if diag is None:
-                _coupled(kind, full, value, per)
+                _coupled(kind, full, _as_parameters(full, a, value, out, is_parameter), per, out)
                 continue
             value = vectors.vector(diag)
         for k, v in enumerate(_per_component(value, n, what, locs[a])):
@@ -115,7 +121,19 @@ def expand(full: str, kind: str, attrs: dict, size: int | None, locs: dict[str, 
     return out
 
 
-def _coupled(kind: str, full: str, matrix, per: list[dict]) -> None:
+def _as_parameters(full: str, attr: str, matrix, out: Expansion, is_parameter):
+    """A matrix of parameter expressions as the symbols of derived parameters `full.attr[i][j]`
+    (so that its inverse is in n*n symbols, small); any other matrix unchanged."""
+    free = matrix.free_symbols
+    if not free or not all(is_parameter(s) for s in free) or all(v.is_Symbol or v.is_number for v in matrix):
+        return matrix
+    rows, cols = matrix.shape
+    names = [[component(f"{full}.{attr}", i, j) for j in range(cols)] for i in range(rows)]
+    out.params += [(names[i][j], matrix[i, j]) for i in range(rows) for j in range(cols)]
+    return vectors.Matrix([[sym(n) for n in row] for row in names])
+
+
+def _coupled(kind: str, full: str, matrix, per: list[dict], out: Expansion) -> None:
     """A full n x n inertia, compliance or resistance: each component's explicit law in all of them."""
     n = matrix.shape[0]
     if kind == "R":
@@ -126,10 +144,18 @@ def _coupled(kind: str, full: str, matrix, per: list[dict]) -> None:
         own = vectors.vector([sym(f"{component(full, k)}.{var}") for k in range(n)])
         law = elements.kind(kind).explicit_laws[0]
         inverse = matrix.inv() if matrix.free_symbols else sp.ImmutableMatrix(sp.Matrix(matrix).inv())
+        if matrix.free_symbols and all(v.is_Symbol or v.is_number for v in matrix):   # parameters: once
+            names = [[component(f"{full}.inverse", i, j) for j in range(n)] for i in range(n)]
+            out.params += [(names[i][j], inverse[i, j]) for i in range(n) for j in range(n)]
+            inverse = vectors.Matrix([[sym(x) for x in row] for row in names])
         values = inverse * own                                 # I: f = M^-1 p;  C: e = c^-1 q
     for k in range(n):
         per[k].pop(elements.kind(kind).laws[0], None)
         per[k][law] = values[k]
+    if kind != "R":      # derivative causality: the state from the imposed variables, I: p = M f, C: q = c e
+        given = vectors.vector([sym(f"{component(full, k)}.{law}") for k in range(n)])
+        for k, v in enumerate(matrix * given):
+            per[k]["inverse"] = v
 
 
 def _two_port(full: str, kind: str, r, size: int | None, loc: Loc) -> Expansion:

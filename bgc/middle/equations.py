@@ -284,7 +284,8 @@ def _storage(bld: _Builder, el) -> None:
             bld.define(bld.F(b), s * law_expr, el.name)
         bld.der[z.name] = rate_var
         return
-    inverse = _invert(el, z, law_expr, out_var)
+    # a component of a coupled vector storage brings its inverse (p = M f), which needs no solve
+    inverse = el.attrs["inverse"] if "inverse" in el.attrs else _invert(el, z, law_expr, out_var)
     bld.define(z, inverse, el.name)
     D = sym(f"der({z.name})")
     if gives_effort:

@@ -123,3 +123,16 @@ def test_full_inertia_body_against_euler_in_its_principal_frame():
     assert np.ptp(np.linalg.norm(h, axis=0)) < 1e-7 * 2
     assert np.ptp(r["b.energy"]) < 1e-7
     assert (R0.T @ h)[1].min() < -1.9
+
+
+@pytest.mark.slow
+def test_two_full_inertias_joined_rigidly_add_up():
+    """The second coupled inertia is in derivative causality and eliminated through its inverse law
+    p = M f: the junction turns as one body of inertia Ja + Jb, w(t) = (Ja + Jb)^-1 * integral of tau."""
+    m = bgc.compile(POWER, model="JoinedInertias")
+    assert len(m.states) == 3
+    r = m.simulate(t_end=2, dt=0.5, rtol=1e-10, atol=1e-12)
+    R0 = _rz(0.5) @ _rx(0.3)
+    Ja, Jb = R0 @ np.diag([1, 2, 3]) @ R0.T, np.array([[2, 0.1, 0], [0.1, 3, 0], [0, 0, 1]])
+    impulse = np.array([0.1 * r.time, 0 * r.time, 0.2 * r.time + 0.05 * r.time ** 2])
+    np.testing.assert_allclose(_vec(r, "omega"), np.linalg.solve(Ja + Jb, impulse), rtol=1e-8, atol=1e-12)
