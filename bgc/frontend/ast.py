@@ -100,6 +100,7 @@ class Input:
     default: object | None
     doc: str
     loc: Loc
+    dims: tuple[int, ...] = ()      # (3,): a vector input, inputs NAME[0], NAME[1], NAME[2]
 
 
 @dataclass

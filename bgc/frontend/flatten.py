@@ -339,6 +339,8 @@ class _Flattener:
             raise BgcError(f"`{head}` is a {kind} and has no member `{parts[1]}`", loc)
         if kind == "param":
             return multibond.symbols(full, node.dims) if node.dims else sym(full)
+        if kind == "input" and node.dims:
+            return self.vector_input_value(inst, head, full, node)
         if kind == "input":
             if head in inst.modifiers:
                 value = self.expr(inst.modifiers[head].expr, inst.parent)
@@ -368,6 +370,18 @@ class _Flattener:
         if len(names) == 1 and not (kind == "element" and node.size is not None):
             return sym(f"{names[0]}.{parts[1]}")
         return vectors.vector([sym(f"{n}.{parts[1]}") for n in names])
+
+    def vector_input_value(self, inst: Instance, head: str, full: str, node: ast.Input):
+        """A vector input: the vector its instance binds it to, or its component inputs."""
+        n = node.dims[0]
+        if head not in inst.modifiers:
+            return vectors.vector([sym(multibond.component(full, k)) for k in range(n)])
+        arg = inst.modifiers[head]
+        value = self.expr(arg.expr, inst.parent)
+        if not (vectors.is_vector(value) and value.shape[0] == n):
+            raise BgcError(f"input `{full}` is a vector of {n}, but it is bound to {vectors.describe(value)}",
+                           arg.loc, hint=f"bind it to a vector of {n}, e.g. [u0, ..., u{n - 1}]")
+        return value
 
     def output_value(self, full: str, head: str, node: ast.Output, inst: Instance, loc: Loc) -> sp.Expr:
         """The flattened expression of an output, computed once: a chain of outputs each using the
@@ -419,8 +433,26 @@ class _Flattener:
 
     def input(self, i: ast.Input, inst: Instance) -> None:
         what = f"the default of input `{inst.prefix + i.name}`"
+        if i.dims:
+            self.vector_input(i, inst, what)
+            return
         default = None if i.default is None else self.constant(i.default, inst, what)
         self.g.inputs[inst.prefix + i.name] = FlatInput(inst.prefix + i.name, default, i.doc, i.loc)
+
+    def vector_input(self, i: ast.Input, inst: Instance, what: str) -> None:
+        """`input F[3] = [0, 0, 1];`: one input per component, `F[0]`, `F[1]`, `F[2]` (a number as
+        the default is the default of every component)."""
+        n, full = i.dims[0], inst.prefix + i.name
+        defaults = [None] * n
+        if i.default is not None:
+            value = self.expr(i.default, inst)
+            self.check_finite(value, i.default.loc, what)
+            defaults = multibond.per_component(value, n, what, i.default.loc)
+            if not all(v.is_number for v in defaults):
+                raise BgcError(f"{what} must be constant numbers", i.default.loc)
+        for k, v in enumerate(defaults):
+            name = multibond.component(full, k)
+            self.g.inputs[name] = FlatInput(name, None if v is None else float(v), i.doc, i.loc)
 
     def bond(self, b: ast.Bond, inst: Instance) -> None:
         src, dst = self.ends(b.src, inst, "out"), self.ends(b.dst, inst, "in")

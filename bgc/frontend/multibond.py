@@ -65,7 +65,7 @@ class Expansion:
     outs: list[str] = field(default_factory=list)
 
 
-def _per_component(value, n: int, what: str, loc: Loc) -> list:
+def per_component(value, n: int, what: str, loc: Loc) -> list:
     """A number for every component, or the n components of a vector."""
     if not vectors.is_matrix(value):
         return [value] * n
@@ -115,7 +115,7 @@ def expand(full: str, kind: str, attrs: dict, size: int | None, locs: dict[str, 
                 _coupled(kind, full, _as_parameters(full, a, value, out, is_parameter), per, out)
                 continue
             value = vectors.vector(diag)
-        for k, v in enumerate(_per_component(value, n, what, locs[a])):
+        for k, v in enumerate(per_component(value, n, what, locs[a])):
             per[k][a] = v
     out.elements = [(name, kind, attrs_k) for name, attrs_k in zip(names, per)]
     return out
@@ -170,7 +170,7 @@ def _two_port(full: str, kind: str, r, size: int | None, loc: Loc) -> Expansion:
         matrix = r
     else:
         size = r.shape[0] if size is None else size      # a vector modulus: its diagonal
-        matrix = vectors.Matrix(sp.diag(*_per_component(r, size, f"the modulus of {kind} `{full}`", loc)))
+        matrix = vectors.Matrix(sp.diag(*per_component(r, size, f"the modulus of {kind} `{full}`", loc)))
         rows = cols = size
     out = Expansion()
     nonzero = [(i, j) for i in range(rows) for j in range(cols) if matrix[i, j] != 0]

@@ -292,7 +292,10 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Param(str(c[0]), c[2], _doc(c[3]), self._tokloc(c[0]), c[1] or ())
 
     def input_decl(self, meta, c):
-        return ast.Input(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
+        if c[1] is not None and len(c[1]) != 1:
+            raise BgcError(f"input `{c[0]}` has a size of {len(c[1])} numbers; an input vector takes one",
+                           self._tokloc(c[0]), hint=f"write `input {c[0]}[3];`")
+        return ast.Input(str(c[0]), c[2], _doc(c[3]), self._tokloc(c[0]), c[1] or ())
 
     def signed_number(self, meta, c):
         value = float(c[1])

@@ -106,6 +106,35 @@ end Top;""")
     assert [g.outputs[f"torque[{k}]"].expr for k in range(3)] == [sym(f"b.tau[{k}].e") for k in range(3)]
 
 
+def test_vector_inputs_are_one_input_per_component_or_bound_to_a_vector():
+    g = flat("""model Body
+  input F[3] = [0, 0, 1] "N";
+  Se push[3](e = F);
+  1 v[3];
+  I m[3](m = 2);
+  bond push -> v -> m;
+end Body;
+model Top
+  input Fz = 3;
+  Body a(F = [1, 0, 2*Fz]);
+  Body b;
+end Top;""")
+    assert {n: i.default for n, i in g.inputs.items()} == {"Fz": 3.0, "b.F[0]": 0.0, "b.F[1]": 0.0, "b.F[2]": 1.0}
+    assert [g.elements[f"a.push[{k}]"].attrs["e"] for k in range(3)] == [1, 0, 2 * sym("Fz")]
+    assert [g.elements[f"b.push[{k}]"].attrs["e"] for k in range(3)] == [sym(f"b.F[{k}]") for k in range(3)]
+    err = error_of("""model Body
+  input F[3];
+  Se push[3](e = F);
+  1 v[3];
+  I m[3](m = 2);
+  bond push -> v -> m;
+end Body;
+model Top
+  Body a(F = [1, 0]);
+end Top;""")
+    _located(err, 9, 10, "input `a.F` is a vector of 3, but it is bound to a vector of 2")
+
+
 def _two_port(modulus: str, size: str = "", n_in: int = 3, n_out: int = 3):
     return flat(f"""model A
   1 u[{n_in}];
