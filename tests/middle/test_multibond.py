@@ -136,3 +136,24 @@ def test_two_full_inertias_joined_rigidly_add_up():
     Ja, Jb = R0 @ np.diag([1, 2, 3]) @ R0.T, np.array([[2, 0.1, 0], [0.1, 3, 0], [0, 0, 1]])
     impulse = np.array([0.1 * r.time, 0 * r.time, 0.2 * r.time + 0.05 * r.time ** 2])
     np.testing.assert_allclose(_vec(r, "omega"), np.linalg.solve(Ja + Jb, impulse), rtol=1e-8, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_a_force_at_an_offset_point_drives_newton_euler():
+    """The LinkPoint pattern: v_B = v_A + w x r through an MTF of modulus skew(r)^T, its effort side
+    giving the moment r x F, with both Euler junction structures, against Newton-Euler in body
+    axes integrated here: m dv/dt = F - w x m v, J dw/dt = r x F - w x J w."""
+    mod = bgc.compile(RIGID, model="PushedBody")
+    res = mod.simulate(t_end=5, dt=0.05, rtol=1e-10, atol=1e-12)
+    m, J, r, F = 2.0, np.array([1.0, 2.0, 3.0]), np.array([0.5, 0, 0.1]), np.array([0.3, 1, -0.2])
+
+    def rhs(t, y):
+        v, w = y[:3], y[3:]
+        return np.concatenate([F / m - np.cross(w, v), (np.cross(r, F) - np.cross(w, J * w)) / J])
+
+    y0 = np.concatenate([[0.1, 0, 0], np.array([0.3, 0.1, 0.6]) / J])
+    ref = solve_ivp(rhs, (0, 5), y0, t_eval=res.time, method="DOP853", rtol=1e-12, atol=1e-14).y
+    np.testing.assert_allclose(_vec(res, "v"), ref[:3], atol=1e-7)
+    np.testing.assert_allclose(_vec(res, "omega"), ref[3:], atol=1e-7)
+    vB = ref[:3] + np.cross(ref[3:].T, r).T
+    np.testing.assert_allclose(_vec(res, "vel_B"), vB, atol=1e-7)
