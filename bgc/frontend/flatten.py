@@ -703,12 +703,14 @@ class _Flattener:
             raise BgcError(f"cannot bond one component of {decl[1].type_name} `{ref.name}`", end.loc,
                            hint="bond the whole two-port, and pick the component at a vector junction")
         k = int(index.value)
+        if not nodes[0].endswith("]"):           # a component's name always ends with its index
+            raise BgcError(f"`{ref.name}` is a scalar and has no components", index.loc,
+                           hint=f"bond it without a subscript, or declare it a vector (`port {ref.parts[-1]}[3];`)")
         if not 0 <= k < len(nodes):
             raise BgcError(f"component {k} is out of range: `{ref.name}` has {len(nodes)} "
                            f"component{'s' if len(nodes) != 1 else ''}", index.loc,
-                           hint=f"components count from 0 to {len(nodes) - 1}" if len(nodes) > 1 else
-                           f"`{ref.name}` is a scalar: bond it without a subscript")
-        return [nodes[k]] if len(nodes) > 1 else nodes
+                           hint=f"components count from 0 to {len(nodes) - 1}")
+        return [nodes[k]]
 
     @staticmethod
     def end_notes(inst: Instance, ends) -> list[Note]:

@@ -142,8 +142,10 @@ def _describe(node) -> str:
         return f"`{node.name}`"
     if isinstance(node, ast.Call):
         return f"`{node.func}(...)`"
-    if isinstance(node, (ast.Index, ast.Matrix)):
-        return "a vector value"
+    if isinstance(node, ast.Index):
+        return f"`{ast.format_expr(node)}`"
+    if isinstance(node, ast.Matrix):
+        return "a vector or matrix literal"
     if isinstance(node, ast.IfExpr):
         return "the result of `if`"
     return f"the result of `{node.op}`"

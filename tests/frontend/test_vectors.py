@@ -327,6 +327,7 @@ end A;""")
      ["index 3 is out of range for `w.f`, a vector of 3", "hint: indices count from 0 to 2"]),
     ("  1 w[3];\n  I m[3](m = 1);\n  Se s(e = 1);\n  bond w -> m;\n  bond s -> w[5];", 6, 15,
      ["component 5 is out of range: `w` has 3 components", "hint: components count from 0 to 2"]),
+    ("  1 w;\n  Se s(e = 1);\n  bond s -> w[0];", 4, 15, ["`w` is a scalar and has no components", "hint:"]),
     ("  I m(m = [1, 2, 3]);\n  Se s(e = 1);\n  bond s -> m;", 2, 11,
      ["attribute `m` of I `m` is a vector of 3, but `m` is a scalar element", "hint: declare its size"]),
     ("  parameter r[3] = [1, 2, 3];\n  output y = sin(r);", 3, 14, ["`sin` takes numbers, got a vector of 3"]),
