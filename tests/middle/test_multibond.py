@@ -116,7 +116,13 @@ def test_full_inertia_body_against_euler_in_its_principal_frame():
     h = _vec(r, "b.h")
     np.testing.assert_allclose(h[:, 0], R0 @ hp0, atol=1e-12)
     ref = _euler([1, 2, 3], hp0, r.time)
-    assert np.max(np.abs(R0.T @ h - ref)) < 1e-6
+    assert np.max(np.abs(R0.T @ h - ref)) < 2e-6
+    # the difference is the solver's: it shrinks with the tolerance (measured 2.8e-6 at 1e-9, 5.5e-8 at 1e-11)
+    errors = []
+    for tol in (1e-9, 1e-11):
+        rt = m.simulate(t_end=20, dt=0.01, rtol=tol, atol=tol * 1e-2)
+        errors.append(np.max(np.abs(R0.T @ _vec(rt, "b.h") - ref)))
+    assert errors[1] < errors[0] / 10
     # w = J^-1 h with the full matrix J = R0 diag(J) R0^T
     Jfull = R0 @ np.diag([1, 2, 3]) @ R0.T
     np.testing.assert_allclose(_vec(r, "b.omega"), np.linalg.solve(Jfull, h), atol=1e-10)
