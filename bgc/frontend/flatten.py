@@ -13,6 +13,7 @@ every declaration flattened, since they would only echo the errors found.
 from __future__ import annotations
 
 import math
+import operator
 from contextlib import contextmanager
 from dataclasses import dataclass
 
@@ -33,6 +34,7 @@ _FUNCS = {
 }
 _ARITY = {"atan2": (2, 2), "min": (2, 99), "max": (2, 99), "interp": (2, 2), "delay": (2, 2)}
 _SPECIAL = ("interp", "delay")   # functions whose first argument is a name (a table, an input), not a value
+_SCALAR_OPS = {"+": operator.add, "-": operator.sub, "*": operator.mul, "/": operator.truediv}
 _COMPARE = {"<": sp.Lt, "<=": sp.Le, ">": sp.Gt, ">=": sp.Ge, "==": sp.Eq, "!=": sp.Ne}
 
 
@@ -245,12 +247,12 @@ class _Flattener:
     def _vector_chain(node, ops: list[str], args: list):
         """A chain `a + b - c` or `a * b / c` with a vector or matrix among its operands, left to right."""
         text = format_expr(node)
-        acc = args[0] if ops[0] != "-" else -args[0]
+        acc = args[0]
         for op, v in zip(ops[1:], args[1:]):
             if vectors.is_matrix(acc) or vectors.is_matrix(v):
                 acc = vectors.arithmetic(op, acc, v, node.loc, text)
             else:
-                acc = {"+": lambda: acc + v, "-": lambda: acc - v, "*": lambda: acc * v, "/": lambda: acc / v}[op]()
+                acc = _SCALAR_OPS[op](acc, v)
         return acc
 
     @staticmethod
@@ -360,15 +362,13 @@ class _Flattener:
             what = f"{node.type_name} element" if kind == "element" else "port"
             hint = f"a {what} has " + (", ".join(f"{head}.{v}" for v in allowed) if allowed else "no readable variables")
             raise BgcError(f"`{'.'.join(parts)}` is not a variable of {what} `{head}`", loc, hint=hint)
-        size = (node.size or 1) if kind == "element" else node.size
-        if kind == "element" and node.size is not None:
-            names = [multibond.component(full, k) for k in range(node.size)]
-        else:
-            names = [full] if size == 1 else [multibond.component(full, k) for k in range(size)]
+        # a vector element `w[3]` (size given) or port `a[3]` (size > 1) reads as a vector
+        vector_size = node.size if kind == "element" or node.size != 1 else None
+        names = [full] if vector_size is None else [multibond.component(full, k) for k in range(vector_size)]
         if entry and entry.state_if_read and parts[1] == entry.state:
             self.g.displacements.extend(n for n in names if n not in self.g.displacements)
-        if len(names) == 1 and not (kind == "element" and node.size is not None):
-            return sym(f"{names[0]}.{parts[1]}")
+        if vector_size is None:
+            return sym(f"{full}.{parts[1]}")
         return vectors.vector([sym(f"{n}.{parts[1]}") for n in names])
 
     def vector_input_value(self, inst: Instance, head: str, full: str, node: ast.Input):
@@ -632,7 +632,7 @@ class _Flattener:
             raise BgcError(f"{kind} element `{el.name}` {msg} {', '.join(required)}", el.loc, hint=f"write {laws}")
         vector_attr = next((a for a, v in attrs.items() if vectors.is_matrix(v)), None)
         if el.size is not None or (vector_attr and entry.ports == elements.TWO_PORT):
-            self.vector_element(el, full, kind, attrs, locs)
+            self.vector_element(el, inst, kind, attrs, locs)
             return
         if vector_attr:
             raise BgcError(f"attribute `{vector_attr}` of {kind} `{el.name}` is "
@@ -640,9 +640,10 @@ class _Flattener:
                            locs[vector_attr], hint=f"declare its size, `{kind} {el.name}[3](...)`, or give a number")
         self.add_element(full, kind, attrs, el.loc, el.doc)
 
-    def vector_element(self, el: ast.Element, full: str, kind: str, attrs: dict, locs: dict) -> None:
+    def vector_element(self, el: ast.Element, inst: Instance, kind: str, attrs: dict, locs: dict) -> None:
         """A vector element: its scalar components, the bonds between them, and the component
         nodes outside bonds reach (`multibond.expand`)."""
+        full = inst.prefix + el.name
         plan = multibond.expand(full, kind, attrs, el.size, locs, el.loc, self.is_parameter)
         for name, value in plan.params:
             self.check_parametric(value, el.loc, f"parameter `{name}`")
@@ -651,8 +652,7 @@ class _Flattener:
             self.add_element(name, kind_k, attrs_k, el.loc, el.doc)
         label = f"{full} (inside)"
         for src, dst in plan.bonds:
-            self.bonds.append(_RawBond(src, dst, el.loc, full.rsplit(".", 1)[0] + "." if "." in full else "",
-                                       group=label))
+            self.bonds.append(_RawBond(src, dst, el.loc, inst.prefix, group=label))
         self.vector_nodes[full] = (plan.ins, plan.outs)
 
     def is_parameter(self, s: sp.Symbol) -> bool:
