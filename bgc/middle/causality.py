@@ -193,6 +193,19 @@ def _want(el, bond: FlatBond) -> str:
     return el.name if _preference(el).sets == EFFORT else bond.other(el.name)
 
 
+def _by_vector(names: list[str]) -> list[tuple[str, list[str]]]:
+    """Consecutive components of one vector element (`b[0]`, `b[1]`: a multibond's storage) as
+    (`b`, their names); any other name on its own."""
+    groups: list[tuple[str, list[str]]] = []
+    for name in names:
+        base = name[:name.rindex("[")] if name.endswith("]") else name
+        if groups and groups[-1][0] == base and base != name:
+            groups[-1][1].append(name)
+        else:
+            groups.append((base, [name]))
+    return groups
+
+
 def assign_causality(g: FlatGraph) -> CausalGraph:
     a = _Assigner(g)
     diags = Diagnostics()
@@ -225,10 +238,14 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
     for bond in g.bonds:
         if a.effort_by[bond.id] is None:
             a.impose(bond, bond.src, "arbitrary choice")
-    for name in derivative:
-        el = g.elements[name]
-        diags.warning(f"{el.kind} `{name}` is forced into derivative causality; "
-                      "its state depends on the others and is eliminated", el.loc)
+    for base, names in _by_vector(derivative):
+        el = g.elements[names[0]]
+        if len(names) == 1:
+            diags.warning(f"{el.kind} `{names[0]}` is forced into derivative causality; "
+                          "its state depends on the others and is eliminated", el.loc)
+        else:
+            diags.warning(f"{el.kind} `{base}` (components {', '.join(n[len(base) + 1:-1] for n in names)}) is forced "
+                          "into derivative causality; its states depend on the others and are eliminated", el.loc)
     for name in inverted:
         el = g.elements[name]
         law, solved = el.law(), elements.kind(el.kind).law_locals[el.law()]

@@ -344,3 +344,18 @@ end A;""")
 ])
 def test_bad_vector_input_is_a_located_error(source, line, col, texts):
     _located(error_of(f"model A\n{source}\nend A;\n"), line, col, *texts)
+
+
+def test_a_vector_storage_in_derivative_causality_is_one_warning():
+    cg = run(source="""model A
+  Se tau[3](e = 1);
+  1 w[3];
+  I a[3](m = [1, 2, 3]);
+  I b[3](m = 2);
+  bond tau -> w -> a;
+  bond w -> b;
+end A;""", until="causality")["causality"]
+    assert cg.derivative == ["b[0]", "b[1]", "b[2]"]
+    warnings = [m for k, m, _ in cg.diagnostics.items if k == "warning"]
+    assert warnings == ["I `b` (components 0, 1, 2) is forced into derivative causality; its states depend on the "
+                        "others and are eliminated"]
