@@ -135,6 +135,7 @@ class Bond:
     src: object
     dst: object
     loc: Loc
+    size: int | None = None         # `bond[3] a -> b;`: the size stated (None: from the ends)
 
 
 @dataclass

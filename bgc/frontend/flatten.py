@@ -465,6 +465,10 @@ class _Flattener:
                            notes=self.end_notes(inst, (b.src, b.dst)),
                            hint="both ends need the same number of components; bond one component with "
                                 "`w[k]`, or declare the sizes alike (`port a[3];`, `1 w[3];`)")
+        if b.size is not None and b.size != len(src):
+            raise BgcError(f"bond[{b.size}] `{a_text} -> {b_text}` joins ends of {len(src)} component"
+                           f"{'s' if len(src) != 1 else ''}", b.loc, notes=self.end_notes(inst, (b.src, b.dst)),
+                           hint=f"the size written in `bond[{b.size}]` must be the size of both ends")
         if src == dst:
             raise BgcError(f"bond from `{a_text}` to itself", b.loc)
         group = f"{inst.prefix}{a_text} -> {inst.prefix}{b_text}" if len(src) > 1 else ""

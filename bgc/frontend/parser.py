@@ -325,7 +325,12 @@ class _ToAst(Transformer_NonRecursive):
         return ast.Output(str(c[0]), c[1], _doc(c[2]), self._tokloc(c[0]))
 
     def bond_stmt(self, meta, c):
-        return [ast.Bond(a, b, a.loc) for a, b in zip(c, c[1:])]
+        dims, ends = c[0], c[1:]
+        if dims is not None and len(dims) != 1:
+            raise BgcError(f"a bond has a size of {len(dims)} numbers; it takes one", ends[0].loc,
+                           hint="write `bond[3] a -> b;`")
+        size = dims[0] if dims else None
+        return [ast.Bond(a, b, a.loc, size) for a, b in zip(ends, ends[1:])]
 
     def experiment_stmt(self, meta, c):
         return ast.Experiment([a for a in c if a is not None], self._loc(meta))

@@ -128,7 +128,8 @@ def format_model(m: ast.ModelDef) -> str:
         args = f"({_args(el.args)})" if el.args else ""
         size = _dims((el.size,) if el.size is not None else ())
         lines.append(f"  {el.type_name} {el.name}{size}{args}{_doc(el.doc)};")
-    lines += [f"  bond {format_expr(b.src)} -> {format_expr(b.dst)};" for b in m.bonds]
+    lines += [f"  bond{_dims((b.size,) if b.size else ())} {format_expr(b.src)} -> {format_expr(b.dst)};"
+              for b in m.bonds]
     lines += [f"  output {o.name} = {format_expr(o.expr)}{_doc(o.doc)};" for o in m.outputs]
     if m.experiment is not None:
         lines.append(f"  experiment({_args(m.experiment.args)});")

@@ -19,7 +19,7 @@ VECTOR_MODEL = """model A
   1 w[3];
   I body[3](m = [1, 2, 3], p0 = r);
   MTF t(r = transpose(skew(r)) * J);
-  bond a -> w -> body;
+  bond[3] a -> w -> body;
   bond b -> w[1];
   output h = dot(body.p, body.p) + w[2].f + w.f[2] + cross(r, r)[0] + J[1][2] + (r * 2)[1];
 end A;
@@ -51,6 +51,7 @@ def test_vector_syntax_prints_back_to_the_same_text():
     assert format_source(parse_source(text)) == text
     for line in ("parameter r[3] = [1, 2, 3]", "parameter J[3, 3] = [1, 0, 0; 0, 2, 0; 0, 0, 3];",
                  "port a[3];", "1 w[3];", "I body[3](m = [1, 2, 3], p0 = r);", "bond b -> w[1];",
+                 "bond[3] a -> w;", "bond[3] w -> body;",
                  "w.f[2] + w.f[2]", "J[1][2]", "(r * 2)[1]"):
         assert line in text, line
     m = sf.models[0]
@@ -327,6 +328,8 @@ end A;""")
      ["index 3 is out of range for `w.f`, a vector of 3", "hint: indices count from 0 to 2"]),
     ("  1 w[3];\n  I m[3](m = 1);\n  Se s(e = 1);\n  bond w -> m;\n  bond s -> w[5];", 6, 15,
      ["component 5 is out of range: `w` has 3 components", "hint: components count from 0 to 2"]),
+    ("  1 w[3];\n  I m[3](m = 1);\n  bond[2] w -> m;", 4, 11,
+     ["bond[2] `w -> m` joins ends of 3 components", "hint: the size written in `bond[2]`"]),
     ("  1 w;\n  Se s(e = 1);\n  bond s -> w[0];", 4, 15, ["`w` is a scalar and has no components", "hint:"]),
     ("  I m(m = [1, 2, 3]);\n  Se s(e = 1);\n  bond s -> m;", 2, 11,
      ["attribute `m` of I `m` is a vector of 3, but `m` is a scalar element", "hint: declare its size"]),
