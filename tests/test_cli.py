@@ -320,7 +320,7 @@ def test_check_reports_every_error_of_a_file_then_a_summary(tmp_path):
                         f"{path}:6:17: error: unexpected ';'\n"
                         "    6 |   output y = 1 +;\n"
                         "      |                 ^\n"
-                        "hint: expected '(', 'MINUS', 'PLUS', a name, a number\n"
+                        "hint: expected '(', 'MINUS', 'PLUS', '[', a name, a number\n"
                         "2 errors\n")
 
 
