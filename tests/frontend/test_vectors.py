@@ -362,3 +362,24 @@ end A;""", until="causality")["causality"]
     warnings = [m for k, m, _ in cg.diagnostics.items if k == "warning"]
     assert warnings == ["I `b` (components 0, 1, 2) is forced into derivative causality; its states depend on the "
                         "others and are eliminated"]
+
+
+def test_a_vector_port_may_be_split_into_scalar_bonds_inside():
+    """The way from the scalar 3D models (vx, vy, vz ports) to multibonds: a module offers `port v[3]`
+    and bonds each component inside on its own."""
+    g = flat("""model Point
+  port v[3];
+  I mx(m = 1);
+  I my(m = 2);
+  I mz(m = 3);
+  bond v[0] -> mx;
+  bond v[1] -> my;
+  bond v[2] -> mz;
+end Point;
+model Top
+  Point p;
+  Se f[3](e = [1, 2, 3]);
+  bond f -> p.v;
+end Top;""")
+    pairs = sorted((b.src, b.dst) for b in g.bonds)
+    assert pairs == [("f[0]", "p.mx"), ("f[1]", "p.my"), ("f[2]", "p.mz")]
