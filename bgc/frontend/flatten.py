@@ -772,7 +772,8 @@ class _Flattener:
                                self.port_loc[port], hint="bond the port to a junction inside the model")
             if len(outer) != 1:
                 loc = outer[1].loc if len(outer) > 1 else self.port_loc[port]
-                hint = ("connect it: `bond X -> " + name + ";` in the model that instantiates it"
+                whole = name[:name.index("[")] if name.endswith("]") else name    # a vector port: all of it
+                hint = ("connect it: `bond X -> " + whole + ";` in the model that instantiates it"
                         if not outer else "bond the port to a junction outside and bond that junction")
                 raise BgcError(f"port `{name}` has {len(outer)} bonds outside; it joins exactly one", loc, hint=hint)
             i, o = inner[0], outer[0]
