@@ -456,6 +456,9 @@ class _Flattener:
 
     def bond(self, b: ast.Bond, inst: Instance) -> None:
         src, dst = self.ends(b.src, inst, "out"), self.ends(b.dst, inst, "in")
+        if len(src) == len(dst) == 1 and b.size in (None, 1) and src != dst:    # a scalar bond: the common case
+            self.bonds.append(_RawBond(src[0], dst[0], b.loc, inst.prefix))
+            return
         a_text, b_text = format_expr(b.src), format_expr(b.dst)
         if len(src) != len(dst):
             def size(n):
