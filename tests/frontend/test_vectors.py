@@ -383,3 +383,19 @@ model Top
 end Top;""")
     pairs = sorted((b.src, b.dst) for b in g.bonds)
     assert pairs == [("f[0]", "p.mx"), ("f[1]", "p.my"), ("f[2]", "p.mz")]
+
+
+def test_vector_laws_read_their_own_vector_variable():
+    g = flat("""model A
+  Sf v[3](f = [1, 2, 3]);
+  0 n[3];
+  R d[3](f = 2*e + cross([0, 0, 1], e)) "a one-way vector law f = f(e)";
+  C s[3](e = [q[0]^3, q[1], 4*q[2]]);
+  bond v -> n -> d;
+  bond n -> s;
+end A;""")
+    e = [sym(f"d[{k}].e") for k in range(3)]
+    assert [g.elements[f"d[{k}]"].attrs["f"] for k in range(3)] == [2 * e[0] - e[1], 2 * e[1] + e[0], 2 * e[2]]
+    q = [sym(f"s[{k}].q") for k in range(3)]
+    assert [g.elements[f"s[{k}]"].attrs["e"] for k in range(3)] == [q[0] ** 3, q[1], 4 * q[2]]
+    assert all(g.elements[f"d[{k}]"].law() == "f" for k in range(3))
