@@ -27,6 +27,11 @@ To add an element kind, add one `ElementKind` to `KINDS` (and its tests).  An en
     what an effort on one side gives on the other (EFFORT for a transformer, FLOW for a
     gyrator);
   - `builder`: the name of its equation builder in `bgc.middle.equations.BUILDERS`.
+
+Vector elements (`I body[3]`, docs/language.md "Vector bonds") are expanded by the frontend into
+scalar elements of these kinds (`bgc/frontend/multibond.py`).  A component of a coupled (full
+matrix) I or C carries one attribute no .bg file can write: `inverse`, its state in terms of the
+variables its law gives (p_k = (M f)_k), which derivative causality uses instead of solving the law.
 """
 from __future__ import annotations
 
