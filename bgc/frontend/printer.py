@@ -66,6 +66,18 @@ def _parts(e) -> list[tuple]:
         return [("text", _number(e.value))]
     if isinstance(e, ast.Ref):
         return [("text", e.name)]
+    if isinstance(e, ast.Index):
+        return [("node", e.base, _ATOM), ("text", "["), ("node", e.index, _IF), ("text", "]")]
+    if isinstance(e, ast.Matrix):
+        parts = [("text", "[")]
+        for r, row in enumerate(e.rows):
+            if r:
+                parts.append(("text", "; "))
+            for i, a in enumerate(row):
+                if i:
+                    parts.append(("text", ", "))
+                parts.append(("node", a, _IF))
+        return parts + [("text", "]")]
     if isinstance(e, ast.Call):
         parts: list[tuple] = [("text", f"{e.func}(")]
         for i, a in enumerate(e.args):
@@ -85,6 +97,11 @@ def _parts(e) -> list[tuple]:
         return [("text", "if "), ("node", e.cond, _IF), ("text", " then "), ("node", e.then, _IF),
                 ("text", " else "), ("node", e.orelse, _IF)]
     raise TypeError(f"not an expression: {e!r}")
+
+
+def _dims(dims) -> str:
+    """`[3]`, `[3, 3]`, or nothing for a scalar."""
+    return f"[{', '.join(map(str, dims))}]" if dims else ""
 
 
 def _doc(doc: str) -> str:
@@ -107,15 +124,18 @@ def format_model(m: ast.ModelDef) -> str:
     for kind, decls in (("parameter", m.params), ("input", m.inputs)):
         for d in decls:
             value = f" = {format_expr(d.default)}" if d.default is not None else ""
-            lines.append(f"  {kind} {d.name}{value}{_doc(d.doc)}{_display(d)};")
+            dims = _dims(getattr(d, "dims", ()))
+            lines.append(f"  {kind} {d.name}{dims}{value}{_doc(d.doc)}{_display(d)};")
     for t in m.tables:
         rows = "; ".join(", ".join(_number(v) for v in row) for row in t.rows)
         lines.append(f"  table {t.name} = [{rows}]{_doc(t.doc)};")
-    lines += [f"  port {p.name}{_doc(p.doc)};" for p in m.ports]
+    lines += [f"  port {p.name}{_dims((p.size,) if p.size != 1 else ())}{_doc(p.doc)};" for p in m.ports]
     for el in m.elements:
         args = f"({_args(el.args)})" if el.args else ""
-        lines.append(f"  {el.type_name} {el.name}{args}{_doc(el.doc)};")
-    lines += [f"  bond {b.src.name} -> {b.dst.name};" for b in m.bonds]
+        size = _dims((el.size,) if el.size is not None else ())
+        lines.append(f"  {el.type_name} {el.name}{size}{args}{_doc(el.doc)};")
+    lines += [f"  bond{_dims((b.size,) if b.size else ())} {format_expr(b.src)} -> {format_expr(b.dst)};"
+              for b in m.bonds]
     lines += [f"  output {o.name} = {format_expr(o.expr)}{_doc(o.doc)}{_display(o)};" for o in m.outputs]
     if m.experiment is not None:
         lines.append(f"  experiment({_args(m.experiment.args)});")

@@ -33,10 +33,19 @@ class CausalGraph:
         """The flat graph with causal strokes: `|` marks the end that sets the flow... as
         in 20-sim, the stroke sits at the end that receives the effort."""
         out = [f"causal model {self.graph.name}"]
+        groups: dict[str, list[FlatBond]] = {}
         for b in self.graph.bonds:
-            stroke_at_dst = self.effort_by[b.id] == b.src
-            arrow = f"{b.src} ---|> {b.dst}" if stroke_at_dst else f"{b.src} |---> {b.dst}"
-            out.append(f"  {b.name}: {arrow}    (effort set by {self.effort_by[b.id]})")
+            if b.group:
+                groups.setdefault(b.group, []).append(b)
+        group = None
+        for b in self.graph.bonds:
+            if b.group != group and b.group:
+                members = groups[b.group]
+                out.append(f"  multibond {b.group} [{len(members)}]: " + " ".join(self._stroke(c) for c in members))
+            group = b.group
+            pad = "    " if b.group else "  "
+            arrow = f"{b.src} {self._stroke(b)} {b.dst}"
+            out.append(f"{pad}{b.name}: {arrow}    (effort set by {self.effort_by[b.id]})")
         for el in self.graph.elements.values():
             if elements.kind(el.kind).is_storage:
                 kind = "derivative" if el.name in self.derivative else "integral"
@@ -46,6 +55,11 @@ class CausalGraph:
         if self.inverted:
             out.append("  one-way law solved for its input (Newton): " + ", ".join(self.inverted))
         return "\n".join(out)
+
+
+    def _stroke(self, b: FlatBond) -> str:
+        """`---|>` (the effort is set at the source end: the stroke at the destination) or `|--->`."""
+        return "---|>" if self.effort_by[b.id] == b.src else "|--->"
 
 
 class _Assigner:
@@ -179,6 +193,19 @@ def _want(el, bond: FlatBond) -> str:
     return el.name if _preference(el).sets == EFFORT else bond.other(el.name)
 
 
+def _by_vector(names: list[str]) -> list[tuple[str, list[str]]]:
+    """Consecutive components of one vector element (`b[0]`, `b[1]`: a multibond's storage) as
+    (`b`, their names); any other name on its own."""
+    groups: list[tuple[str, list[str]]] = []
+    for name in names:
+        base = name[:name.rindex("[")] if name.endswith("]") else name
+        if groups and groups[-1][0] == base and base != name:
+            groups[-1][1].append(name)
+        else:
+            groups.append((base, [name]))
+    return groups
+
+
 def assign_causality(g: FlatGraph) -> CausalGraph:
     a = _Assigner(g)
     diags = Diagnostics()
@@ -211,10 +238,14 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
     for bond in g.bonds:
         if a.effort_by[bond.id] is None:
             a.impose(bond, bond.src, "arbitrary choice")
-    for name in derivative:
-        el = g.elements[name]
-        diags.warning(f"{el.kind} `{name}` is forced into derivative causality; "
-                      "its state depends on the others and is eliminated", el.loc)
+    for base, names in _by_vector(derivative):
+        el = g.elements[names[0]]
+        if len(names) == 1:
+            diags.warning(f"{el.kind} `{names[0]}` is forced into derivative causality; "
+                          "its state depends on the others and is eliminated", el.loc)
+        else:
+            diags.warning(f"{el.kind} `{base}` (components {', '.join(n[len(base) + 1:-1] for n in names)}) is forced "
+                          "into derivative causality; its states depend on the others and are eliminated", el.loc)
     for name in inverted:
         el = g.elements[name]
         law, solved = el.law(), elements.kind(el.kind).law_locals[el.law()]
