@@ -1,0 +1,319 @@
+"""mechanics3d (libraries/mechanics3d/) against derivations written here with numpy/scipy, not bgc:
+a torque-free asymmetric body (Euler's equations), a spherical pendulum and a 3D double pendulum
+(Newton-Euler with Lagrange multipliers), a bead on a rotating rod (Lagrange), a strut holding a
+hinged bar (statics), two welded bodies (one body of the parallel-axis inertia) and a box on four
+tyres (static deflection, bounce frequency, lever-rule wheel loads, no pull when a wheel lifts).
+
+The joints are stiff spring-dampers (penalty method, README of the library): every test that closes
+a joint asserts the joint's constraint error (`gap`, `tilt`) over the whole run."""
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import bgc
+
+G = 9.80665
+FIX = Path(__file__).resolve().parent / "mechanics3d_fixtures"
+
+
+# --- independent rigid-body kinematics (numpy) -------------------------------------------------
+
+def skew(a):
+    return np.array([[0, -a[2], a[1]], [a[2], 0, -a[0]], [-a[1], a[0], 0]])
+
+
+def rotm(q):
+    """Rotation matrix body -> world of a quaternion (w, x, y, z), normalised first."""
+    w, x, y, z = np.asarray(q) / np.linalg.norm(q)
+    return np.array([[w*w + x*x - y*y - z*z, 2*(x*y - w*z), 2*(x*z + w*y)],
+                     [2*(x*y + w*z), w*w - x*x + y*y - z*z, 2*(y*z - w*x)],
+                     [2*(x*z - w*y), 2*(y*z + w*x), w*w - x*x - y*y + z*z]])
+
+
+def qdot(q, w):
+    """dq/dt = 1/2 q (x) (0, w) with w in the body frame."""
+    qw, qx, qy, qz = q
+    return 0.5 * np.array([-qx*w[0] - qy*w[1] - qz*w[2], qw*w[0] + qy*w[2] - qz*w[1],
+                           qw*w[1] + qz*w[0] - qx*w[2], qw*w[2] + qx*w[1] - qy*w[0]])
+
+
+def euler_rhs(J):
+    """Torque-free Euler equations J w' = -w x J w with the quaternion: state (q, w)."""
+    def rhs(_, s):
+        q, w = s[:4], s[4:]
+        return np.concatenate([qdot(q, w), np.linalg.solve(J, -np.cross(w, J @ w))])
+    return rhs
+
+
+# --- 1. torque-free asymmetric body ------------------------------------------------------------
+
+FREE_BODY = """model FreeBody
+  import mechanics3d.*;
+  RigidBody b(m = 2.0, Jx = 1.0, Jy = 2.0, Jz = 3.0, wx0 = 0.01, wy0 = 3.0, wz0 = 0.01, z0 = 10);
+  Se fx(e = 0); Se fy(e = 0); Se fz(e = 2.0*g);
+  Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
+  bond fx -> b.vx; bond fy -> b.vy; bond fz -> b.vz;
+  bond tx -> b.wx; bond ty -> b.wy; bond tz -> b.wz;
+  experiment(t_end = 20, dt = 0.01);
+end FreeBody;
+"""
+
+
+def test_torque_free_asymmetric_body_conserves_energy_momentum_and_flips():
+    """Spin about the intermediate axis (Jy) with a tiny perturbation: the body flips over (the
+    tennis-racket effect) while the energy and the world angular momentum stay constant."""
+    r = bgc.compile(source=FREE_BODY).simulate(rtol=1e-10, atol=1e-12)
+    J = np.diag([1.0, 2.0, 3.0])
+    w0 = np.array([0.01, 3.0, 0.01])
+    ke0, h0 = 0.5 * w0 @ J @ w0, J @ w0
+    assert np.max(np.abs(r["b.KE"] - ke0)) < 1e-7 * ke0
+    for i, c in enumerate("xyz"):
+        assert np.max(np.abs(r[f"b.H{c}"] - h0[i])) < 1e-7 * np.linalg.norm(h0), c
+    # the flip: w_y goes from +3 to about -3 and back
+    assert r["b.wby"].min() < -2.9 and r["b.wby"][0] == pytest.approx(3.0)
+    flips = np.sum(np.diff(np.sign(r["b.wby"])) != 0)
+    assert flips >= 2
+    # |q|^2 is held at 1 by the normalisation term (R is a quadratic form of q)
+    assert np.max(np.abs(r["b.qsq"] - 1)) < 1e-8
+    # against Euler's equations integrated here, up to the first flip and a bit beyond
+    ref = solve_ivp(euler_rhs(J), (0, 20), np.concatenate([[1, 0, 0, 0], w0]), t_eval=r.time,
+                    method="DOP853", rtol=1e-12, atol=1e-13)
+    upto = r.time <= 8.0
+    assert np.sum(np.diff(np.sign(ref.y[5][upto])) != 0) >= 1      # the reference flips in that window too
+    for i, c in enumerate("xyz"):
+        assert np.max(np.abs(r[f"b.wb{c}"][upto] - ref.y[4 + i][upto])) < 1e-4, c
+    # the free fall is compensated by the applied force m g: the CoG stays put
+    assert np.max(np.abs(r["b.z"] - 10.0)) < 1e-9
+
+
+# --- 2. spherical pendulum (a rigid body on a ball joint) --------------------------------------
+
+PENDULUM = """model SphericalPendulum
+  import mechanics3d.*;
+  RigidBody b(m = 2.0, Jx = 0.02, Jy = 0.03, Jz = 0.04, x0 = 0.6, z0 = -0.8, vy0 = 1.5,
+              wx0 = 1.2, wz0 = 0.9);
+  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
+  bond hvx -> b.vx; bond hvy -> b.vy; bond hvz -> b.vz;
+  bond hwx -> b.wx; bond hwy -> b.wy; bond hwz -> b.wz;
+  LinkPoint p(rx = -0.6, rz = 0.8, qw = b.qw, qx = b.qx, qy = b.qy, qz = b.qz, x = b.x, y = b.y, z = b.z);
+  bond p.vx -> hvx; bond p.vy -> hvy; bond p.vz -> hvz;
+  bond p.wx -> hwx; bond p.wy -> hwy; bond p.wz -> hwz;
+  SphericalJoint j;
+  Ground w;
+  bond j.ax -> w.px; bond j.ay -> w.py; bond j.az -> w.pz;
+  bond j.awx -> w.pwx; bond j.awy -> w.pwy; bond j.awz -> w.pwz;
+  bond j.bx -> p.px; bond j.by -> p.py; bond j.bz -> p.pz;
+  bond j.bwx -> p.pwx; bond j.bwy -> p.pwy; bond j.bwz -> p.pwz;
+  output E = b.KE + b.PE "J";
+  experiment(t_end = 3, dt = 0.01);
+end SphericalPendulum;
+"""
+
+
+@pytest.mark.slow
+def test_spherical_pendulum_matches_rigid_body_about_a_fixed_point():
+    """A body on a ball joint at the origin, swinging and spinning in 3D, against Euler's equations
+    about the pivot (inertia moved there by the parallel-axis theorem) with the weight's torque."""
+    r = bgc.compile(source=PENDULUM).simulate(rtol=1e-9, atol=1e-11)
+    m, rc = 2.0, np.array([0.6, 0.0, -0.8])        # CoG from the pivot, body frame (= world at t = 0)
+    Jp = np.diag([0.02, 0.03, 0.04]) + m * (rc @ rc * np.eye(3) - np.outer(rc, rc))
+
+    def rhs(_, s):
+        q, w = s[:4], s[4:]
+        tau = np.cross(rc, rotm(q).T @ np.array([0, 0, -m * G]))
+        return np.concatenate([qdot(q, w), np.linalg.solve(Jp, tau - np.cross(w, Jp @ w))])
+
+    w0 = np.array([1.2, 0.0, 0.9])                 # w0 x rc = (0, 1.5, 0): the CoG's start velocity
+    assert np.allclose(np.cross(w0, rc), [0, 1.5, 0])
+    ref = solve_ivp(rhs, (0, 3), np.concatenate([[1, 0, 0, 0], w0]), t_eval=r.time, method="DOP853",
+                    rtol=1e-11, atol=1e-12)
+    cog = np.array([rotm(ref.y[:4, i]) @ rc for i in range(len(r.time))])
+    swing = np.ptp(cog, axis=0)
+    assert swing[0] > 1.0 and swing[1] > 0.9       # it really swings in 3D
+    for i, c in enumerate("xyz"):
+        assert np.max(np.abs(r[f"b.{c}"] - cog[:, i])) < 1e-5, c
+    assert np.max(r["j.gap"]) < 1e-7                # the ball joint's constraint error (1e9 N/m)
+    assert np.ptp(r["E"]) < 1e-5 * abs(r["E"][0])  # the joint damping takes (almost) nothing
+
+
+# --- 3. 3D double pendulum: revolute (tilted axis) + spherical ---------------------------------
+
+def double_pendulum_reference(t_eval):
+    """Newton-Euler of the two bars with the joints' constraint forces as Lagrange multipliers
+    (index-1 form, Baumgarte-stabilised): M du/dt = f + G^T lambda, G du/dt = -dG/dt u."""
+    m = [3.0, 2.0]
+    J = [np.diag([0.05, 0.4, 0.42]), np.diag([0.2, 0.25, 0.03])]
+    s1, t1, s2 = np.array([-0.5, 0, 0]), np.array([0.5, 0, 0]), np.array([0, 0, 0.4])
+    n = np.array([0.2, 1.0, 0.3]) / np.linalg.norm([0.2, 1.0, 0.3])
+    e1 = np.array([1.0, 0, 0]) - n[0] * n
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    a, b = 400.0, 40.0                              # Baumgarte: position and velocity feedback
+
+    def point(R, w, s):
+        """(G block of d/dt(R s) in w, the centripetal term R (w x (w x s)))."""
+        return -R @ skew(s), R @ np.cross(w, np.cross(w, s))
+
+    def rhs(_, y):
+        c = [y[0:3], y[13:16]]
+        q = [y[3:7], y[16:20]]
+        v = [y[7:10], y[20:23]]
+        w = [y[10:13], y[23:26]]
+        R = [rotm(qi) for qi in q]
+        Gm, bias = np.zeros((8, 12)), np.zeros(8)
+        A, cen = point(R[0], w[0], s1)             # hinge point at the origin
+        Gm[0:3, 0:3], Gm[0:3, 3:6] = np.eye(3), A
+        pos, vel = c[0] + R[0] @ s1, v[0] + A @ w[0]
+        bias[0:3] = -cen - a * pos - b * vel
+        for i, e in enumerate((e1, e2)):           # the bar's axis stays along n
+            row = -e @ R[0] @ skew(n)
+            Gm[3 + i, 3:6] = row
+            bias[3 + i] = -e @ R[0] @ np.cross(w[0], np.cross(w[0], n)) - a * (e @ R[0] @ n) - b * (row @ w[0])
+        A1, cen1 = point(R[0], w[0], t1)           # ball: tip of bar 1 = top of bar 2
+        A2, cen2 = point(R[1], w[1], s2)
+        Gm[5:8, 0:3], Gm[5:8, 3:6], Gm[5:8, 6:9], Gm[5:8, 9:12] = np.eye(3), A1, -np.eye(3), -A2
+        pos = c[0] + R[0] @ t1 - c[1] - R[1] @ s2
+        vel = v[0] + A1 @ w[0] - v[1] - A2 @ w[1]
+        bias[5:8] = -cen1 + cen2 - a * pos - b * vel
+        M, f = np.zeros((12, 12)), np.zeros(12)
+        for i in range(2):
+            M[6*i:6*i + 3, 6*i:6*i + 3] = m[i] * np.eye(3)
+            M[6*i + 3:6*i + 6, 6*i + 3:6*i + 6] = J[i]
+            f[6*i:6*i + 3] = [0, 0, -m[i] * G]
+            f[6*i + 3:6*i + 6] = -np.cross(w[i], J[i] @ w[i])
+        K = np.block([[M, -Gm.T], [Gm, np.zeros((8, 8))]])
+        acc = np.linalg.solve(K, np.concatenate([f, bias]))[:12]
+        out = np.zeros(26)
+        for i, off in enumerate((0, 13)):
+            out[off:off + 3], out[off + 3:off + 7] = v[i], qdot(q[i], w[i])
+            out[off + 7:off + 13] = acc[6*i:6*i + 6]
+        return out
+
+    y0 = np.zeros(26)
+    y0[0:3], y0[3] = [0.5, 0, 0], 1.0
+    y0[13:16], y0[16], y0[20:23], y0[23:26] = [1.0, 0, -0.4], 1.0, [0, 0.8, 0], [2.0, 0, 1.0]
+    return solve_ivp(rhs, (t_eval[0], t_eval[-1]), y0, t_eval=t_eval, method="DOP853", rtol=1e-11, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_double_pendulum_matches_newton_euler():
+    r = bgc.compile(FIX / "double_pendulum.bg").simulate()
+    ref = double_pendulum_reference(r.time)
+    for i, bar in enumerate(("bar1", "bar2")):
+        for k, c in enumerate("xyz"):
+            track = ref.y[13 * i + k]
+            assert np.max(np.abs(r[f"{bar}.{c}"] - track)) < 2e-6, (bar, c)
+        assert np.ptp(ref.y[13 * i]) > 0.8            # both bars move far
+    assert np.ptp(r["angle"]) > 2.0                    # the hinge turns more than 2 rad
+    # constraint errors of the two joints (the closed loops), over the whole run
+    assert np.max(r["hinge_gap"]) < 1e-6 and np.max(r["hinge_tilt"]) < 1e-6 and np.max(r["ball_gap"]) < 1e-6
+    assert np.ptp(r["E"]) < 1e-5 * abs(r["E"][0])
+
+
+# --- 4. bead on a rotating rod: revolute + prismatic on a moving parent, force on the rod port ---
+
+@pytest.mark.slow
+def test_bead_on_rotating_rod_matches_lagrange():
+    """L = 1/2 (J0 + m s^2) phi'^2 + 1/2 m s'^2, generalised force F on s:
+    m s'' = m s phi'^2 + F,  d/dt[(J0 + m s^2) phi'] = 0, J0 = Jz(rod) + Jz(bead)."""
+    r = bgc.compile(FIX / "bead_on_rod.bg").simulate()
+    m, J0, F = 1.0, 1.0 + 0.001, 0.5
+
+    def rhs(_, y):
+        s, sd, phi, L = y
+        phid = L / (J0 + m * s * s)
+        return [sd, s * phid ** 2 + F / m, phid, 0.0]
+
+    ref = solve_ivp(rhs, (0, 1.5), [0.3, 0.0, 0.0, (J0 + m * 0.09) * 2.0], t_eval=r.time,
+                    method="DOP853", rtol=1e-12, atol=1e-13)
+    assert ref.y[0][-1] > 1.0                              # the bead slides out far
+    assert np.max(np.abs(r["s"] - ref.y[0])) < 1e-5
+    assert np.max(np.abs(r["radius"] - ref.y[0])) < 1e-5  # s is the radius: the slide follows the rod
+    assert np.max(np.abs(r["phi"] - ref.y[2])) < 1e-5
+    for k in ("slider_gap", "hub_gap"):
+        assert np.max(r[k]) < 1e-7, k
+    for k in ("slider_tilt", "hub_tilt"):
+        assert np.max(r[k]) < 1e-7, k
+
+
+# --- 5. strut holding a hinged bar ---------------------------------------------------------------
+
+@pytest.mark.slow
+def test_strut_holds_and_turns_a_hinged_bar():
+    """Bar (10 kg, CoG 1 m from the hinge, J about the hinge 3.4 + 10 = 13.4 kg m^2) with a strut
+    from (0, 0, -1) to the bar point (0.5, 0, 0): the strut's moment arm about the hinge is
+    0.5 * u_z with u = (0.5, 0, 1)/|(0.5, 0, 1)|."""
+    model = bgc.compile(FIX / "strut_bar.bg")
+    L = np.hypot(0.5, 1.0)
+    arm = 0.5 * 1.0 / L
+    hold = 10.0 * G * 1.0 / arm
+    still = model.simulate(inputs={"F": hold})
+    assert still["L"][0] == pytest.approx(L, rel=1e-9)
+    # the joints start unloaded and take the load within a millisecond (their spring-in); after it
+    # the bar stays: the angle stays below a microradian and the rate dies away
+    assert np.max(np.abs(still["angle"])) < 1e-6 and abs(still["rate"][-1]) < 1e-7
+    r = model.simulate(inputs={"F": 300.0})
+    alpha = (10.0 * G * 1.0 - 300.0 * arm) / 13.4       # about +y: the weight turns x toward -z
+    # angle(t) = 1/2 alpha t^2 at first (the joints' spring-in is below 1e-6 of it)
+    assert r["rate"][-1] / r.time[-1] == pytest.approx(alpha, rel=2e-3)
+    # the strut point moves at (0, 0, -0.5 w): the strut lengthens at u . v = -0.5 w / L
+    assert r["extension_rate"][-1] == pytest.approx(-0.5 * r["rate"][-1] / L, rel=1e-4)
+    assert np.max(r["hinge_gap"]) < 1e-6
+
+
+# --- 6. two welded bodies = one body of the parallel-axis inertia -------------------------------
+
+@pytest.mark.slow
+def test_welded_pair_moves_as_one_body():
+    r = bgc.compile(FIX / "welded_pair.bg").simulate()
+    # combined CoG at the origin; inertia about it by the parallel-axis theorem
+    J = np.diag([0.1 + 0.05, 0.2 + 0.05 + 3 * 0.2 ** 2 + 1 * 0.6 ** 2, 0.25 + 0.05 + 3 * 0.2 ** 2 + 0.6 ** 2])
+    w0 = np.array([5.0, 0.3, 0.2])
+    ref = solve_ivp(euler_rhs(J), (0, 2), np.concatenate([[1, 0, 0, 0], w0]), t_eval=r.time,
+                    method="DOP853", rtol=1e-12, atol=1e-13)
+    for i, c in enumerate("xyz"):
+        assert np.max(np.abs(r[f"w{c}"] - ref.y[4 + i])) < 1e-5, c
+    assert np.max(np.abs(r["lwx"] - r["wx"])) < 1e-5
+    assert np.ptp(ref.y[5]) > 0.3                       # the wobble is there to be followed
+    # the pair's CoG falls freely: z = -g t^2 / 2, x stays 0
+    assert np.max(np.abs(r["cog_z"] + 0.5 * G * r.time ** 2)) < 1e-8
+    assert np.max(np.abs(r["cog_x"])) < 1e-8
+    assert np.max(r["gap"]) < 1e-8 and np.max(r["tilt"]) < 1e-8
+
+
+# --- 7. a box on four tyres ----------------------------------------------------------------------
+
+@pytest.mark.slow
+def test_box_on_four_tyres_static_deflection_bounce_and_loads():
+    model = bgc.compile(FIX / "four_tyres.bg")
+    m, k, c = 2000.0, 600e3, 1e3
+    ds = m * G / (4 * k)                               # static deflection of each tyre
+    sym = {"a_f": 1.4, "a_r": 1.4, "z_start": -(ds + 0.003)}
+    # bounce: released 3 mm below equilibrium, it oscillates at the damped natural frequency
+    r = model.simulate(t_end=2, dt=0.0005, params=sym)
+    wn = np.sqrt(4 * k / m)
+    zeta = 4 * c / (2 * np.sqrt(4 * k * m))
+    period = 2 * np.pi / (wn * np.sqrt(1 - zeta ** 2))
+    d = r["z"] - (0.5 - ds)
+    i = np.where(np.sign(d[1:]) != np.sign(d[:-1]))[0]
+    crossings = r.time[i] - d[i] * (r.time[i + 1] - r.time[i]) / (d[i + 1] - d[i])
+    assert len(crossings) >= 8
+    assert 2 * np.mean(np.diff(crossings[:8])) == pytest.approx(period, rel=1e-4)
+    assert np.max(np.abs(r["pitch"])) < 1e-9           # symmetric: pure bounce
+    # static: settled (e^-15) deflection and the lever-rule wheel loads with the CoG off centre
+    r = model.simulate(t_end=15, dt=0.01, params={"a_f": 1.4, "a_r": 1.4})
+    assert r["defl_FL"][-1] == pytest.approx(ds, rel=1e-6)
+    r = model.simulate(t_end=15, dt=0.01)              # a_f = 1.2, a_r = 1.6
+    W, L = m * G, 2.8
+    front, rear = W * 1.6 / L / 2, W * 1.2 / L / 2
+    # within 1e-3: the lever arms move by the pitch (8e-4 rad) times the CoG height
+    for name, want in (("FL", front), ("FR", front), ("RL", rear), ("RR", rear)):
+        assert r[f"wheel_{name}"][-1] == pytest.approx(want, rel=1e-3), name
+    assert sum(r[f"wheel_{n}"][-1] for n in ("FL", "FR", "RL", "RR")) == pytest.approx(W, rel=1e-9)
+    # dropped from 5 cm: the tyres never pull, and carry nothing while in the air
+    r = model.simulate(t_end=1.5, dt=0.001, params={"a_f": 1.4, "a_r": 1.4, "z_start": 0.05})
+    fz, defl = r["wheel_FL"], r["defl_FL"]
+    assert fz.min() >= 0.0 and np.all(fz[defl < 0] == 0.0)
+    assert fz.max() > 2 * m * G / 4                    # the landing is hard
