@@ -317,3 +317,68 @@ def test_box_on_four_tyres_static_deflection_bounce_and_loads():
     fz, defl = r["wheel_FL"], r["defl_FL"]
     assert fz.min() >= 0.0 and np.all(fz[defl < 0] == 0.0)
     assert fz.max() > 2 * m * G / 4                    # the landing is hard
+
+
+# --- 8. lumping rigidly fixed parts (lump.py beside the library) --------------------------------
+
+def _load_lump():
+    import importlib.util
+    path = Path(__file__).resolve().parents[2] / "libraries" / "mechanics3d" / "lump.py"
+    spec = importlib.util.spec_from_file_location("mechanics3d_lump", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+PARTS = [  # a slanted rod of two point-like masses and a plate, world coordinates
+    {"m": 2.0, "cog": [0.5, 0.5, 1.0], "J": [0.0, 0.0, 0.0]},
+    {"m": 2.0, "cog": [-0.5, -0.5, 1.0], "J": [0.0, 0.0, 0.0]},
+    {"m": 1.0, "cog": [0.0, 0.0, 1.0], "J": [[0.1, 0.02, 0.0], [0.02, 0.1, 0.0], [0.0, 0.0, 0.2]]},
+]
+
+
+def test_lump_parallel_axis_and_principal_frame():
+    lump = _load_lump()
+    res = lump.lump(PARTS, {"tip": [0.5, 0.5, 1.0]})
+    assert res["m"] == 5.0 and np.allclose(res["cog"], [0, 0, 1.0])
+    # by hand: the two masses at +-d along u = (1, 1, 0)/sqrt(2), d = sqrt(0.5): 2 m d^2 (I - u u^T)
+    u = np.array([1.0, 1.0, 0.0]) / np.sqrt(2)
+    J = 2 * 2.0 * 0.5 * (np.eye(3) - np.outer(u, u)) + np.array(PARTS[2]["J"])
+    assert np.allclose(res["J"], J, atol=1e-12)
+    R, Jp = res["R"], res["principal"]
+    assert np.allclose(R @ np.diag(Jp) @ R.T, J, atol=1e-12) and np.isclose(np.linalg.det(R), 1.0)
+    assert np.allclose(rotm(res["q"]), R, atol=1e-12)
+    # principal: about u only the plate (0.1 + 0.02), across u in the plane 2 + (0.1 - 0.02), about z 2 + 0.2
+    assert np.allclose(sorted(Jp), [0.12, 2.08, 2.2], atol=1e-12)
+    assert np.allclose(res["cog"] + R @ res["offsets"]["tip"], [0.5, 0.5, 1.0], atol=1e-12)
+
+
+@pytest.mark.slow
+def test_lumped_body_in_a_model_keeps_its_world_geometry():
+    """The printed RigidBody/LinkPoint lines, compiled: the point sits at its world position and the
+    world inertia R diag(J) R^T gives the angular momentum of a spin about world z."""
+    lump = _load_lump()
+    res = lump.lump(PARTS, {"tip": [0.5, 0.5, 1.0]})
+    text = lump.bg_text(res)
+    w_world = np.array([0.0, 0.0, 1.5])
+    wb = res["R"].T @ w_world                        # the same spin in the principal (body) frame
+    text = text.replace(");", f", wx0 = {float(wb[0])!r}, wy0 = {float(wb[1])!r}, wz0 = {float(wb[2])!r});", 1)
+    src = f"""model Lumped
+  import mechanics3d.*;
+  {text.splitlines()[0]}
+  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
+  bond hvx -> body.vx; bond hvy -> body.vy; bond hvz -> body.vz;
+  bond hwx -> body.wx; bond hwy -> body.wy; bond hwz -> body.wz;
+  {text.splitlines()[1]}
+  bond tip.vx -> hvx; bond tip.vy -> hvy; bond tip.vz -> hvz;
+  bond tip.wx -> hwx; bond tip.wy -> hwy; bond tip.wz -> hwz;
+  Se fx(e = 0); Se fy(e = 0); Se fz(e = 5.0*g); Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
+  bond fx -> tip.px; bond fy -> tip.py; bond fz -> tip.pz;
+  bond tx -> tip.pwx; bond ty -> tip.pwy; bond tz -> tip.pwz;
+  experiment(t_end = 0.001, dt = 0.001);
+end Lumped;
+"""
+    r = bgc.compile(source=src).simulate(rtol=1e-10, atol=1e-12)
+    assert [r[f"tip.{c}"][0] for c in "XYZ"] == pytest.approx([0.5, 0.5, 1.0], abs=1e-9)
+    H = res["J"] @ w_world
+    assert [r[f"body.H{c}"][0] for c in "xyz"] == pytest.approx(list(H), abs=1e-9)
