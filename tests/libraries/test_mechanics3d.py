@@ -306,11 +306,17 @@ def test_box_on_four_tyres_static_deflection_bounce_and_loads():
     r = model.simulate(t_end=15, dt=0.01, params={"a_f": 1.4, "a_r": 1.4})
     assert r["defl_FL"][-1] == pytest.approx(ds, rel=1e-6)
     r = model.simulate(t_end=15, dt=0.01)              # a_f = 1.2, a_r = 1.6
-    W, L = m * G, 2.8
-    front, rear = W * 1.6 / L / 2, W * 1.2 / L / 2
-    # within 1e-3: the lever arms move by the pitch (8e-4 rad) times the CoG height
+    W, L, h, a_f, a_r = m * G, 2.8, 0.5, 1.2, 1.6
+    # the lever rule in the settled pose: the nose-down pitch theta = (d_front - d_rear)/L moves the
+    # CoG forward by h*theta over the footprints (held by their horizontal springs); fixed point
+    theta = 0.0
+    for _ in range(50):
+        front, rear = W * (a_r + h * theta) / L / 2, W * (a_f - h * theta) / L / 2
+        theta = (front - rear) / k / L
+    assert W * a_r / L / 2 < front < W * a_r / L / 2 * 1.001     # a 3e-4 correction to the plain lever rule
     for name, want in (("FL", front), ("FR", front), ("RL", rear), ("RR", rear)):
-        assert r[f"wheel_{name}"][-1] == pytest.approx(want, rel=1e-3), name
+        assert r[f"wheel_{name}"][-1] == pytest.approx(want, rel=1e-6), name
+    assert r["pitch"][-1] == pytest.approx(theta, rel=1e-4)
     assert sum(r[f"wheel_{n}"][-1] for n in ("FL", "FR", "RL", "RR")) == pytest.approx(W, rel=1e-9)
     # dropped from 5 cm: the tyres never pull, and carry nothing while in the air
     r = model.simulate(t_end=1.5, dt=0.001, params={"a_f": 1.4, "a_r": 1.4, "z_start": 0.05})
