@@ -13,6 +13,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import bgc
+from bgc.pipeline import run
 
 G = 9.80665
 FIX = Path(__file__).resolve().parent / "mechanics3d_fixtures"
@@ -388,3 +389,21 @@ end Lumped;
     assert [r[f"tip.{c}"][0] for c in "XYZ"] == pytest.approx([0.5, 0.5, 1.0], abs=1e-9)
     H = res["J"] @ w_world
     assert [r[f"body.H{c}"][0] for c in "xyz"] == pytest.approx(list(H), abs=1e-9)
+
+
+# --- 9. structure: no transformer is ever driven backwards -------------------------------------
+
+@pytest.mark.parametrize("name", ["double_pendulum", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres"])
+def test_no_transformer_is_inverted_and_no_storage_is_eliminated(name):
+    """Every MTF of the library gets its flow on its input side (a backward MTF would divide by its
+    modulus: a rotation entry or an offset, which passes through zero), and the penalty joints leave
+    no storage in derivative causality and no algebraic loop."""
+    comp = run(FIX / f"{name}.bg", until="equations")
+    cg = comp.results["causality"]
+    g = cg.graph
+    mtfs = [el for el in g.elements.values() if el.kind in ("MTF", "TF")]
+    assert len(mtfs) > 20
+    for el in mtfs:
+        first = [b for b in g.bonds_of(el.name) if b.dst == el.name][0]
+        assert cg.effort_by[first.id] == el.name, el.name     # the MTF sets the effort there: flow in
+    assert cg.derivative == [] and comp.results["equations"].loops == []
