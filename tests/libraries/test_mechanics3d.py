@@ -141,61 +141,86 @@ def test_spherical_pendulum_matches_rigid_body_about_a_fixed_point():
 
 # --- 3. 3D double pendulum: revolute (tilted axis) + spherical ---------------------------------
 
-def double_pendulum_reference(t_eval):
-    """Newton-Euler of the two bars with the joints' constraint forces as Lagrange multipliers
-    (index-1 form, Baumgarte-stabilised): M du/dt = f + G^T lambda, G du/dt = -dG/dt u."""
-    m = [3.0, 2.0]
-    J = [np.diag([0.05, 0.4, 0.42]), np.diag([0.2, 0.25, 0.03])]
-    s1, t1, s2 = np.array([-0.5, 0, 0]), np.array([0.5, 0, 0]), np.array([0, 0, 0.4])
-    n = np.array([0.2, 1.0, 0.3]) / np.linalg.norm([0.2, 1.0, 0.3])
-    e1 = np.array([1.0, 0, 0]) - n[0] * n
-    e1 /= np.linalg.norm(e1)
-    e2 = np.cross(n, e1)
-    a, b = 400.0, 40.0                              # Baumgarte: position and velocity feedback
-
-    def point(R, w, s):
-        """(G block of d/dt(R s) in w, the centripetal term R (w x (w x s)))."""
-        return -R @ skew(s), R @ np.cross(w, np.cross(w, s))
+def newton_euler_reference(bodies, points, axes, y0, t_eval):
+    """Newton-Euler of rigid bodies with the joints' constraint forces as Lagrange multipliers
+    (index-1 form, Baumgarte-stabilised): M du/dt = f + G^T lambda, G du/dt = -(dG/dt) u - feedback.
+    bodies: [(m, J)]; points: [(i, s_i, j, s_j)]: point s_i of body i on point s_j of body j, or on
+    the world point s_j when j is None; axes: [(i, n_i, e)]: body i's axis n_i stays normal to the
+    world vector e (two of them make a hinge to the ground).  State per body: CoG, quaternion,
+    world velocity, body angular velocity."""
+    nb = len(bodies)
+    a, b = 400.0, 40.0
 
     def rhs(_, y):
-        c = [y[0:3], y[13:16]]
-        q = [y[3:7], y[16:20]]
-        v = [y[7:10], y[20:23]]
-        w = [y[10:13], y[23:26]]
+        c = [y[13*i:13*i + 3] for i in range(nb)]
+        q = [y[13*i + 3:13*i + 7] for i in range(nb)]
+        v = [y[13*i + 7:13*i + 10] for i in range(nb)]
+        w = [y[13*i + 10:13*i + 13] for i in range(nb)]
         R = [rotm(qi) for qi in q]
-        Gm, bias = np.zeros((8, 12)), np.zeros(8)
-        A, cen = point(R[0], w[0], s1)             # hinge point at the origin
-        Gm[0:3, 0:3], Gm[0:3, 3:6] = np.eye(3), A
-        pos, vel = c[0] + R[0] @ s1, v[0] + A @ w[0]
-        bias[0:3] = -cen - a * pos - b * vel
-        for i, e in enumerate((e1, e2)):           # the bar's axis stays along n
-            row = -e @ R[0] @ skew(n)
-            Gm[3 + i, 3:6] = row
-            bias[3 + i] = -e @ R[0] @ np.cross(w[0], np.cross(w[0], n)) - a * (e @ R[0] @ n) - b * (row @ w[0])
-        A1, cen1 = point(R[0], w[0], t1)           # ball: tip of bar 1 = top of bar 2
-        A2, cen2 = point(R[1], w[1], s2)
-        Gm[5:8, 0:3], Gm[5:8, 3:6], Gm[5:8, 6:9], Gm[5:8, 9:12] = np.eye(3), A1, -np.eye(3), -A2
-        pos = c[0] + R[0] @ t1 - c[1] - R[1] @ s2
-        vel = v[0] + A1 @ w[0] - v[1] - A2 @ w[1]
-        bias[5:8] = -cen1 + cen2 - a * pos - b * vel
-        M, f = np.zeros((12, 12)), np.zeros(12)
-        for i in range(2):
-            M[6*i:6*i + 3, 6*i:6*i + 3] = m[i] * np.eye(3)
-            M[6*i + 3:6*i + 6, 6*i + 3:6*i + 6] = J[i]
-            f[6*i:6*i + 3] = [0, 0, -m[i] * G]
-            f[6*i + 3:6*i + 6] = -np.cross(w[i], J[i] @ w[i])
-        K = np.block([[M, -Gm.T], [Gm, np.zeros((8, 8))]])
-        acc = np.linalg.solve(K, np.concatenate([f, bias]))[:12]
-        out = np.zeros(26)
-        for i, off in enumerate((0, 13)):
-            out[off:off + 3], out[off + 3:off + 7] = v[i], qdot(q[i], w[i])
-            out[off + 7:off + 13] = acc[6*i:6*i + 6]
+        rows, bias = [], []
+        for i, si, j, sj in points:
+            Gm = np.zeros((3, 6 * nb))
+            Gm[:, 6*i:6*i + 3], Gm[:, 6*i + 3:6*i + 6] = np.eye(3), -R[i] @ skew(si)
+            pos = c[i] + R[i] @ si
+            vel = v[i] + R[i] @ np.cross(w[i], si)
+            acc = R[i] @ np.cross(w[i], np.cross(w[i], si))
+            if j is None:
+                pos = pos - np.asarray(sj)
+            else:
+                Gm[:, 6*j:6*j + 3], Gm[:, 6*j + 3:6*j + 6] = -np.eye(3), R[j] @ skew(sj)
+                pos = pos - c[j] - R[j] @ sj
+                vel = vel - v[j] - R[j] @ np.cross(w[j], sj)
+                acc = acc - R[j] @ np.cross(w[j], np.cross(w[j], sj))
+            rows.append(Gm)
+            bias.append(-acc - a * pos - b * vel)
+        for i, n, e in axes:
+            Gm = np.zeros((1, 6 * nb))
+            Gm[0, 6*i + 3:6*i + 6] = -e @ R[i] @ skew(n)
+            rows.append(Gm)
+            bias.append([-e @ R[i] @ np.cross(w[i], np.cross(w[i], n)) - a * (e @ R[i] @ n)
+                         - b * (Gm[0, 6*i + 3:6*i + 6] @ w[i])])
+        Gm, bias = np.vstack(rows), np.concatenate(bias)
+        M, f = np.zeros((6 * nb, 6 * nb)), np.zeros(6 * nb)
+        for i, (m, J) in enumerate(bodies):
+            M[6*i:6*i + 3, 6*i:6*i + 3], M[6*i + 3:6*i + 6, 6*i + 3:6*i + 6] = m * np.eye(3), J
+            f[6*i:6*i + 3] = [0, 0, -m * G]
+            f[6*i + 3:6*i + 6] = -np.cross(w[i], J @ w[i])
+        nc = len(bias)
+        K = np.block([[M, -Gm.T], [Gm, np.zeros((nc, nc))]])
+        acc = np.linalg.solve(K, np.concatenate([f, bias]))[:6 * nb]
+        out = np.zeros(13 * nb)
+        for i in range(nb):
+            out[13*i:13*i + 3], out[13*i + 3:13*i + 7] = v[i], qdot(q[i], w[i])
+            out[13*i + 7:13*i + 13] = acc[6*i:6*i + 6]
         return out
 
-    y0 = np.zeros(26)
-    y0[0:3], y0[3] = [0.5, 0, 0], 1.0
-    y0[13:16], y0[16], y0[20:23], y0[23:26] = [1.0, 0, -0.4], 1.0, [0, 0.8, 0], [2.0, 0, 1.0]
     return solve_ivp(rhs, (t_eval[0], t_eval[-1]), y0, t_eval=t_eval, method="DOP853", rtol=1e-11, atol=1e-12)
+
+
+def start_state(*bodies):
+    """[(cog, v, w_body)] at the identity orientation -> the reference's state vector."""
+    return np.concatenate([np.concatenate([c, [1, 0, 0, 0], v, w]) for c, v, w in bodies])
+
+
+def hinge_normals(n):
+    """Two unit vectors normal to the axis n (the bgc joint's construction; any pair would do)."""
+    n = np.asarray(n, float) / np.linalg.norm(n)
+    h = np.array([1.0, 0, 0]) if abs(n[0]) <= 0.8 else np.array([0, 1.0, 0])
+    e1 = h - (h @ n) * n
+    e1 /= np.linalg.norm(e1)
+    return e1, np.cross(n, e1)
+
+
+def double_pendulum_reference(t_eval):
+    """Bar 1 hinged at the origin about n (its body axis n too: it starts aligned with the world),
+    bar 2 on bar 1's tip by a ball joint."""
+    n = np.array([0.2, 1.0, 0.3]) / np.linalg.norm([0.2, 1.0, 0.3])
+    bodies = [(3.0, np.diag([0.05, 0.4, 0.42])), (2.0, np.diag([0.2, 0.25, 0.03]))]
+    points = [(0, np.array([-0.5, 0, 0]), None, [0, 0, 0]),
+              (0, np.array([0.5, 0, 0]), 1, np.array([0, 0, 0.4]))]
+    axes = [(0, n, e) for e in hinge_normals(n)]
+    y0 = start_state(([0.5, 0, 0], [0, 0, 0], [0, 0, 0]), ([1.0, 0, -0.4], [0, 0.8, 0], [2.0, 0, 1.0]))
+    return newton_euler_reference(bodies, points, axes, y0, t_eval)
 
 
 @pytest.mark.slow
@@ -210,6 +235,34 @@ def test_double_pendulum_matches_newton_euler():
     assert np.ptp(r["angle"]) > 2.0                    # the hinge turns more than 2 rad
     # constraint errors of the two joints (the closed loops), over the whole run
     assert np.max(r["hinge_gap"]) < 1e-6 and np.max(r["hinge_tilt"]) < 1e-6 and np.max(r["ball_gap"]) < 1e-6
+    assert np.ptp(r["E"]) < 1e-5 * abs(r["E"][0])
+
+
+@pytest.mark.slow
+def test_spatial_four_bar_closed_loop_matches_newton_euler():
+    """RSSR: crank on a vertical hinge at the origin, rocker on a horizontal (y) hinge at (1, 0, 0),
+    coupler on two ball joints: one closed loop.  The crank turns more than once."""
+    r = bgc.compile(FIX / "four_bar.bg").simulate()
+    bodies = [(2.0, np.diag([0.002, 0.02, 0.02])), (1.5, 0.09 * np.eye(3)), (3.0, np.diag([0.07, 0.07, 0.003]))]
+    points = [(0, np.array([-0.15, 0, 0]), None, [0, 0, 0]),
+              (0, np.array([0.15, 0, 0]), 1, np.array([-0.35, 0, -0.25])),
+              (1, np.array([0.35, 0, 0.25]), 2, np.array([0, 0, 0.25])),
+              (2, np.array([0, 0, -0.25]), None, [1.0, 0, 0])]
+    axes = [(0, np.array([0, 0, 1.0]), np.array([1.0, 0, 0])), (0, np.array([0, 0, 1.0]), np.array([0, 1.0, 0])),
+            (2, np.array([0, 1.0, 0]), np.array([1.0, 0, 0])), (2, np.array([0, 1.0, 0]), np.array([0, 0, 1.0]))]
+    d = np.array([0.7, 0, 0.5])                        # coupler: crank tip -> rocker tip
+    w_c = np.cross(d, [0, -0.9, 0]) / (d @ d)          # its start rate: rocker tip at rest, no spin
+    y0 = start_state(([0.15, 0, 0], [0, 0.45, 0], [0, 0, 3.0]), ([0.65, 0, 0.25], [0, 0.45, 0], w_c),
+                     ([1.0, 0, 0.25], [0, 0, 0], [0, 0, 0]))
+    ref = newton_euler_reference(bodies, points, axes, y0, r.time)
+    assert r["crank_angle"][-1] > 2 * np.pi            # the crank turns over
+    assert np.ptp(r["rocker_angle"]) > 1.0             # and the rocker swings
+    # within 1e-5 m (measured 3.3e-6 at the end: the joints' spring-in, ~2e-7 m, shifts the phase)
+    for i, body in enumerate(("crank", "coupler", "rocker")):
+        for k, c in enumerate("xyz"):
+            assert np.max(np.abs(r[f"{body}.{c}"] - ref.y[13 * i + k])) < 1e-5, (body, c)
+    # the loop's closure: every joint's gap and hinge misalignment over the whole run
+    assert np.max(r["loop_gap"]) < 1e-6 and np.max(r["loop_tilt"]) < 1e-7
     assert np.ptp(r["E"]) < 1e-5 * abs(r["E"][0])
 
 
@@ -393,7 +446,7 @@ end Lumped;
 
 # --- 9. structure: no transformer is ever driven backwards -------------------------------------
 
-@pytest.mark.parametrize("name", ["double_pendulum", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres"])
+@pytest.mark.parametrize("name", ["double_pendulum", "four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres"])
 def test_no_transformer_is_inverted_and_no_storage_is_eliminated(name):
     """Every MTF of the library gets its flow on its input side (a backward MTF would divide by its
     modulus: a rotation entry or an offset, which passes through zero), and the penalty joints leave
