@@ -1,6 +1,6 @@
 """mechanics3d (libraries/mechanics3d/) against derivations written here with numpy/scipy, not bgc:
-a torque-free asymmetric body (Euler's equations), a spherical pendulum and a 3D double pendulum
-(Newton-Euler with Lagrange multipliers), a bead on a rotating rod (Lagrange), a strut holding a
+a torque-free asymmetric body (Euler's equations), a spherical pendulum and a spatial four-bar
+(a closed loop: Newton-Euler with Lagrange multipliers), a bead on a rotating rod (Lagrange), a strut holding a
 hinged bar (statics), two welded bodies (one body of the parallel-axis inertia) and a box on four
 tyres (static deflection, bounce frequency, lever-rule wheel loads, no pull when a wheel lifts).
 
@@ -139,7 +139,7 @@ def test_spherical_pendulum_matches_rigid_body_about_a_fixed_point():
     assert np.ptp(r["E"]) < 1e-5 * abs(r["E"][0])  # the joint damping takes (almost) nothing
 
 
-# --- 3. 3D double pendulum: revolute (tilted axis) + spherical ---------------------------------
+# --- 3. a spatial four-bar: a closed loop of revolute and spherical joints ----------------------
 
 def newton_euler_reference(bodies, points, axes, y0, t_eval):
     """Newton-Euler of rigid bodies with the joints' constraint forces as Lagrange multipliers
@@ -211,59 +211,44 @@ def hinge_normals(n):
     return e1, np.cross(n, e1)
 
 
-def double_pendulum_reference(t_eval):
-    """Bar 1 hinged at the origin about n (its body axis n too: it starts aligned with the world),
-    bar 2 on bar 1's tip by a ball joint."""
-    n = np.array([0.2, 1.0, 0.3]) / np.linalg.norm([0.2, 1.0, 0.3])
-    bodies = [(3.0, np.diag([0.05, 0.4, 0.42])), (2.0, np.diag([0.2, 0.25, 0.03]))]
-    points = [(0, np.array([-0.5, 0, 0]), None, [0, 0, 0]),
-              (0, np.array([0.5, 0, 0]), 1, np.array([0, 0, 0.4]))]
-    axes = [(0, n, e) for e in hinge_normals(n)]
-    y0 = start_state(([0.5, 0, 0], [0, 0, 0], [0, 0, 0]), ([1.0, 0, -0.4], [0, 0.8, 0], [2.0, 0, 1.0]))
-    return newton_euler_reference(bodies, points, axes, y0, t_eval)
-
-
-@pytest.mark.slow
-def test_double_pendulum_matches_newton_euler():
-    r = bgc.compile(FIX / "double_pendulum.bg").simulate()
-    ref = double_pendulum_reference(r.time)
-    for i, bar in enumerate(("bar1", "bar2")):
-        for k, c in enumerate("xyz"):
-            track = ref.y[13 * i + k]
-            assert np.max(np.abs(r[f"{bar}.{c}"] - track)) < 2e-6, (bar, c)
-        assert np.ptp(ref.y[13 * i]) > 0.8            # both bars move far
-    assert np.ptp(r["angle"]) > 2.0                    # the hinge turns more than 2 rad
-    # constraint errors of the two joints (the closed loops), over the whole run
-    assert np.max(r["hinge_gap"]) < 1e-6 and np.max(r["hinge_tilt"]) < 1e-6 and np.max(r["ball_gap"]) < 1e-6
-    assert np.ptp(r["E"]) < 1e-5 * abs(r["E"][0])
-
-
 @pytest.mark.slow
 def test_spatial_four_bar_closed_loop_matches_newton_euler():
-    """RSSR: crank on a vertical hinge at the origin, rocker on a horizontal (y) hinge at (1, 0, 0),
-    coupler on two ball joints: one closed loop.  The crank turns more than once."""
+    """RSSR: crank on a vertical hinge at the origin, rocker on a hinge at (1, 0, 0) about the tilted
+    axis (0.3, 1, 0.2), coupler on two ball joints: one closed loop, swung by gravity."""
     r = bgc.compile(FIX / "four_bar.bg").simulate()
     bodies = [(2.0, np.diag([0.002, 0.02, 0.02])), (1.5, 0.09 * np.eye(3)), (3.0, np.diag([0.07, 0.07, 0.003]))]
+    n_r = np.array([0.3, 1.0, 0.2]) / np.linalg.norm([0.3, 1.0, 0.2])
     points = [(0, np.array([-0.15, 0, 0]), None, [0, 0, 0]),
               (0, np.array([0.15, 0, 0]), 1, np.array([-0.35, 0, -0.25])),
               (1, np.array([0.35, 0, 0.25]), 2, np.array([0, 0, 0.25])),
               (2, np.array([0, 0, -0.25]), None, [1.0, 0, 0])]
     axes = [(0, np.array([0, 0, 1.0]), np.array([1.0, 0, 0])), (0, np.array([0, 0, 1.0]), np.array([0, 1.0, 0])),
-            (2, np.array([0, 1.0, 0]), np.array([1.0, 0, 0])), (2, np.array([0, 1.0, 0]), np.array([0, 0, 1.0]))]
+            *[(2, n_r, e) for e in hinge_normals(n_r)]]
     d = np.array([0.7, 0, 0.5])                        # coupler: crank tip -> rocker tip
     w_c = np.cross(d, [0, -0.9, 0]) / (d @ d)          # its start rate: rocker tip at rest, no spin
     y0 = start_state(([0.15, 0, 0], [0, 0.45, 0], [0, 0, 3.0]), ([0.65, 0, 0.25], [0, 0.45, 0], w_c),
                      ([1.0, 0, 0.25], [0, 0, 0], [0, 0, 0]))
     ref = newton_euler_reference(bodies, points, axes, y0, r.time)
-    assert r["crank_angle"][-1] > 2 * np.pi            # the crank turns over
-    assert np.ptp(r["rocker_angle"]) > 1.0             # and the rocker swings
-    # within 1e-5 m (measured 3.3e-6 at the end: the joints' spring-in, ~2e-7 m, shifts the phase)
-    for i, body in enumerate(("crank", "coupler", "rocker")):
-        for k, c in enumerate("xyz"):
-            assert np.max(np.abs(r[f"{body}.{c}"] - ref.y[13 * i + k])) < 1e-5, (body, c)
+    assert np.ptp(r["crank_angle"]) > 4.0              # the crank swings through most of a turn
+    assert np.ptp(r["rocker_angle"]) > 2.5             # and the rocker through 3 rad
+    def error(res):
+        return max(np.max(np.abs(res[f"{body}.{c}"] - ref.y[13 * i + k]))
+                   for i, body in enumerate(("crank", "coupler", "rocker")) for k, c in enumerate("xyz"))
+
+    # the penalty joints' compliance (gaps ~6e-7 m) shifts the motion by ~1.5e-5 m over the 2 s...
+    err = error(r)
+    assert err < 3e-5
+    # ...and ten times stiffer joints bring it ten times closer to the rigid mechanism: convergence
+    stiff = {f"{j}.{k}": 1e10 for j in ("crank_hinge", "rocker_hinge", "ball_a", "ball_b") for k in ("k_t", "k_r")
+             if not (j.startswith("ball") and k == "k_r")}
+    stiff.update({name[:-3] + "c" + name[-2:]: 1e6 * np.sqrt(10) for name in stiff})   # .k_t -> .c_t
+    r10 = bgc.compile(FIX / "four_bar.bg").simulate(params=stiff, rtol=1e-10, atol=1e-12)
+    assert error(r10) < 0.1 * err and np.max(r10["loop_gap"]) < 0.11 * np.max(r["loop_gap"])
     # the loop's closure: every joint's gap and hinge misalignment over the whole run
-    assert np.max(r["loop_gap"]) < 1e-6 and np.max(r["loop_tilt"]) < 1e-7
-    assert np.ptp(r["E"]) < 1e-5 * abs(r["E"][0])
+    assert np.max(r["loop_gap"]) < 1e-6 and np.max(r["loop_tilt"]) < 5e-7
+    # the total energy (bodies and the joints' springs): the joints' dampers take a little of it
+    # (measured 6e-6 of it in the violent swing) and never give any back (beyond the tolerance)
+    assert np.ptp(r["E"]) < 2e-5 * abs(r["E"][0]) and np.max(np.diff(r["E"])) < 2e-6
 
 
 # --- 4. bead on a rotating rod: revolute + prismatic on a moving parent, force on the rod port ---
@@ -446,7 +431,7 @@ end Lumped;
 
 # --- 9. structure: no transformer is ever driven backwards -------------------------------------
 
-@pytest.mark.parametrize("name", ["double_pendulum", "four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres"])
+@pytest.mark.parametrize("name", ["four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres"])
 def test_no_transformer_is_inverted_and_no_storage_is_eliminated(name):
     """Every MTF of the library gets its flow on its input side (a backward MTF would divide by its
     modulus: a rotation entry or an offset, which passes through zero), and the penalty joints leave
