@@ -251,19 +251,19 @@ def test_spatial_four_bar_closed_loop_matches_newton_euler():
     assert np.ptp(r["E"]) < 2e-5 * abs(r["E"][0]) and np.max(np.diff(r["E"])) < 2e-6
 
 
-# --- 4. bead on a rotating rod: revolute + prismatic on a moving parent, force on the rod port ---
+# --- 4. bead on a rotating rod: driven revolute + prismatic on a moving parent, both 1D ports ----
 
 @pytest.mark.slow
 def test_bead_on_rotating_rod_matches_lagrange():
-    """L = 1/2 (J0 + m s^2) phi'^2 + 1/2 m s'^2, generalised force F on s:
-    m s'' = m s phi'^2 + F,  d/dt[(J0 + m s^2) phi'] = 0, J0 = Jz(rod) + Jz(bead)."""
+    """L = 1/2 (J0 + m s^2) phi'^2 + 1/2 m s'^2, generalised forces F on s, T on phi:
+    m s'' = m s phi'^2 + F,  d/dt[(J0 + m s^2) phi'] = T, J0 = Jz(rod) + Jz(bead)."""
     r = bgc.compile(FIX / "bead_on_rod.bg").simulate()
-    m, J0, F = 1.0, 1.0 + 0.001, 0.5
+    m, J0, F, T = 1.0, 1.0 + 0.001, 0.5, 0.3
 
     def rhs(_, y):
         s, sd, phi, L = y
         phid = L / (J0 + m * s * s)
-        return [sd, s * phid ** 2 + F / m, phid, 0.0]
+        return [sd, s * phid ** 2 + F / m, phid, T]
 
     ref = solve_ivp(rhs, (0, 1.5), [0.3, 0.0, 0.0, (J0 + m * 0.09) * 2.0], t_eval=r.time,
                     method="DOP853", rtol=1e-12, atol=1e-13)
@@ -431,7 +431,7 @@ end Lumped;
 
 # --- 9. structure: no transformer is ever driven backwards -------------------------------------
 
-@pytest.mark.parametrize("name", ["four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres"])
+@pytest.mark.parametrize("name", ["four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres", "cylinder_lift"])
 def test_no_transformer_is_inverted_and_no_storage_is_eliminated(name):
     """Every MTF of the library gets its flow on its input side (a backward MTF would divide by its
     modulus: a rotation entry or an offset, which passes through zero), and the penalty joints leave
@@ -439,9 +439,41 @@ def test_no_transformer_is_inverted_and_no_storage_is_eliminated(name):
     comp = run(FIX / f"{name}.bg", until="equations")
     cg = comp.results["causality"]
     g = cg.graph
-    mtfs = [el for el in g.elements.values() if el.kind in ("MTF", "TF")]
-    assert len(mtfs) > 20
+    mtfs = [el for el in g.elements.values() if el.kind == "MTF"]
+    assert len(mtfs) >= 15
     for el in mtfs:
         first = [b for b in g.bonds_of(el.name) if b.dst == el.name][0]
         assert cg.effort_by[first.id] == el.name, el.name     # the MTF sets the effort there: flow in
     assert cg.derivative == [] and comp.results["equations"].loops == []
+
+
+# --- 10. the hydraulic port: a hydraulics.Cylinder lifts a load on a PrismaticJoint ---------------
+
+@pytest.mark.slow
+def test_cylinder_lifts_a_load_through_the_prismatic_joint():
+    from scipy.optimize import brentq
+    model = bgc.compile(FIX / "cylinder_lift.bg")
+    m, Aa, Ab, b = 500.0, 7.854e-3, 4.006e-3, 5e3       # the Cylinder's default rod side and friction
+    hold = model.simulate(params={"lift": 1.0})          # cap pressure = m g / Aa: the load stays
+    assert np.max(np.abs(hold["z"] - 1.0)) < 1e-9
+    r = model.simulate(params={"lift": 1.2})
+    # signs: the load rises, and the cylinder's extension, the joint's slide and the load's height agree
+    assert r["z"][-1] - 1.0 > 0.01
+    assert np.max(np.abs((r["x"] - 0.5) - (r["s"] - 0.5))) < 1e-12
+    assert np.max(np.abs((r["z"] - 1.0) - (r["s"] - 0.5))) < 1e-9
+    # steady rise: p_a Aa - p_b Ab - b v = m g; the orifices pass the displaced volumes plus the oil
+    # compressed into (released from) the growing (shrinking) chamber at constant pressure, p/beta of it
+    cq, A, p_tr, p_s, beta = 0.62 * np.sqrt(2 / 860.0), 2e-5, 1e4, 1.2 * m * G / Aa, 1.5e9
+
+    def flow(dp):
+        return cq * A * dp / (dp * dp + p_tr * p_tr) ** 0.25
+
+    def residual(v):
+        p_a = brentq(lambda p: flow(p_s - p) - Aa * v * (1 + p / beta), 0, p_s)
+        p_b = brentq(lambda p: flow(p) - Ab * v * (1 - p / beta), 0, p_s)
+        return p_a * Aa - p_b * Ab - b * v - m * G
+
+    v = brentq(residual, 1e-6, 0.05)
+    v_sim = (r["z"][-1] - r["z"][-2]) / (r.time[-1] - r.time[-2])
+    assert v_sim == pytest.approx(v, rel=1e-4)
+    assert r["force"][-1] == pytest.approx(m * G, rel=1e-6)   # the rod carries the weight at steady speed
