@@ -13,6 +13,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import bgc
+from bgc.diagnostics import BgcErrors
 from bgc.pipeline import run
 
 G = 9.80665
@@ -477,3 +478,30 @@ def test_cylinder_lifts_a_load_through_the_prismatic_joint():
     v_sim = (r["z"][-1] - r["z"][-2]) / (r.time[-1] - r.time[-2])
     assert v_sim == pytest.approx(v, rel=1e-4)
     assert r["force"][-1] == pytest.approx(m * G, rel=1e-6)   # the rod carries the weight at steady speed
+
+
+# --- 11. an unbound orientation or position is an error, not a silently wrong offset --------------
+
+def test_unbound_link_point_inputs_are_located_errors():
+    text = """model Unbound
+  import mechanics3d.*;
+  Body1 b(r1x = 1.0);
+  LinkPoint p(rx = 1, qw = b.qw, qx = b.qx, qy = b.qy, qz = b.qz);
+  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
+  bond p.vx -> hvx; bond p.vy -> hvy; bond p.vz -> hvz;
+  bond p.wx -> hwx; bond p.wy -> hwy; bond p.wz -> hwz;
+  Se fx(e = 0); Se fy(e = 0); Se fz(e = 0); Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
+  bond hvx -> fx; bond hvy -> fy; bond hvz -> fz; bond hwx -> tx; bond hwy -> ty; bond hwz -> tz;
+  FreeFrame f1;
+  FreeFrame f2;
+  bond f1.px -> p.px; bond f1.py -> p.py; bond f1.pz -> p.pz;
+  bond f1.pwx -> p.pwx; bond f1.pwy -> p.pwy; bond f1.pwz -> p.pwz;
+  bond f2.px -> b.p1x; bond f2.py -> b.p1y; bond f2.pz -> b.p1z;
+  bond f2.pwx -> b.p1wx; bond f2.pwy -> b.p1wy; bond f2.pwz -> b.p1wz;
+end Unbound;
+"""
+    with pytest.raises((bgc.BgcError, BgcErrors)) as err:
+        run(source=text, until="flatten")
+    message = str(err.value)
+    assert "input `p.x` is undefined" in message and "bind x = body.x" in message
+    assert "p.qw" not in message                      # the bound ones are fine
