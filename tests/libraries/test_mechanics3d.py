@@ -432,7 +432,8 @@ end Lumped;
 
 # --- 9. structure: no transformer is ever driven backwards -------------------------------------
 
-@pytest.mark.parametrize("name", ["four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres", "cylinder_lift"])
+@pytest.mark.parametrize("name", ["four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres", "cylinder_lift",
+                                  "mini_machine"])
 def test_no_transformer_is_inverted_and_no_storage_is_eliminated(name):
     """Every MTF of the library gets its flow on its input side (a backward MTF would divide by its
     modulus: a rotation entry or an offset, which passes through zero), and the penalty joints leave
@@ -505,3 +506,41 @@ end Unbound;
     message = str(err.value)
     assert "input `p.x` is undefined" in message and "bind x = body.x" in message
     assert "p.qw" not in message                      # the bound ones are fine
+
+
+# --- 12. a small machine: chassis on tyres, boom on a hinge held by a cylinder through a strut ---
+
+@pytest.mark.slow
+def test_mini_machine_statics():
+    """Wheel loads and holding pressure against statics: the rigid assembly (chassis + boom) on four
+    tyres, its settled pitch moving the CoG over the footprints (as in the box test), and the boom's
+    moment about its pivot balanced by the strut force Aa * p_cap."""
+    m_c, m_b, Aa, k = 3000.0, 800.0, 7.854e-3, 600e3
+    pivot, b_pin, a_pin, cog_b = map(np.array, ([-2.0, 0, 2.0], [-0.8, 0, 2.3], [-0.5, 0, 1.0], [0.0, 0, 2.5]))
+    u = (b_pin - a_pin) / np.linalg.norm(b_pin - a_pin)
+    arm = -np.cross(b_pin - pivot, u)[1]             # strut moment about the pivot per newton (about -y)
+
+    def hold_pressure(theta):                        # the whole geometry turned nose-down by theta
+        r = cog_b - pivot
+        lever = r[0] * np.cos(theta) + r[2] * np.sin(theta)
+        return m_b * G * lever / arm / Aa
+
+    model = bgc.compile(FIX / "mini_machine.bg")
+    r = model.simulate(params={"p_hold": hold_pressure(0.0)})
+    W = (m_c + m_b) * G
+    x_cog = (m_c * -1.2 + m_b * 0.0) / (m_c + m_b)
+    h = (m_c * 0.8 + m_b * 2.5) / (m_c + m_b)       # above the contact points
+    L, theta = 2.5, 0.0
+    for _ in range(50):                              # lever rule, the CoG moved forward by h*theta
+        x = x_cog + h * theta
+        front, rear = W * (x + L) / L / 2, W * -x / L / 2
+        theta = (front - rear) / k / L
+    for name, want in (("FL", front), ("FR", front), ("RL", rear), ("RR", rear)):
+        assert r[f"wheel_{name}"][-1] == pytest.approx(want, rel=1e-5), name   # measured 1.6e-6
+    assert abs(W * (x_cog + L) / L / 2 / front - 1) > 2e-3    # the plain lever rule would be off by 0.23 %
+    assert sum(r[f"wheel_{n}"][-1] for n in ("FL", "FR", "RL", "RR")) == pytest.approx(W, rel=1e-6)
+    assert r["pitch"][-1] == pytest.approx(theta, rel=1e-4)
+    assert r["p_cap"][-1] == pytest.approx(hold_pressure(theta), rel=1e-5)
+    assert r["strut_force"][-1] == pytest.approx(Aa * r["p_cap"][-1], rel=1e-6)
+    # the boom stays put on the chassis (oil stiffness), the pivot's constraint error stays small
+    assert abs(r["boom_angle"][-1]) < 1e-4 and np.max(r["pivot_gap"]) < 2e-5 and np.max(r["pivot_tilt"]) < 1e-6
