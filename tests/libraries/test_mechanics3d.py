@@ -358,6 +358,13 @@ def test_box_on_four_tyres_static_deflection_bounce_and_loads():
         assert r[f"wheel_{name}"][-1] == pytest.approx(want, rel=1e-6), name
     assert r["pitch"][-1] == pytest.approx(theta, rel=1e-4)
     assert sum(r[f"wheel_{n}"][-1] for n in ("FL", "FR", "RL", "RR")) == pytest.approx(W, rel=1e-9)
+    # pushed along X at the CoG while parked: the footprints give push / (4 k_h), and the pitch that the
+    # push's moment push*h causes against the tyres (4 k a^2, less the weight's m g h once the CoG
+    # leans over the footprints) moves the CoG by h*theta more
+    push, h, a = 2000.0, 0.5, 1.4
+    r = model.simulate(t_end=15, dt=0.01, params={"a_f": a, "a_r": a}, inputs={"push": push})
+    theta = push * h / (4 * k * a * a - m * G * h)
+    assert r["x"][-1] == pytest.approx(push / (4 * 600e3) + h * theta, rel=1e-5)
     # dropped from 5 cm: the tyres never pull, and carry nothing while in the air
     r = model.simulate(t_end=1.5, dt=0.001, params={"a_f": 1.4, "a_r": 1.4, "z_start": 0.05})
     fz, defl = r["wheel_FL"], r["defl_FL"]
