@@ -12,6 +12,7 @@ display units never loads it.
 """
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -23,6 +24,32 @@ from .diagnostics import BgcError, Loc
 def doc_unit(doc: str) -> str:
     """The unit a doc string starts with: its text before the first comma, stripped ("" for none)."""
     return (doc or "").split(",", 1)[0].strip()
+
+
+# The unit symbols a doc string may start with, for split_doc: what FMI and other tools that take a
+# unit string without pint get (a description that merely starts with a word stays a description).
+_UNIT_SYMBOLS = {"m", "g", "s", "N", "Pa", "W", "J", "V", "A", "K", "rad", "Hz", "L", "l", "bar", "deg", "mol",
+                 "Ohm", "ohm", "min", "h", "rpm", "C", "F", "H", "T", "Wb", "S", "cd", "sr", "degC", "%", "1"}
+_PREFIXES = ("p", "n", "u", "µ", "m", "c", "d", "k", "M", "G")
+
+
+def _is_unit_symbol(word: str) -> bool:
+    return word in _UNIT_SYMBOLS or (len(word) > 1 and word[0] in _PREFIXES and word[1:] in _UNIT_SYMBOLS)
+
+
+def split_doc(doc: str) -> tuple[str | None, str]:
+    """A doc string as (unit, description): `"m^2, tank cross-section"` -> ("m^2", "tank cross-section"),
+    `"N s/m"` -> ("N s/m", ""), `"discharge coefficient"` -> (None, "discharge coefficient").  The unit is
+    the text before the first comma when it is made of unit symbols (SI, with prefixes), exponents,
+    products, quotients and parentheses only."""
+    doc = (doc or "").strip()
+    head, _, rest = doc.partition(",")
+    head = head.strip()
+    if head and re.fullmatch(r"[A-Za-zµ%1()^*/. \-0-9]+", head) and re.search(r"[A-Za-z%]", head):
+        words = re.findall(r"[A-Za-zµ]+|%", head)
+        if all(_is_unit_symbol(w) for w in words) and not re.search(r"[A-Za-z]\s*-", head):
+            return head, rest.strip()
+    return None, doc
 
 
 @lru_cache(maxsize=1)

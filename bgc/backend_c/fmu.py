@@ -33,38 +33,13 @@ from pathlib import Path
 from ..diagnostics import BgcError
 from ..version import __version__
 from ..middle.symbols import sym
+from ..units import split_doc
 from .build import generated_sources
 
 FMI_DIR = Path(__file__).resolve().parent / "fmi2"
 FMI_SOURCES = ["bgc_fmi2.c", "fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h", "LICENSE.txt"]
 SUNDIALS_LIB = Path(os.environ.get("BGC_SUNDIALS_LIB", "/usr/lib/x86_64-linux-gnu"))
 PLATFORM = "linux64"
-
-# --- units from doc strings -------------------------------------------------------------------------
-
-_UNIT_SYMBOLS = {"m", "g", "s", "N", "Pa", "W", "J", "V", "A", "K", "rad", "Hz", "L", "l", "bar", "deg", "mol",
-                 "Ohm", "ohm", "min", "h", "rpm", "C", "F", "H", "T", "Wb", "S", "cd", "sr", "degC", "%", "1"}
-_PREFIXES = ("p", "n", "u", "µ", "m", "c", "d", "k", "M", "G")
-
-
-def _is_unit_symbol(word: str) -> bool:
-    return word in _UNIT_SYMBOLS or (len(word) > 1 and word[0] in _PREFIXES and word[1:] in _UNIT_SYMBOLS)
-
-
-def split_doc(doc: str) -> tuple[str | None, str]:
-    """A doc string as (unit, description): `"m^2, tank cross-section"` -> ("m^2", "tank cross-section"),
-    `"N s/m"` -> ("N s/m", ""), `"discharge coefficient"` -> (None, "discharge coefficient").  The unit is
-    the text before the first comma when it is made of unit symbols (SI, with prefixes), exponents,
-    products, quotients and parentheses only."""
-    doc = (doc or "").strip()
-    head, _, rest = doc.partition(",")
-    head = head.strip()
-    if head and re.fullmatch(r"[A-Za-zµ%1()^*/. \-0-9]+", head) and re.search(r"[A-Za-z%]", head):
-        words = re.findall(r"[A-Za-zµ]+|%", head)
-        if all(_is_unit_symbol(w) for w in words) and not re.search(r"[A-Za-z]\s*-", head):
-            return head, rest.strip()
-    return None, doc
-
 
 # --- modelDescription.xml -----------------------------------------------------------------------------
 

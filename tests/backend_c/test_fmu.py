@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import bgc
-from bgc.backend_c.fmu import split_doc
+from bgc.units import split_doc
 from bgc.cli import main
 
 from ..conftest import ROOT
