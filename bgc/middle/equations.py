@@ -298,7 +298,7 @@ def _invert(el, z, law_expr, out_var):
     """The state of a storage element from the variable its law gives (derivative causality)."""
     try:
         sols = sp.solve(sp.Eq(out_var, law_expr), z)
-    except NotImplementedError:
+    except (NotImplementedError, ValueError):      # sympy raises ValueError on a law it cannot order (max, if)
         sols = []
     if len(sols) != 1:
         raise BgcError(f"{el.kind} `{el.name}` is in derivative causality and its law cannot be inverted",

@@ -11,8 +11,32 @@ CQ = 0.62 * math.sqrt(2 / 860.0)     # Cd*sqrt(2/rho), the library default
 P_TR = 1e4
 
 
+# the oil of Volume and Cylinder: entrained air and the vapour floor (library defaults)
+AIR, P_ATM, P_VAP = 0.005, 101325.0, 1000.0
+
+
 def regularised_flow(cqA, dp):
     return cqA * dp / (dp * dp + P_TR * P_TR) ** 0.25
+
+
+def specific_volume(p, beta, air=AIR):
+    """Volume of the oil-air mixture at gauge pressure p per unit of its volume at atmospheric
+    pressure: the liquid (modulus beta + p) and the air as an isothermal gas at P - p_vap."""
+    return (1 - air) / (1 + p / beta) + air * (P_ATM - P_VAP) / (p + P_ATM - P_VAP)
+
+
+def mixture_pressure(content, beta, air=AIR):
+    """The gauge pressure at which oil of `content` (volume at atmospheric pressure) fills `1`:
+    specific_volume(p) * content = 1, solved numerically (the library writes the root in closed form)."""
+    return brentq(lambda p: specific_volume(p, beta, air) * content - 1.0, P_VAP - P_ATM + 1e-9, 1e9,
+                  xtol=1e-9, rtol=1e-14)
+
+
+def hand_bulk_modulus(p, beta, air=AIR):
+    """-v dP/dv of specific_volume, differentiated by hand."""
+    v = specific_volume(p, beta, air)
+    dv = (1 - air) / (beta * (1 + p / beta) ** 2) + air * (P_ATM - P_VAP) / (p + P_ATM - P_VAP) ** 2
+    return v / dv
 
 
 def compile_circuit(body, outputs, t_end, extra=""):
@@ -58,9 +82,11 @@ def test_relief_valve_cracks_and_follows_its_gradient():
     model = compile_circuit(body, "  output p = line.p;", 2.0)
     r = model.simulate(rtol=1e-10, atol=1e-16)
     assert r["p"][-1] == pytest.approx(2e7 + 5e-4 / 1e-10 + 2e5 / 2, rel=1e-7)
-    # below cracking the volume just fills: p = beta/V * Q * t
+    # below cracking the volume just fills: its content is V + Q*t; p = 7.5 MPa at t = 0.01 s, half
+    # of beta*Q*t/V = 15 MPa without air, since the air took the first 2.5 cm^3 (0.5 % of 0.5 L)
     t_k = 1
-    assert r["p"][t_k] == pytest.approx(1.5e9 / 5e-4 * 5e-4 * r.time[t_k], rel=1e-6)
+    content = (5e-4 + 5e-4 * r.time[t_k]) / 5e-4
+    assert r["p"][t_k] == pytest.approx(mixture_pressure(content, 1.5e9), rel=1e-6)
 
 
 def test_check_valve_blocks_below_cracking_and_opens_above():
@@ -82,7 +108,8 @@ def test_check_valve_blocks_below_cracking_and_opens_above():
 """
     model = compile_circuit(body, "  output q = cv.Q;\n  output p = mid.p;", 1.0)
     closed = model.simulate(params={"ps": 2.5e5}, rtol=1e-10, atol=1e-16)
-    assert np.max(np.abs(closed["q"])) == 0.0 and np.max(np.abs(closed["p"])) == 0.0
+    # p stays at 0 up to the round-off of the chamber law (1e-14 of the absolute pressure)
+    assert np.max(np.abs(closed["q"])) == 0.0 and np.max(np.abs(closed["p"])) < 1e-6
     opened = model.simulate(params={"ps": 1e7}, rtol=1e-10, atol=1e-16)
     # fully open check valve and the orifice in series share the drop: p_mid = ps/2 (equal areas)
     assert opened["p"][-1] == pytest.approx(1e7 / 2, rel=1e-4)
@@ -153,13 +180,16 @@ def test_cylinder_force_balance():
 
 
 def test_cylinder_end_stop_contact():
-    # no spring force at 0.8 + contact: push the rod with 80 kN against the upper stop
-    model = compile_circuit(CYLINDER.replace("C spring(c = 1/2e6);", "C spring(c = 1e3);"),
-                            "  output x = cyl.x;", 4.0)
-    r = model.simulate(params={"pa": 0.0, "pb": 0.0, "F_ext": 8e4}, rtol=1e-10, atol=1e-14)
+    # no spring force at 0.8 + contact: push the rod with 80 kN against the upper stop.  The piston
+    # outruns the orifice that feeds the growing chamber (2e-4 m^2 passes 1.1e-3 m^3/s at 1 bar), so
+    # the chamber cavitates until the 3.1 L are refilled (~3 s), then settles at the source's 0 bar.
+    circuit = CYLINDER.replace("C spring(c = 1/2e6);", "C spring(c = 1e3);").replace("A = 1e-5", "A = 2e-4")
+    model = compile_circuit(circuit, "  output x = cyl.x;", 4.0)
+    r = model.simulate(t_end=12, dt=0.1, params={"pa": 0.0, "pb": 0.0, "F_ext": 8e4}, rtol=1e-9, atol=1e-14)
+    assert P_VAP < r["cyl.pa_abs"][3] < 0.1e5                     # at t = 0.3 s: a cavity at the floor
     assert r["x"][-1] == pytest.approx(0.8 + 8e4 / 1e8, rel=1e-6)
     assert np.max(r["x"]) < 0.8 + 2 * 8e4 / 1e8        # damped contact, no deep overshoot
-    r = model.simulate(params={"pa": 0.0, "pb": 0.0, "F_ext": -8e4}, rtol=1e-10, atol=1e-14)
+    r = model.simulate(t_end=12, dt=0.1, params={"pa": 0.0, "pb": 0.0, "F_ext": -8e4}, rtol=1e-9, atol=1e-14)
     assert r["x"][-1] == pytest.approx(-8e4 / 1e8, rel=1e-6)
 
 
@@ -173,9 +203,9 @@ def test_main_valve_neutral_bypass_and_full_stroke():
   MainValve valve(u = u);
   0 a_line;
   0 b_line;
-  Volume va(V = 2e-4);
-  Volume vb(V = 2e-4);
-  Cylinder cyl(stroke = 2.0, x_start = 0.2);
+  // the lines' 2e-4 m^3 are in the dead volumes (a Volume on a chamber's node would put one of the
+  // two nonlinear C laws in derivative causality; with one law for both they add exactly)
+  Cylinder cyl(stroke = 2.0, x_start = 0.2, Va0 = 4e-4, Vb0 = 4e-4);
   1 load;
   I mass(m = 200);
   Tank tank;
@@ -184,10 +214,8 @@ def test_main_valve_neutral_bypass_and_full_stroke():
   bond outlet -> pump_volume.a;
   bond outlet -> valve.p;
   bond valve.a -> a_line;
-  bond a_line -> va.a;
   bond a_line -> cyl.a;
   bond valve.b -> b_line;
-  bond b_line -> vb.a;
   bond b_line -> cyl.b;
   bond valve.c -> drain;
   bond valve.t -> drain;
@@ -201,9 +229,92 @@ def test_main_valve_neutral_bypass_and_full_stroke():
     p_bypass = brentq(lambda d: regularised_flow(cqAc, d) - 5e-4, 1.0, 1e8)
     assert neutral["p"][-1] == pytest.approx(p_bypass, rel=1e-5)
     assert neutral["qc"][-1] == pytest.approx(5e-4, rel=1e-6) and abs(neutral["v"][-1]) < 1e-9
-    full = model.simulate(inputs={"u": 1.0}, rtol=1e-9, atol=1e-15)
+    # (3 s: at the low pressures of a free mass the air makes the oil column soft and slow to settle)
+    full = model.simulate(t_end=3.0, inputs={"u": 1.0}, rtol=1e-9, atol=1e-15)
     # spool fully open, bypass shut: all pump flow drives the piston, v = Q/Aa
-    assert full["v"][-1] == pytest.approx(5e-4 / 7.854e-3, rel=1e-3)
+    # the pump's 5e-4 m^3/s is counted at atmospheric pressure: in the chamber at pa the mixture
+    # (0.5 % air at 1 bar) takes specific_volume(pa) of it
+    assert full["v"][-1] == pytest.approx(5e-4 * specific_volume(full["cyl.pa"][-1], 1.5e9) / 7.854e-3, rel=1e-4)
     assert full["valve.x"][-1] == pytest.approx(1 - math.exp(-1.0 / 0.05), rel=1e-6)
     back = model.simulate(inputs={"u": -1.0}, rtol=1e-9, atol=1e-15)
-    assert back["v"][-1] == pytest.approx(-5e-4 / 4.006e-3, rel=1e-3)
+    assert back["v"][-1] == pytest.approx(-5e-4 * specific_volume(back["cyl.pb"][-1], 1.5e9) / 4.006e-3, rel=1e-4)
+
+
+def test_effective_bulk_modulus_against_a_hand_calculation():
+    """A closed 1 L volume filled at a constant rate from -0.95 bar: (V + q) dp/dq, read from the
+    simulated pressure, is the effective bulk modulus of the air-content law at every pressure."""
+    text = """model Fill
+  import hydraulics.*;
+  parameter Q = 1e-4 "m^3/s";
+  Sf pump(f = Q);
+  Volume v(V = 1e-3, beta = 1.5e9, p0 = -0.95e5);
+  bond pump -> v.a;
+  output p = v.p;
+  output p_abs = v.p_abs;
+  output beta_eff = v.beta_eff;
+  experiment(t_end = 1.5, dt = 1e-4);
+end Fill;
+"""
+    r = bgc.compile(source=text).simulate(rtol=1e-11, atol=1e-16)
+    p, q, t = r["p"], r["v.oil.q"], r.time
+    assert p[-1] > 1e7 and p[0] == pytest.approx(-0.95e5, rel=1e-12)
+    assert np.all(np.diff(p) > 0) and r["p_abs"][0] == pytest.approx(P_ATM - 0.95e5, rel=1e-12)
+    # hand calculation (beta = 1.5 GPa, air 0.5 %, p_vap = 1 kPa): at p = 0 the liquid gives
+    # 0.995/1.5e9 = 6.63e-10 1/Pa and the air 0.005*100325/100325^2 = 4.98e-8 1/Pa, so
+    # beta_eff = 1/(6.63e-10 + 4.98e-8) = 1.98e7 Pa; at 5 bar (6.0 bar abs) 4.84e8 Pa; at 100 bar 1.50e9 Pa;
+    # at -0.5 bar (0.51 bar abs) 5.06e6 Pa.
+    hand = {-0.5e5: 5.06e6, 0.0: 1.98e7, 5e5: 4.84e8, 1e7: 1.50e9}
+    dpdq = np.gradient(p, q)
+    for pk, expected in hand.items():
+        assert hand_bulk_modulus(pk, 1.5e9) == pytest.approx(expected, rel=5e-3)
+        i = int(np.argmin(np.abs(p - pk)))
+        measured = (1e-3 + q[i]) * dpdq[i]                  # -v dP/dv with v = V/(V + q)
+        assert measured == pytest.approx(hand_bulk_modulus(p[i], 1.5e9), rel=2e-3), pk
+        assert r["beta_eff"][i] == pytest.approx(hand_bulk_modulus(p[i], 1.5e9), rel=1e-9), pk
+    # the textbook form (Merritt 1967): beta*(1 + a*pa/P)/(1 + a*beta*pa/P^2), a = air/(1 - air),
+    # without the vapour pressure: the same law within 2 % at 0 and 5 bar
+    a = AIR / (1 - AIR)
+    for pk in (0.0, 5e5):
+        P = pk + P_ATM
+        textbook = 1.5e9 * (1 + a * P_ATM / P) / (1 + a * 1.5e9 * P_ATM / P ** 2)
+        assert hand_bulk_modulus(pk, 1.5e9) == pytest.approx(textbook, rel=0.02)
+
+
+def test_closed_chamber_pulled_open_settles_at_the_floor():
+    """The cap side shut, the rod side vented, a 20 kN load pulls the rod out: the cap chamber
+    expands to the end stop and its pressure settles just above p_vap instead of going negative."""
+    text = """model Pull
+  import hydraulics.*;
+  parameter F = 2e4 "N";
+  Sf shut(f = 0);
+  Tank tank;
+  Orifice vent(A = 1e-4);
+  Cylinder cyl(stroke = 0.8, x_start = 0.4);
+  1 load;
+  I mass(m = 500);
+  Se pull(e = F);
+  bond shut -> cyl.a;
+  bond tank.a -> vent.a;
+  bond vent.b -> cyl.b;
+  bond cyl.rod -> load;
+  bond load -> mass;
+  bond pull -> load;
+  output x = cyl.x;
+  output pa_abs = cyl.pa_abs;
+  experiment(t_end = 2, dt = 0.001);
+end Pull;
+"""
+    r = bgc.compile(source=text).simulate(rtol=1e-10, atol=1e-14)
+    Aa, Va0, k_stop = 7.854e-3, 2e-4, 1e8
+    assert np.min(r["pa_abs"]) > P_VAP                          # never below the floor
+    assert r["x"][-1] > 0.8                                      # pulled to the end stop
+    # the content stays what filled the chamber at x = 0.4 and 0 bar; at rest on the stop the load
+    # balances the stop and the (almost vacuum) cap side: F + Aa*p_a = k_stop*(x - 0.8)
+    content = Va0 + Aa * 0.4
+    x = 0.8
+    for _ in range(5):
+        pa = mixture_pressure(content / (Va0 + Aa * x), 1.5e9)
+        x = 0.8 + (2e4 + Aa * pa) / k_stop
+    assert r["x"][-1] == pytest.approx(x, rel=1e-7)
+    assert r["pa_abs"][-1] == pytest.approx(pa + P_ATM, rel=1e-4)
+    assert P_VAP < r["pa_abs"][-1] < P_VAP + 1e3                  # 1.5 kPa abs: gas and vapour
