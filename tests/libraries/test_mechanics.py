@@ -133,3 +133,61 @@ end LeverTest;
     # J dw/dt = r F at rest, and the frame takes the reaction -r F
     assert r["body.p"][1] / 1e-3 == pytest.approx(arm * 1000.0, rel=1e-4)
     assert r["reaction"][0] == pytest.approx(-arm * 1000.0, rel=1e-9)
+
+
+# pins of the PinCylinder test: parent pin A, child pin B, each from the joint in its link's frame
+PIN_A, PIN_B = (0.35, -0.85), (1.56, -0.35)
+
+
+def pin_geometry(phi):
+    """Length and moment arm by hand: the triangle joint-A-B with sides |A|, |B| and the angle
+    between them phi + angle(B) - angle(A) (law of cosines), r = dL/dphi = |A||B| sin(angle)/L."""
+    a, b = math.hypot(*PIN_A), math.hypot(*PIN_B)
+    gamma = phi + math.atan2(PIN_B[1], PIN_B[0]) - math.atan2(PIN_A[1], PIN_A[0])
+    L = math.sqrt(a * a + b * b - 2 * a * b * math.cos(gamma))
+    return L, a * b * math.sin(gamma) / L
+
+
+def test_pin_cylinder_moment_arm_and_power():
+    """A constant cylinder force swings a body about a frame joint: at three joint angles the
+    element's length and moment arm are the triangle's; force x extension rate = torque x joint
+    rate at every sample, and the extension rate is dL/dt of the length."""
+    text = """model PinSwing
+  import mechanics.*;
+  parameter F = 2e4 "N";
+  Se push(e = F);
+  1 w(x0 = 0.2);
+  I body(m = 400.0);
+  Se weight(e = -300.0*g*1.2*cos(w.x));
+  PinCylinder cyl(phi = w.x, ax = 0.35, ay = -0.85, bx = 1.56, by = -0.35, L_min = 1.2);
+  Frame frame;
+  bond push -> cyl.rod;
+  bond w -> cyl.child;
+  bond cyl.parent -> frame.a;
+  bond w -> body;
+  bond weight -> w;
+  output L = cyl.L;
+  output r = cyl.r;
+  output x = cyl.x;
+  output v = cyl.v;
+  output Fc = cyl.F;
+  output tau = cyl.torque_child;
+  output omega = cyl.omega;
+  output reaction = frame.torque;
+  experiment(t_end = 1.0, dt = 0.001);
+end PinSwing;
+"""
+    model = bgc.compile(source=text)
+    for phi in (-0.3, 0.2, 0.9):
+        r = model.simulate(t_end=1e-3, dt=1e-3, x0={"w.x": phi}, rtol=1e-12, atol=1e-14)
+        L, arm = pin_geometry(phi)
+        assert r["L"][0] == pytest.approx(L, rel=1e-12) and r["r"][0] == pytest.approx(arm, rel=1e-12)
+        assert r["x"][0] == pytest.approx(L - 1.2, rel=1e-12)
+        assert r["tau"][0] == pytest.approx(arm * 2e4, rel=1e-12)            # torque r*F on the child
+        assert r["reaction"][0] == pytest.approx(-arm * 2e4, rel=1e-9)        # and -r*F on the frame
+    r = model.simulate(rtol=1e-11, atol=1e-13)
+    assert np.ptp(r["w.x"]) > 0.3                                             # it really swings
+    power_in, power_out = r["Fc"] * r["v"], r["tau"] * r["omega"]
+    assert np.max(np.abs(power_in - power_out)) <= 1e-9 * np.max(np.abs(power_in))
+    dLdt = np.gradient(r["L"], r.time)
+    assert np.max(np.abs(dLdt[1:-1] - r["v"][1:-1])) < 1e-4 * np.max(np.abs(r["v"]))
