@@ -1,6 +1,8 @@
 """The HX60W-2 excavator: it compiles, runs the three step experiments of the paper (Fig. 13-15)
-without solver failure, and its two variants of the Fig. 11 algebraic loop agree."""
+without solver failure or a chamber below the vapour floor, its bucket linkage is the four-bar its
+pins make, and its two variants of the Fig. 11 algebraic loop agree."""
 import csv
+import math
 from pathlib import Path
 
 import numpy as np
@@ -29,9 +31,14 @@ def two_r():
 
 def test_structure_and_state_count(merged, two_r):
     report = merged.report
+    # 17 hydraulic (no piston positions: the cylinders' extensions follow from their pins) and 9
+    # mechanical: angle and angular momentum of boom, arm, bucket and the bucket linkage's side
+    # links, and the elongation of the elastic H-link that closes the four-bar
     assert "model ExcavatorHX60W: 26 states" in report
+    assert not any(s.endswith("piston.x") for s in merged.states)
+    assert merged.states.get("manipulator.hlink.spring.q") is not None
     # one degree of freedom per joint: the link CoG inertias are eliminated through the mass matrix
-    assert "6 in derivative causality" in report and "linear system (mass matrix) in C" in report
+    assert "8 in derivative causality" in report and "linear system (mass matrix) in C" in report
     assert "algebraic loop solved by Newton iteration in C: confluence.logic2.law, confluence.check.law" in two_r.report
     assert "algebraic loop solved" not in report      # the merged R removes the loop (paper Fig. 11b)
 
@@ -43,8 +50,11 @@ def test_step_experiments_run_and_move_the_right_link(merged):
     boom, arm, bucket = (results[n] for n in INPUTS)
     assert boom["boom_angle"][-1] - boom["boom_angle"][0] > 0.4        # the boom rises
     assert abs(boom["arm_angle"][-1] - boom["arm_angle"][0]) < 0.01
-    assert arm["arm_angle"][-1] - arm["arm_angle"][0] > 0.8            # arm driven to its end stop
-    assert bucket["bucket_angle"][-1] - bucket["bucket_angle"][0] > 0.7
+    # extending the arm cylinder crowds the arm in, extending the bucket cylinder curls the bucket
+    assert arm["arm_angle"][-1] - arm["arm_angle"][0] < -0.8           # arm driven to its end stop
+    assert arm["x_arm"][-1] == pytest.approx(0.7, abs=0.005)
+    assert bucket["bucket_angle"][-1] - bucket["bucket_angle"][0] < -0.7
+    assert bucket["x_bucket"][-1] == pytest.approx(0.4, abs=0.005)
     # at the bucket's end stop the pump delivers through the main relief: 240 bar + override
     # Q/K = 0.9e-3/1e-9 Pa = 9 bar (+ half the 2 bar transition)
     q_relief = 1.0e-3 - 0.1e-3 * 2.5e7 / 2.5e7        # pump curve at about 250 bar
@@ -60,9 +70,71 @@ def test_two_r_loop_and_merged_r_give_the_same_trajectories(merged, two_r):
     for name in INPUTS:
         a, b = merged.simulate(inputs={name: STEP}), two_r.simulate(inputs={name: STEP})
         for col in ("boom_angle", "arm_angle", "bucket_angle"):
-            assert np.max(np.abs(a[col] - b[col])) < 5e-4, (name, col)           # rad
-        for col in ("p_pump1", "p_pump2", "p_boom_a"):
+            # rad; 1e-3 (it was 5e-4 while the arm step pulled the boom's cap side to -133 bar): the
+            # cap side now holds gas-laden oil near half an atmosphere, so soft that the two
+            # variants' different leakage paths shift the arm's ringing on its end stop by 0.03 deg
+            assert np.max(np.abs(a[col] - b[col])) < 1e-3, (name, col)
+        for col in ("p_pump1", "p_pump2"):
             assert np.max(np.abs(a[col] - b[col])) < 5e5, (name, col)            # Pa (5 bar)
+        # The shut path leaks too: the merged R G_leak/2*dp, the loop G_leak*dp once the check
+        # valve cracks (its drop is held at p_crack).  In the arm step pump 2 stands at the relief
+        # for the last ~2.3 s, 200 bar above the boom's cap side: the loop puts 2.3e-6 m^3 more into
+        # that 3.6 L chamber, 9 bar at 1.4 GPa (measured: 10 bar).
+        limit = 1.2e6 if name == "u_arm" else 5e5
+        assert np.max(np.abs(a["p_boom_a"] - b["p_boom_a"])) < limit, name
+
+
+P_VAP = 1000.0        # Pa absolute, the library's vapour floor
+
+
+def test_no_chamber_below_the_vapour_floor(merged):
+    """In all three step experiments every oil volume and cylinder chamber stays above p_vap
+    (absolute); the arm step pulls the boom chambers down to about half an atmosphere."""
+    for name in INPUTS:
+        r = merged.simulate(inputs={name: STEP})
+        chambers = [n for n in r.names if n.endswith(("p_abs", "pa_abs", "pb_abs"))]
+        assert len(chambers) == 8 + 2 * 3 + 2 * 3    # the Volumes, the cylinder sides (and the modules' copies)
+        for c in chambers:
+            assert np.min(r[c]) > P_VAP, (name, c)
+
+
+# the bucket four-bar (machines/excavator_hx60w.bg, Manipulator), in the arm frame from the wrist Q
+F_PIN, C_PIN = np.array([-0.36, 0.10]), np.array([-1.64 - 0.36, 0.22 + 0.10])
+SIDE, HLINK, BUCKET_ARM, K_ANGLE, L_MIN = 0.42, 0.42, 0.30, 2.2814883, 1.54
+
+
+def four_bar_bucket_angle(x, hlink_length):
+    """Closed form: the cylinder length L = L_min + x puts the rod eye N on the circle of radius
+    SIDE about F at distance L from the cylinder's base C (law of cosines); the bucket pin K is where
+    the circles about N (the H-link) and about Q (the bucket) meet; the bucket angle is that of QK
+    less K's angle in the bucket frame.  Returns (side link angle, bucket joint angle)."""
+    A = C_PIN - F_PIN
+    cos_rel = (A @ A + SIDE ** 2 - (L_MIN + x) ** 2) / (2 * SIDE * np.linalg.norm(A))
+    psi = math.atan2(A[1], A[0]) - math.acos(cos_rel)          # the branch of the start pose
+    N = F_PIN + SIDE * np.array([math.cos(psi), math.sin(psi)])
+    d = np.linalg.norm(N)
+    a = (d * d + BUCKET_ARM ** 2 - hlink_length ** 2) / (2 * d)
+    h = math.sqrt(BUCKET_ARM ** 2 - a * a)
+    u = N / d
+    K = a * u - h * np.array([-u[1], u[0]])
+    return psi, math.atan2(K[1], K[0]) - K_ANGLE
+
+
+def test_bucket_angle_follows_the_closed_form_four_bar(merged):
+    """Bucket angle against bucket cylinder stroke over the whole bucket step (0.2 -> 0.4 m, the
+    linkage turning the bucket through ~47 deg) against the closed-form four-bar, with the H-link at
+    its simulated length (it is elastic: 0.1 mm under the relief load)."""
+    r = merged.simulate(inputs={"u_bucket": STEP})
+    assert np.ptp(r["x_bucket"]) > 0.19
+    worst_side = worst_bucket = 0.0
+    for i in range(0, len(r.time), 10):
+        psi, angle = four_bar_bucket_angle(r["x_bucket"][i], HLINK + r["manipulator.hlink.elongation"][i])
+        worst_side = max(worst_side, abs(r["manipulator.side_angle"][i] - psi))
+        worst_bucket = max(worst_bucket, abs(r["bucket_angle"][i] - angle))
+    assert worst_side < 1e-9                 # the cylinder length is the side links' angle exactly
+    assert worst_bucket < 2e-5               # rad: the loop closes (integration drift only)
+    _, rigid = four_bar_bucket_angle(r["x_bucket"][-1], HLINK)
+    assert abs(r["bucket_angle"][-1] - rigid) < 2e-3      # the H-link's elasticity is small
 
 
 @pytest.mark.parametrize("name", INPUTS)

@@ -49,11 +49,10 @@ def test_equivalent_mass_and_load_force_match_the_model(theta):
     states = list(model.states)
     x = np.array([model.states[s] for s in states])
     x[states.index("links.w.x")] = theta
-    x[states.index("cyl.piston.x")] = lever_geometry(theta, 0.6, 1.5, 1.2)[0] - 1.2
     Aa, Ab = 1.131e-2, 5.655e-3
     k = states.index("cyl.oil_a.q")
     k_rod = states.index("cyl.oil_b.q")
-    y = x[states.index("cyl.piston.x")]
+    y = lever_geometry(theta, 0.6, 1.5, 1.2)[0] - 1.2      # the piston position follows from the pins
     x[k_rod] = 0.0
     # choose the cap-side compression so that A1*p1 = F (rod side at 0), then the angular
     # momentum must not change: d(p_w)/dt = 0
