@@ -76,28 +76,45 @@ def test_return_passage_from_cylinder_outflow(arm_records):
 def boom_geometry():
     """The start pose of the Manipulator (link lengths, CoGs, masses of the model's specification)."""
     th1, th2, th3 = 0.5, -1.4, -2.4
-    links = [(610.0, 897.0, 1.89, 4.2, th1), (250.0, 110.0, 0.99, 2.3, th2), (150.0, 20.7, 0.40, 1.05, th3)]
+    links = [(610.0, 897.0, 1.89, 4.2, th1), (250.0, 110.0, 0.99, 2.3, th2), (160.0, 20.7, 0.40, 1.05, th3)]
     bodies, pivot = [], (0.0, 0.0)
     for m, J, cog, length, th in links:
+        if m == 160.0:
+            # the bucket linkage's side links (24 kg with half the H-link) pivot 0.37 m from the
+            # wrist: carried as a point mass at the wrist (0.2 m off their CoG: 1 kg m^2 of 16000)
+            bodies.append((24.0, 0.35, pivot))
         bodies.append((m, J, (pivot[0] + cog * math.cos(th), pivot[1] + cog * math.sin(th))))
         pivot = (pivot[0] + length * math.cos(th), pivot[1] + length * math.sin(th))
     return bodies
 
 
+def oil_bulk_modulus(p, beta=1.4e9, air=0.005, p_atm=101325.0, p_vap=1000.0):
+    """Effective bulk modulus of the library's oil with entrained air at gauge pressure p
+    (libraries/hydraulics/volume.bg: -v dP/dv of the liquid and the isothermal air)."""
+    v_liquid, v_gas = (1 - air) / (1 + p / beta), air * (p_atm - p_vap) / (p + p_atm - p_vap)
+    return (v_liquid + v_gas) / (v_liquid / (beta * (1 + p / beta)) + v_gas / (p + p_atm - p_vap))
+
+
 def test_bulk_modulus_from_the_natural_frequency_with_the_valve_shut():
     # valve shut; released with the cap side 20 % below the holding pressure: the boom rings
-    params = {"circuit.boom.pa_start": 0.8 * 4.0556e6}
+    params = {"circuit.boom.pa_start": 0.8 * 4.2459e6}
     data, _ = record({}, seed=3, t_end=2.0, dt=0.001, params=params, channels=("boom_angle",))
     osc = est.fit_damped_oscillation(data["time"], data["boom_angle"])
     M = est.inertia_about((0.0, 0.0), boom_geometry())
     L, r = est.lever_geometry(0.5, a=0.9, b=1.6, phi0=0.9)
-    x = L - 1.35                                    # cylinder extension from the lever geometry
+    x = L - 1.35                                    # cylinder extension from the pin geometry
     Aa, Ab, stroke, V0 = 8.659e-3, 5.341e-3, 0.75, 6e-4
-    beta0 = est.bulk_modulus(osc.omega_n, M, Aa, Ab, V0 + Aa * x, V0 + Ab * (stroke - x), lever=r)
+    Va, Vb = V0 + Aa * x, V0 + Ab * (stroke - x)
+    beta0 = est.bulk_modulus(osc.omega_n, M, Aa, Ab, Va, Vb, lever=r)
+    # Eq. (10) has one beta0 for both chambers: what it finds is the stiffness-weighted effective
+    # modulus of the oil with entrained air at the chambers' pressures (cap 42 bar: 1.33 GPa, rod
+    # 10 bar: 0.89 GPa), not the liquid's 1.4 GPa.
+    ka, kb = Aa ** 2 / Va, Ab ** 2 / Vb
+    truth = (ka * oil_bulk_modulus(4.2459e6) + kb * oil_bulk_modulus(1e6)) / (ka + kb)
     # Tolerance 6 %: the frequency fit is within 0.5 % at this noise; the rest is the 1-DOF model of
     # eq. (9) - the arm and bucket are not rigid (their own oil columns) and gravity adds stiffness.
-    assert beta0 == pytest.approx(1.4e9, rel=0.06)
-    assert est.capacitance(1e-3, beta0) == pytest.approx(1e-3 / 1.4e9, rel=0.06)
+    assert beta0 == pytest.approx(truth, rel=0.06)
+    assert est.capacitance(1e-3, beta0) == pytest.approx(1e-3 / truth, rel=0.06)
     assert 0 < osc.zeta < 0.2
 
 
