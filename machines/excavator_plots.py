@@ -20,6 +20,7 @@ MODEL = HERE / "excavator_hx60w.bg"
 STEP = HERE / "inputs" / "step_at_0.5s.csv"
 EXPERIMENTS = {"boom": "u_boom", "arm": "u_arm", "bucket": "u_bucket"}
 AREAS = {"boom": (8.659e-3, 5.341e-3), "arm": (6.362e-3, 3.534e-3), "bucket": (5.027e-3, 2.651e-3)}
+P_ATM, P_VAP = 101325.0, 1000.0      # Pa absolute: the hydraulics library's defaults
 
 
 def run_experiment(name: str, out: Path) -> Path:
@@ -38,7 +39,7 @@ def plot(name: str, csv: Path, png: Path) -> None:
     import pandas as pd
 
     d = pd.read_csv(csv)
-    fig, (a1, a2) = plt.subplots(2, 1, sharex=True, figsize=(8, 6))
+    fig, (a1, a2, a3) = plt.subplots(3, 1, sharex=True, figsize=(8, 8))
     for col, label in (("boom_angle", "boom"), ("arm_angle", "arm joint"), ("bucket_angle", "bucket joint")):
         a1.plot(d["time"], np.degrees(d[col]), label=label)
     a1.set_ylabel("angle [deg]")
@@ -47,10 +48,20 @@ def plot(name: str, csv: Path, png: Path) -> None:
     for col, label in (("p_pump1", "pump 1"), ("p_pump2", "pump 2"), (f"p_{name}_a", f"{name} cap side"),
                        (f"p_{name}_b", f"{name} rod side")):
         a2.plot(d["time"], d[col] / 1e5, label=label)
-    a2.set_ylabel("pressure [bar]")
-    a2.set_xlabel("time [s]")
-    a2.legend()
-    for a in (a1, a2):
+    # the chamber that falls lowest, and the floor no chamber reaches (gauge: 1 kPa absolute)
+    chambers = [f"p_{c}_{s}" for c in EXPERIMENTS for s in "ab"]
+    lowest = min(chambers, key=lambda c: d[c].min())
+    if lowest not in (f"p_{name}_a", f"p_{name}_b"):
+        a2.plot(d["time"], d[lowest] / 1e5, label=lowest[2:].replace("_a", " cap side").replace("_b", " rod side"))
+    a2.axhline((P_VAP - P_ATM) / 1e5, color="k", ls=":", lw=1, label="vapour floor (0.01 bar abs)")
+    a2.set_ylabel("pressure [bar gauge]")
+    a2.legend(fontsize=8)
+    for col in ("x_boom", "x_arm", "x_bucket"):
+        a3.plot(d["time"], d[col] * 1e3, label=col[2:] + " cylinder")
+    a3.set_ylabel("extension from the pins [mm]")
+    a3.set_xlabel("time [s]")
+    a3.legend(fontsize=8)
+    for a in (a1, a2, a3):
         a.grid(True, alpha=0.3)
     fig.tight_layout()
     fig.savefig(png, dpi=100)
