@@ -134,7 +134,7 @@ def test_bucket_angle_follows_the_closed_form_four_bar(merged):
     assert worst_side < 1e-9                 # the cylinder length is the side links' angle exactly
     assert worst_bucket < 2e-5               # rad: the loop closes (integration drift only)
     _, rigid = four_bar_bucket_angle(r["x_bucket"][-1], HLINK)
-    assert abs(r["bucket_angle"][-1] - rigid) < 2e-3      # the H-link's elasticity is small
+    assert abs(r["bucket_angle"][-1] - rigid) < 2e-4      # the elastic H-link costs 4e-5 rad
 
 
 @pytest.mark.parametrize("name", INPUTS)
