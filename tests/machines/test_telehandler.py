@@ -1,0 +1,95 @@
+"""The AUSA T164 telehandler on mechanics3d (machines/telehandler_t164.bg, TelehandlerT164).
+
+The static wheel loads from bgc are compared with the independent statics of
+tests/machines/telehandler_statics.py (numpy, from Table 2 alone: forces, pitch and roll moments,
+rear axle pivoting about a longitudinal axis), from a start that is NOT the equilibrium: all four
+tyres start at the same deflection, so the machine has to pitch, roll and settle on its own.
+"""
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bgc
+from tests.machines.telehandler_statics import TABLE2, wheel_loads
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT / "machines"))
+from telehandler_plots import start_params  # noqa: E402
+
+SHORT = {"left_front_wheel": "wfl", "right_front_wheel": "wfr", "left_rear_wheel": "wrl",
+         "right_rear_wheel": "wrr", "platform": "plat", "rear_axle": "raxle", "boom": "boom",
+         "mobile_boom": "mob", "attachment": "att", "load": "load", "lift_cylinder_housing": "lifth",
+         "lift_cylinder_piston": "liftp", "compensation_cylinder_housing": "slaveh",
+         "compensation_cylinder_piston": "slavep", "flip_cylinder_housing": "tilth",
+         "flip_cylinder_piston": "tiltp", "steering_cylinder_housing": "steerh",
+         "steering_cylinder_piston": "steerp", "left_steering_rod": "rodl", "right_steering_rod": "rodr",
+         "left_carrier": "carl", "right_carrier": "carr"}
+WHEELS = ("FL", "FR", "RL", "RR")
+
+
+@pytest.fixture(scope="module")
+def machine():
+    return bgc.compile(str(ROOT / "machines" / "telehandler_t164.bg"), model="TelehandlerT164")
+
+
+@pytest.mark.slow
+def test_model_carries_table2_as_printed(machine):
+    p = machine.parameters
+    assert p["load_mass"] == 640.0
+    for name, (m, x, y, z, i1, i2, i3) in TABLE2.items():
+        s = SHORT[name]
+        got = [p[f"{k}_{s}"] for k in ("m", "x", "y", "z", "I1", "I2", "I3")]
+        assert got == pytest.approx([m, x, y, z, i1, i2, i3], abs=1e-12), name
+    # the five lumped groups carry all 22 bodies' mass
+    assert sum(p["M" + g] for g in "PRBMA") == pytest.approx(3620.0)
+
+
+@pytest.mark.slow
+def test_static_wheel_loads_agree_with_the_independent_statics(machine):
+    expected = wheel_loads(640.0)
+    mean = np.mean([machine.parameters[f"d0_{w.lower()}"] for w in WHEELS])
+    level = {f"d0_{w.lower()}": mean for w in WHEELS}          # a wrong start: all tyres alike
+    r = machine.simulate(t_end=4.0, dt=0.01, params=level)
+    start = {w: r["wheel_" + w][0] for w in WHEELS}
+    assert max(abs(start[w] - expected[w]) / expected[w] for w in WHEELS) > 0.1   # far from it at t = 0
+    for w in WHEELS:
+        assert r["wheel_" + w][-1] == pytest.approx(expected[w], rel=0.01), w
+    total = sum(r["wheel_" + w][-1] for w in WHEELS)
+    assert total == pytest.approx(3620.0 * 9.80665, rel=1e-3)
+    # the closed loops' constraint errors stay small (penalty joints: force / stiffness)
+    for gap in ("gap_hinge", "gap_pivot", "gap_head"):
+        assert np.max(r[gap]) < 2e-4, gap
+
+
+@pytest.mark.slow
+def test_stands_still_in_the_table2_pose_at_default(machine):
+    r = machine.simulate(t_end=2.0, dt=0.01)
+    assert np.ptp(r["boom_angle"]) < 1e-3                      # rad
+    assert np.ptp(r["fork_angle"]) < 2e-3
+    assert np.ptp(r["slide_s"]) < 1e-3                         # m
+    assert r["boom_angle"][0] == pytest.approx(np.arctan2(0.927 - 1.130, -0.203 + 0.809), abs=1e-9)
+    # the penalty joints start unloaded and take their static deflection (~0.05 mm) in the first
+    # milliseconds: the wheel loads ring by ~1.5 % for half a second, then hold
+    late = r.time >= 0.5
+    for w in WHEELS:
+        assert np.ptp(r["wheel_" + w][late]) < 0.005 * r["wheel_" + w][0], w
+        assert abs(r["wheel_" + w][-1] - r["wheel_" + w][0]) < 0.002 * r["wheel_" + w][0], w
+
+
+@pytest.mark.slow
+def test_fork_load_moves_the_rear_wheel_loads_as_the_statics_say(machine):
+    """1600 kg on the forks (the paper's heaviest test load): the rear axle unloads by the lever rule.
+
+    The statics are those of the Table 2 pose; under 1600 kg the front tyres deflect 8 mm more and
+    the machine pitches forward by 0.3 deg, which moves the centre of mass ~3 mm forward: the rear
+    loads come out ~1 % below the rigid-pose statics, hence 2 % here."""
+    params, _ = start_params(machine, load_mass=1600.0)
+    r = machine.simulate(t_end=4.0, dt=0.01, params=params)
+    expected = wheel_loads(1600.0)
+    for w in WHEELS:
+        assert r["wheel_" + w][-1] == pytest.approx(expected[w], rel=0.02), w
+    rear = r["wheel_RL"][-1] + r["wheel_RR"][-1]
+    assert rear == pytest.approx(expected["RL"] + expected["RR"], rel=0.02)
+    assert rear < 0.55 * sum(wheel_loads(640.0)[w] for w in ("RL", "RR"))
