@@ -97,6 +97,149 @@ def equilibrium(model):
     return r
 
 
+LIFT_CYCLE = HERE / "inputs" / "telehandler_lift_cycle.csv"
+
+
+def lift_cycle():
+    """The lift valve command of the raise/lower experiments: raise 1.2-11 s, lower 13.2-23 s."""
+    data = np.loadtxt(LIFT_CYCLE, delimiter=",", skiprows=1)
+    return data[:, 0], data[:, 1]
+
+
+def run_cycle(model, extension=0.0, load_mass=640.0, t_end=25.0):
+    """One raise/lower cycle at full lift command, from rest at this pose; returns (result, CPU s)."""
+    params, _ = start_params(model, extension=extension, load_mass=load_mass)
+    t0 = time.process_time()
+    r = model.simulate(t_end=t_end, dt=0.05, params=params, inputs={"u_lift": lift_cycle()})
+    return r, time.process_time() - t0
+
+
+def nominal_wheel_load(model, load_mass):
+    """The paper's scale of the errors: the total weight (load included) over four, N."""
+    p = dict(zip(model.parameters, model.parameter_values({"load_mass": load_mass})))
+    return sum(p["M" + g] for g in "PRBMA") * 9.80665 / 4
+
+
+def raise_lower(model, plt):
+    """Boom raise and lower with 640 kg at the extension positions A-F: wheel loads, minimum rear load."""
+    rows, runs = [], {}
+    for name, s in POSITIONS.items():
+        r, cpu = run_cycle(model, extension=s)
+        runs[name] = r
+        rear = np.minimum(r["wheel_RL"], r["wheel_RR"])
+        rows.append((name, s, rear.min(), r.time[int(np.argmin(rear))], max(r["wheel_FL"].max(), r["wheel_FR"].max()),
+                     np.degrees(r["boom_angle"].max()), cpu))
+    w4 = nominal_wheel_load(model, 640.0)
+    print(f"raise/lower, 640 kg (nominal wheel load W/4 = {w4:.0f} N):")
+    print("  pos  ext (m)  min rear (N)  at t (s)  max front (N)  top boom angle (deg)  CPU (s)")
+    for row in rows:
+        print("  {}    {:5.3f}   {:8.0f}      {:5.2f}     {:8.0f}        {:5.1f}            {:5.1f}".format(*row))
+    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for ax, name in zip(axes, ("A", "E")):
+        r = runs[name]
+        for w in WHEELS:
+            ax.plot(r.time, r["wheel_" + w] / 1e3, label=w)
+        ax2 = ax.twinx()
+        ax2.plot(r.time, np.degrees(r["boom_angle"]), "k--", lw=0.8, label="boom angle")
+        ax2.set_ylabel("boom angle (deg)")
+        ax.set_ylabel("wheel load (kN)")
+        ax.set_title(f"position {name} (extension {POSITIONS[name]:.2f} m), 640 kg: raise 1.2-11 s, lower 13.2-23 s")
+        ax.legend(loc="upper left", ncol=4)
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(PLOTS / "telehandler_raise_lower.png", dpi=110)
+    fig, ax = plt.subplots(figsize=(7, 4))
+    ax.plot([row[1] for row in rows], [row[2] / 1e3 for row in rows], "o-", label="minimum rear wheel load")
+    for row in rows:
+        ax.annotate(row[0], (row[1], row[2] / 1e3), textcoords="offset points", xytext=(4, 4))
+    ax.axhline(w4 / 1e3, color="grey", ls=":", label="W/4")
+    ax.set_xlabel("extension (m)")
+    ax.set_ylabel("kN")
+    ax.set_title("raise/lower cycle with 640 kg: minimum rear wheel load")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(PLOTS / "telehandler_min_rear_load.png", dpi=110)
+    return runs
+
+
+def static_rear_load(model, extension, load_mass):
+    """The smaller rear wheel load at rest at this pose and load (N), after settling."""
+    params, _ = start_params(model, extension=extension, load_mass=load_mass)
+    r = model.simulate(t_end=3.0, dt=0.05, params=params)
+    return min(r["wheel_RL"][-1], r["wheel_RR"][-1])
+
+
+def load_chart(model, plt):
+    """Minimum rear wheel load at rest against extension and fork load; the tipping load where it is 0."""
+    loads = np.array([0.0, 400.0, 800.0, 1200.0, 1600.0])
+    table, tipping = {}, {}
+    for name, s in POSITIONS.items():
+        rear = []
+        for m in loads:
+            try:
+                rear.append(static_rear_load(model, s, m))
+            except bgc.SolverError:           # tipped over: the rear wheels lifted off
+                rear.append(np.nan)
+        rear = np.array(rear)
+        table[name] = rear
+        ok = np.isfinite(rear) & (rear > 200.0)
+        slope, icpt = np.polyfit(loads[ok], rear[ok], 1)          # at rest the statics are linear in the load
+        tipping[name] = -icpt / slope
+    print("load chart at the Table 2 boom angle (-18.5 deg): smaller rear wheel load at rest (N)")
+    print("  pos  " + "  ".join(f"{m:6.0f} kg" for m in loads) + "   tipping load (kg)")
+    for name in POSITIONS:
+        print(f"  {name}    " + "  ".join(f"{v:9.0f}" for v in table[name]) + f"   {tipping[name]:8.0f}")
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+    for name, s in POSITIONS.items():
+        ax1.plot(loads, table[name] / 1e3, "o-", label=f"{name} ({s:.2f} m)")
+    ax1.axhline(0, color="k", lw=0.8)
+    ax1.set_xlabel("fork load (kg)")
+    ax1.set_ylabel("smaller rear wheel load (kN)")
+    ax1.legend(title="extension")
+    ax1.grid(True, alpha=0.3)
+    ax2.plot(list(POSITIONS.values()), [tipping[n] for n in POSITIONS], "s-")
+    ax2.set_xlabel("extension (m)")
+    ax2.set_ylabel("tipping load (kg)")
+    ax2.set_title("load where the rear wheels unload (boom at -18.5 deg)")
+    ax2.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(PLOTS / "telehandler_load_chart.png", dpi=110)
+    return table, tipping
+
+
+def levelling(model, plt):
+    """Self-levelling: the fork's pitch error over a lift cycle at 0 and 1600 kg (paper: +-0.25 / +-0.5 deg)."""
+    fig, ax = plt.subplots(figsize=(9, 4))
+    out = {}
+    for m in (0.0, 1600.0):
+        r, _ = run_cycle(model, extension=0.0, load_mass=m)
+        err = np.degrees(r["fork_angle"] - r["fork_angle"][0])
+        moving = r.time > 1.0
+        out[m] = (err[moving].min(), err[moving].max(), np.degrees(r["boom_angle"].max() - r["boom_angle"][0]))
+        ax.plot(r.time, err, label=f"{m:.0f} kg")
+    print("self-levelling, position A, lift cycle: fork pitch error (deg) min / max, boom travel (deg)")
+    for m, (lo, hi, travel) in out.items():
+        print(f"  {m:6.0f} kg: {lo:+.3f} / {hi:+.3f}   over {travel:.1f} deg of boom travel")
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel("fork pitch error (deg)")
+    ax.set_title("self-levelling over a lift cycle (raise 1.2-11 s, lower 13.2-23 s), position A")
+    ax.legend()
+    ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(PLOTS / "telehandler_levelling.png", dpi=110)
+    return out
+
+
+def realtime(model):
+    """The real-time factor of the lift cycle: simulated seconds per CPU second."""
+    r, cpu = run_cycle(model)
+    print(f"real-time factor: {r.time[-1]:.0f} s simulated in {cpu:.2f} s CPU = {r.time[-1] / cpu:.2f} "
+          f"({len(model.states)} states, {r.stats['steps']} steps)")
+    return r.time[-1] / cpu
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--equilibrium", action="store_true")
@@ -106,6 +249,19 @@ def main(argv=None):
     if args.equilibrium:
         equilibrium(model)
         return 0
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    PLOTS.mkdir(exist_ok=True)
+    only = set(filter(None, args.only.split(","))) or {"raise_lower", "load_chart", "levelling", "realtime"}
+    if "realtime" in only:
+        realtime(model)
+    if "raise_lower" in only:
+        raise_lower(model, plt)
+    if "levelling" in only:
+        levelling(model, plt)
+    if "load_chart" in only:
+        load_chart(model, plt)
     return 0
 
 
