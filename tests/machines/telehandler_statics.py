@@ -55,18 +55,33 @@ REAR_GROUP = ("left_rear_wheel", "right_rear_wheel", "rear_axle", "steering_cyli
 WHEELS = {"FL": (0.000, 0.628), "FR": (0.000, -0.628), "RL": (-1.750, 0.628), "RR": (-1.750, -0.628)}
 
 
-def bodies(load_mass=640.0):
-    """(names, masses, centres of mass) with the fork load set to load_mass."""
+# the bodies that slide out with the telescopic (mobile) boom
+MOBILE_GROUP = ("mobile_boom", "attachment", "load", "flip_cylinder_housing", "flip_cylinder_piston")
+
+
+def boom_axis():
+    """Unit vector of the boom axis in the x-z plane: through the boom's and mobile boom's centres of
+    mass (the paper gives no axis; the model makes the same assumption)."""
+    d = np.array(TABLE2["mobile_boom"][1:4]) - np.array(TABLE2["boom"][1:4])
+    d[1] = 0.0
+    return d / np.linalg.norm(d)
+
+
+def bodies(load_mass=640.0, extension=0.0):
+    """(names, masses, centres of mass) with the fork load set to load_mass and the mobile group
+    slid out by `extension` metres along the boom axis."""
     names = list(TABLE2)
     m = np.array([TABLE2[n][0] for n in names])
     m[names.index("load")] = load_mass
     r = np.array([TABLE2[n][1:4] for n in names])
+    for n in MOBILE_GROUP:
+        r[names.index(n)] += extension * boom_axis()
     return names, m, r
 
 
-def wheel_loads(load_mass=640.0, pivot_y=0.0):
+def wheel_loads(load_mass=640.0, pivot_y=0.0, extension=0.0):
     """The four vertical contact forces in N, as a dict FL, FR, RL, RR."""
-    names, m, r = bodies(load_mass)
+    names, m, r = bodies(load_mass, extension)
     w = m * G
     rear = np.array([n in REAR_GROUP for n in names])
     order = ("FL", "FR", "RL", "RR")

@@ -93,3 +93,14 @@ def test_fork_load_moves_the_rear_wheel_loads_as_the_statics_say(machine):
     rear = r["wheel_RL"][-1] + r["wheel_RR"][-1]
     assert rear == pytest.approx(expected["RL"] + expected["RR"], rel=0.02)
     assert rear < 0.55 * sum(wheel_loads(640.0)[w] for w in ("RL", "RR"))
+
+
+@pytest.mark.slow
+def test_extended_boom_shifts_the_load_to_the_front_as_the_statics_say(machine):
+    """Position E (1 m out): the mobile boom, attachment and load move 1 m along the boom axis."""
+    params, _ = start_params(machine, extension=1.0)
+    r = machine.simulate(t_end=4.0, dt=0.01, params=params)
+    expected = wheel_loads(640.0, extension=1.0)
+    assert expected["RL"] < wheel_loads(640.0)["RL"] - 1000          # 0.5 t less on the rear axle
+    for w in WHEELS:
+        assert r["wheel_" + w][-1] == pytest.approx(expected[w], rel=0.01), w
