@@ -81,6 +81,11 @@ def start_params(model, extension=0.0, load_mass=None):
     p = dict(zip(model.parameters, model.parameter_values(params)))   # derived ones recomputed
     stat = static_pressures(p)
     params.update({k: stat[k] for k in ("lift_p0", "ext_p0", "level_pa0", "level_pb0")})
+    # start tyre deflections: a guess from the rigid statics of tests/machines/telehandler_statics.py
+    # (the machine then finds its own equilibrium, without the bounce of a wrong start)
+    from tests.machines.telehandler_statics import wheel_loads
+    guess = wheel_loads(p["load_mass"], extension=extension)
+    params.update({f"d0_{w.lower()}": guess[w] / p["k_tyre"] for w in WHEELS})
     return params, stat
 
 
@@ -101,16 +106,41 @@ LIFT_CYCLE = HERE / "inputs" / "telehandler_lift_cycle.csv"
 
 
 def lift_cycle():
-    """The lift valve command of the raise/lower experiments: raise 1.2-11 s, lower 13.2-23 s."""
+    """The lift valve command of the raise/lower experiments: raise 0.4-10.2 s, lower 12.4-18.2 s."""
     data = np.loadtxt(LIFT_CYCLE, delimiter=",", skiprows=1)
     return data[:, 0], data[:, 1]
 
 
+def working_pressures(model, params):
+    """Chamber pressures of a machine that has just been working: the rod sides of the lift and tilt
+    cylinders drained, the cap sides carrying the load (p = F/A_cap); the extension cylinder holding
+    the mobile boom on its rod side.  Not the rest state of the Table 3 leakage, which over seconds
+    equalises a blocked cylinder's chambers (see machines/README.md), but the one an operator meets."""
+    p = dict(zip(model.parameters, model.parameter_values(params)))
+    stat = static_pressures(p)
+    cap = {n: math.pi / 4 * p[f"hyd.{n}_bore"] ** 2 for n in ("lift", "ext", "tilt")}
+    annulus_ext = cap["ext"] - math.pi / 4 * p["hyd.ext_rod_d"] ** 2
+    pa_lift = stat["F_lift"] / cap["lift"]
+    return {"hyd.lift_pa0": pa_lift, "hyd.lift_pb0": 0.0, "hyd.hose_a0": pa_lift,
+            "hyd.level_pa0": stat["F_tilt"] / cap["tilt"], "hyd.level_pb0": 0.0,
+            "hyd.ext_pa0": 0.0, "hyd.ext_pb0": -stat["F_ext"] / annulus_ext}
+
+
+def settled_state(model, params, t_settle=3.0):
+    """The state after resting t_settle seconds at this pose and load, from the working pressures
+    with the piston leakage off (the tyres find their deflections, the penalty joints their loads)."""
+    rest = {**params, **working_pressures(model, params), "hyd.c_leak": 0.0}
+    r = model.simulate(t_end=t_settle, dt=t_settle, params=rest)
+    return {s: r[s][-1] for s in model.states}
+
+
 def run_cycle(model, extension=0.0, load_mass=640.0, t_end=25.0):
-    """One raise/lower cycle at full lift command, from rest at this pose; returns (result, CPU s)."""
+    """One raise/lower cycle at full lift command from the settled working state (Table 3 leakage
+    on from t = 0); returns (result, CPU s)."""
     params, _ = start_params(model, extension=extension, load_mass=load_mass)
+    x0 = settled_state(model, params)
     t0 = time.process_time()
-    r = model.simulate(t_end=t_end, dt=0.05, params=params, inputs={"u_lift": lift_cycle()})
+    r = model.simulate(t_end=t_end, dt=0.05, params=params, x0=x0, inputs={"u_lift": lift_cycle()})
     return r, time.process_time() - t0
 
 
@@ -143,7 +173,7 @@ def raise_lower(model, plt):
         ax2.plot(r.time, np.degrees(r["boom_angle"]), "k--", lw=0.8, label="boom angle")
         ax2.set_ylabel("boom angle (deg)")
         ax.set_ylabel("wheel load (kN)")
-        ax.set_title(f"position {name} (extension {POSITIONS[name]:.2f} m), 640 kg: raise 1.2-11 s, lower 13.2-23 s")
+        ax.set_title(f"position {name} (extension {POSITIONS[name]:.2f} m), 640 kg: raise 0.4-10.2 s, lower 12.4-18.2 s")
         ax.legend(loc="upper left", ncol=4)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
@@ -168,6 +198,8 @@ def static_rear_load(model, extension, load_mass):
     """The smaller rear wheel load at rest at this pose and load (N), after settling."""
     params, _ = start_params(model, extension=extension, load_mass=load_mass)
     r = model.simulate(t_end=3.0, dt=0.05, params=params)
+    if min(r["wheel_RL"].min(), r["wheel_RR"].min()) <= 0.0:
+        return np.nan                          # a rear wheel lifted: tipped
     return min(r["wheel_RL"][-1], r["wheel_RR"][-1])
 
 
@@ -184,7 +216,7 @@ def load_chart(model, plt):
                 rear.append(np.nan)
         rear = np.array(rear)
         table[name] = rear
-        ok = np.isfinite(rear) & (rear > 200.0)
+        ok = np.isfinite(rear)
         slope, icpt = np.polyfit(loads[ok], rear[ok], 1)          # at rest the statics are linear in the load
         tipping[name] = -icpt / slope
     print("load chart at the Table 2 boom angle (-18.5 deg): smaller rear wheel load at rest (N)")
@@ -224,7 +256,7 @@ def levelling(model, plt):
         print(f"  {m:6.0f} kg: {lo:+.3f} / {hi:+.3f}   over {travel:.1f} deg of boom travel")
     ax.set_xlabel("time (s)")
     ax.set_ylabel("fork pitch error (deg)")
-    ax.set_title("self-levelling over a lift cycle (raise 1.2-11 s, lower 13.2-23 s), position A")
+    ax.set_title("self-levelling over a lift cycle (raise 0.4-10.2 s, lower 12.4-18.2 s), position A")
     ax.legend()
     ax.grid(True, alpha=0.3)
     fig.tight_layout()

@@ -29,6 +29,13 @@ SHORT = {"left_front_wheel": "wfl", "right_front_wheel": "wfr", "left_rear_wheel
 WHEELS = ("FL", "FR", "RL", "RR")
 
 
+def level_start(params):
+    """The same start deflection on all four tyres (their mean): not the equilibrium, so the
+    machine pitches and rolls to its own before the loads are read."""
+    mean = np.mean([params[f"d0_{w.lower()}"] for w in WHEELS])
+    return {**params, **{f"d0_{w.lower()}": mean for w in WHEELS}}
+
+
 @pytest.fixture(scope="module")
 def machine():
     return bgc.compile(str(ROOT / "machines" / "telehandler_t164.bg"), model="TelehandlerT164")
@@ -86,7 +93,7 @@ def test_fork_load_moves_the_rear_wheel_loads_as_the_statics_say(machine):
     the machine pitches forward by 0.3 deg, which moves the centre of mass ~3 mm forward: the rear
     loads come out ~1 % below the rigid-pose statics, hence 2 % here."""
     params, _ = start_params(machine, load_mass=1600.0)
-    r = machine.simulate(t_end=4.0, dt=0.01, params=params)
+    r = machine.simulate(t_end=4.0, dt=0.01, params=level_start(params))
     expected = wheel_loads(1600.0)
     for w in WHEELS:
         assert r["wheel_" + w][-1] == pytest.approx(expected[w], rel=0.02), w
@@ -99,7 +106,7 @@ def test_fork_load_moves_the_rear_wheel_loads_as_the_statics_say(machine):
 def test_extended_boom_shifts_the_load_to_the_front_as_the_statics_say(machine):
     """Position E (1 m out): the mobile boom, attachment and load move 1 m along the boom axis."""
     params, _ = start_params(machine, extension=1.0)
-    r = machine.simulate(t_end=4.0, dt=0.01, params=params)
+    r = machine.simulate(t_end=4.0, dt=0.01, params=level_start(params))
     expected = wheel_loads(640.0, extension=1.0)
     assert expected["RL"] < wheel_loads(640.0)["RL"] - 1000          # 0.5 t less on the rear axle
     for w in WHEELS:

@@ -106,7 +106,7 @@ def test_lift_against_a_load(bench):
 def test_lowering_is_metered_by_the_pilot_opened_overcentre(bench):
     """Lower: pump into the rod side; the rod pressure pilots the overcentre open against the load."""
     F = 3e4
-    P_SET, RATIO, P_FULL, W, A_OC = 275 * BAR, 4.0, 40 * BAR, 2 * BAR, 2e-5
+    P_SET, RATIO, P_FULL, W, A_OC = 275 * BAR, 4.0, 100 * BAR, 2 * BAR, 2e-5
     r = bench.simulate(inputs={"u_lift": -1.0}, params={"F_lift": F}, rtol=1e-9)
 
     def balance(z):
@@ -117,7 +117,7 @@ def test_lowering_is_metered_by_the_pilot_opened_overcentre(bench):
                 y - (pa + RATIO * pb - P_SET - W / 2) / P_FULL,
                 (orifice(y * A_OC, pa - ph) - q_oc) / Q_PUMP,
                 (orifice(A_WORK, ph) - q_oc) / Q_PUMP]
-    v, pa, pb, ph, y = fsolve(balance, [-0.07, 70, 50, 10, 0.4], xtol=1e-13)
+    v, pa, pb, ph, y = fsolve(balance, [-0.07, 70, 55, 10, 0.2], xtol=1e-13)
     assert r["v_lift"][-1] == pytest.approx(v, rel=1e-5)
     assert r["pa"][-1] == pytest.approx(pa * BAR, rel=1e-5)
     assert r["pb"][-1] == pytest.approx(pb * BAR, rel=1e-5)
@@ -125,7 +125,7 @@ def test_lowering_is_metered_by_the_pilot_opened_overcentre(bench):
     assert r["y"][-1] == pytest.approx(y, rel=1e-5)
     assert 0 < y < 1
     # the pilot that holds the valve at this opening: (275 bar + w/2 + y*p_full - p_cap)/4
-    assert pb == pytest.approx((275 + 1 + 40 * y - pa) / 4, rel=1e-9)
+    assert pb == pytest.approx((275 + 1 + 100 * y - pa) / 4, rel=1e-9)
 
 
 def test_relief_takes_the_pump_flow_against_a_held_load(bench):
