@@ -112,18 +112,16 @@ def lift_cycle():
 
 
 def working_pressures(model, params):
-    """Chamber pressures of a machine that has just been working: the rod sides of the lift and tilt
-    cylinders drained, the cap sides carrying the load (p = F/A_cap); the extension cylinder holding
-    the mobile boom on its rod side.  Not the rest state of the Table 3 leakage, which over seconds
-    equalises a blocked cylinder's chambers (see machines/README.md), but the one an operator meets."""
+    """Chamber pressures of a lift cylinder that has just been working: its rod side drained, its cap
+    side carrying the load (p = F/A_cap).  At rest the Table 3 leakage across the piston equalises
+    a blocked cylinder's chambers within seconds (the rod side then holds F/A_rod: the default start,
+    see machines/README.md); opening the valve from that state drains the rod side at once and the
+    boom jumps.  The levelling loop and the extension cylinder stay blocked in these experiments,
+    so they keep their equalised rest pressures."""
     p = dict(zip(model.parameters, model.parameter_values(params)))
     stat = static_pressures(p)
-    cap = {n: math.pi / 4 * p[f"hyd.{n}_bore"] ** 2 for n in ("lift", "ext", "tilt")}
-    annulus_ext = cap["ext"] - math.pi / 4 * p["hyd.ext_rod_d"] ** 2
-    pa_lift = stat["F_lift"] / cap["lift"]
-    return {"hyd.lift_pa0": pa_lift, "hyd.lift_pb0": 0.0, "hyd.hose_a0": pa_lift,
-            "hyd.level_pa0": stat["F_tilt"] / cap["tilt"], "hyd.level_pb0": 0.0,
-            "hyd.ext_pa0": 0.0, "hyd.ext_pb0": -stat["F_ext"] / annulus_ext}
+    pa_lift = stat["F_lift"] / (math.pi / 4 * p["hyd.lift_bore"] ** 2)
+    return {"hyd.lift_pa0": pa_lift, "hyd.lift_pb0": 0.0, "hyd.hose_a0": pa_lift}
 
 
 def settled_state(model, params, t_settle=3.0):
