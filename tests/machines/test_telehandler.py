@@ -93,7 +93,11 @@ def test_fork_load_moves_the_rear_wheel_loads_as_the_statics_say(machine):
     the machine pitches forward by 0.3 deg, which moves the centre of mass ~3 mm forward: the rear
     loads come out ~1 % below the rigid-pose statics, hence 2 % here."""
     params, _ = start_params(machine, load_mass=1600.0)
-    r = machine.simulate(t_end=4.0, dt=0.01, params=level_start(params))
+    # start on the tyre deflections of 640 kg (the defaults): 960 kg off the equilibrium.  (From
+    # equal deflections the settling pitch leaves the tyres' horizontal springs preloaded, whose
+    # moment shifts another 1 % off the rear axle: the footprint holds like static friction.)
+    params = {k: v for k, v in params.items() if not k.startswith("d0_")}
+    r = machine.simulate(t_end=4.0, dt=0.01, params=params)
     expected = wheel_loads(1600.0)
     for w in WHEELS:
         assert r["wheel_" + w][-1] == pytest.approx(expected[w], rel=0.02), w
