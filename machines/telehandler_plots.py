@@ -111,30 +111,15 @@ def lift_cycle():
     return data[:, 0], data[:, 1]
 
 
-def working_pressures(model, params):
-    """Chamber pressures of a lift cylinder that has just been working: its rod side drained, its cap
-    side carrying the load (p = F/A_cap).  At rest the Table 3 leakage across the piston equalises
-    a blocked cylinder's chambers within seconds (the rod side then holds F/A_rod: the default start,
-    see machines/README.md); opening the valve from that state drains the rod side at once and the
-    boom jumps.  The levelling loop and the extension cylinder stay blocked in these experiments,
-    so they keep their equalised rest pressures."""
-    p = dict(zip(model.parameters, model.parameter_values(params)))
-    stat = static_pressures(p)
-    pa_lift = stat["F_lift"] / (math.pi / 4 * p["hyd.lift_bore"] ** 2)
-    return {"hyd.lift_pa0": pa_lift, "hyd.lift_pb0": 0.0, "hyd.hose_a0": pa_lift}
-
-
 def settled_state(model, params, t_settle=3.0):
-    """The state after resting t_settle seconds at this pose and load, from the working pressures
-    with the piston leakage off (the tyres find their deflections, the penalty joints their loads)."""
-    rest = {**params, **working_pressures(model, params), "hyd.c_leak": 0.0}
-    r = model.simulate(t_end=t_settle, dt=t_settle, params=rest)
+    """The state after resting t_settle seconds at this pose and load (the tyres find their
+    deflections, the penalty joints their loads): a start at rest for any extension and load."""
+    r = model.simulate(t_end=t_settle, dt=t_settle, params=params)
     return {s: r[s][-1] for s in model.states}
 
 
 def run_cycle(model, extension=0.0, load_mass=640.0, t_end=25.0):
-    """One raise/lower cycle at full lift command from the settled working state (Table 3 leakage
-    on from t = 0); returns (result, CPU s)."""
+    """One raise/lower cycle at full lift command from rest at this pose; returns (result, CPU s)."""
     params, _ = start_params(model, extension=extension, load_mass=load_mass)
     x0 = settled_state(model, params)
     t0 = time.process_time()
