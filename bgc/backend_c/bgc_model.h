@@ -16,8 +16,14 @@ void bgc_param_eval(double *p, const int *fixed);
 void bgc_initial(const double *p, double *x);
 /* dx = f(t, x, p, u); y = outputs when y != NULL. work: Newton start values. Nonzero: failed. */
 int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, double *work);
-/* J = df/dx, column-major n x n. */
+/* J = df/dx, column-major n x n (driver.c: from bgc_jac_values and the pattern). */
 int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, double *work);
+/* The Jacobian's structural non-zeros (the analytic entries and the diagonal) in CSR order:
+ * row i holds colind[rowptr[i] .. rowptr[i + 1] - 1]; bgc_jac_nnz() = rowptr[n]. */
+int bgc_jac_nnz(void);
+void bgc_jac_pattern(const int **rowptr, const int **colind);
+/* vals[k] = the k-th non-zero of the pattern (vals zeroed by the caller). Nonzero: failed. */
+int bgc_jac_values(double t, const double *x, const double *p, const double *u, double *vals, double *work);
 /* Parameter sensitivities (CVODES forward sensitivities).  1 when the model has them (else its
  * laws could not be differentiated: the caller uses finite differences). */
 int bgc_has_sensitivities(void);
@@ -38,15 +44,18 @@ void bgc_use_inputs(const int *in_len, const double *in_t, const double *in_v);
 double bgc_input_at(int k, double t);
 double bgc_input_slope(int k, double t);
 
+enum { BGC_LS_DENSE = 1, BGC_LS_BAND = 2, BGC_LS_KLU = 3 };
+
 /* The time loop (driver.c). Returns the number of output rows written.
  * stats: steps, rhs evals, jac evals, lin setups, error test fails, convergence fails,
- * last step (ns), last order.
+ * last step (ns), last order, the linear solver used (BGC_LS_*), root stops.
+ * linear_solver: BGC_LS_DENSE, BGC_LS_BAND or BGC_LS_KLU (the runtime passes the model's choice).
  * n_sens > 0: forward sensitivities for n_sens directions sens_p (n_sens rows of n_params, from
  * bgc_param_tangent), sens_pbar their parameters' magnitudes (error weights); sx_out[row][k][state] and sy_out[row][k][output] receive them. */
 int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
-                 double rtol, double atol, double max_step, long max_steps,
+                 double rtol, double atol, double max_step, long max_steps, int linear_solver,
                  int *flag, double *t_reached, long *stats, char *msg, int msg_len,
                  int n_sens, const double *sens_p, const double *sens_pbar, double *sx_out, double *sy_out);
 #endif

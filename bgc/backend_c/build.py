@@ -27,7 +27,6 @@ import dataclasses
 import errno
 import fcntl
 import hashlib
-import importlib.util
 import json
 import os
 import re
@@ -36,6 +35,7 @@ import shutil
 import sys
 import tempfile
 import threading
+import types
 import time
 from functools import lru_cache
 from pathlib import Path
@@ -48,7 +48,10 @@ from .record import BuildRecord, RecordError, written_files
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
 LIBRARIES = ["sundials_cvodes", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
-             "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
+             "sundials_sunlinsolband", "sundials_sunmatrixband", "sundials_sunlinsolklu", "sundials_sunmatrixsparse",
+             "klu", "m"]
+CFLAGS = ["-fPIC", "-g0", "-w", "-I/usr/include/suitesparse"]   # klu.h (libsuitesparse-dev)   # and per unit an optimisation level (`unit_opt`)
+RUNTIME_OPT = "-O2"
 RUNTIME_SOURCES = ["driver.c", "bgc_support.c"]   # compiled with every model, beside model.c
 RUNTIME_FILES = RUNTIME_SOURCES + ["bgc_model.h", "bgc_support.h"]
 ORPHAN_AGE_S = 3600              # a temporary folder or lock older than this, and not locked, is left over
@@ -188,17 +191,30 @@ def load_module(folder: Path):
                        hint="compile the model again (bgc compile MODEL.bg -o FOLDER)")
     record = read_record(folder)
     name = record.module
-    if name in sys.modules:
-        return sys.modules[name], record
+    if name in _LOADED:
+        return _LOADED[name], record
+    ffi = _abi_ffi()
     try:
-        spec = importlib.util.spec_from_file_location(name, folder / record.library)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    except ImportError as exc:
+        lib = ffi.dlopen(str(folder / record.library))
+    except OSError as exc:
         raise BgcError(f"cannot load the compiled model in {folder}: {exc}", None,
                        hint="is libsundials-dev installed? (apt-get install libsundials-dev)") from None
-    sys.modules[name] = mod
-    return mod, record
+    _LOADED[name] = types.SimpleNamespace(ffi=ffi, lib=lib)
+    return _LOADED[name], record
+
+
+_LOADED: dict = {}     # module name -> its loaded library (a library is loaded once per process)
+
+
+@lru_cache(maxsize=1)
+def _abi_ffi():
+    """The cffi FFI of every model library (cffi's ABI mode: the library is a plain shared object,
+    opened with dlopen; only bgc_simulate's one call per run crosses into it)."""
+    import cffi
+
+    ffi = cffi.FFI()
+    ffi.cdef(_cdef())
+    return ffi
 
 
 # --- the output folder of `-o DIR` ---------------------------------------------------------------------
@@ -383,20 +399,69 @@ def _build_locked(cmodel, key: str, record: BuildRecord, final: Path, owned: boo
     return final
 
 
+@dataclasses.dataclass
+class CSources:
+    """Everything needed to compile a model's C: `files` (name -> text: the generated units, then
+    bgc's runtime sources and headers), which of them are compiled (`sources`, with the optimisation
+    flag of each in `opt`), the common `cflags` and the `libraries` to link (-l names).  The one
+    description of a model's C that the build and other back ends (FMU export) share."""
+
+    files: dict[str, str]
+    sources: list[str]
+    opt: dict[str, str]
+    cflags: list[str]
+    libraries: list[str]
+
+
+def unit_opt(text: str, units: int) -> str:
+    """The optimisation level of one generated unit: -O2, but -O1 for the units of a model split in
+    several (gcc -O2 takes ~2x as long on the long straight-line code of large models for a few
+    per cent of speed; `bench/bench_compile.py` measures both)."""
+    return "-O2" if units == 1 else "-O1"
+
+
+def generated_sources(cmodel) -> CSources:
+    """The C files of the model `cmodel` (emit.CModel) and how to compile and link them."""
+    units = cmodel.unit_files()
+    files = dict(units)
+    files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
+    opt = {name: unit_opt(text, len(units)) for name, text in units.items()}
+    opt.update({name: RUNTIME_OPT for name in RUNTIME_SOURCES})
+    return CSources(files, list(units) + list(RUNTIME_SOURCES), opt, list(CFLAGS), list(LIBRARIES))
+
+
+#: False: the old build (cffi + setuptools, one gcc after the other, the runtime recompiled each
+#: time); kept as the baseline of bench/bench_compile.py
+PARALLEL_BUILD = True
+
+
 def _compile(cmodel, key: str, record: BuildRecord, folder: Path) -> None:
+    """Write the model's C into `folder` and compile it into the module `_bgc_KEY`, then the record."""
+    src = generated_sources(cmodel)
+    for name, text in src.files.items():
+        (folder / name).write_text(text)
+    module = f"_bgc_{key}"
+    if PARALLEL_BUILD:
+        library = _compile_parallel(src, folder, f"{module}.so")
+    else:
+        library = _compile_setuptools(module, src, folder)
+    files = sorted(p.name for p in folder.iterdir())
+    sums = {name: _sha256(folder / name) for name in (library, "model.c")}
+    record = dataclasses.replace(record, module=module, library=library, key=key, files=files, sha256=sums,
+                                 version=__version__)
+    (folder / "meta.json").write_text(json.dumps(record.to_json(), indent=1))
+
+
+def _compile_setuptools(module: str, src: CSources, folder: Path) -> str:
+    """The old build: cffi's compile through setuptools (an extension module), every source in turn."""
     import cffi
 
-    (folder / "model.c").write_text(cmodel.source)
-    for name in RUNTIME_FILES:
-        shutil.copy(HERE / name, folder / name)
-    module = f"_bgc_{key}"
     ffi = cffi.FFI()
     ffi.cdef(_cdef())
-    big = len(cmodel.source) > 2_000_000
-    ffi.set_source(module, '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>',
-                   sources=[str(folder / name) for name in ["model.c"] + RUNTIME_SOURCES],
-                   include_dirs=[str(folder)], libraries=LIBRARIES,
-                   extra_compile_args=["-O1" if big else "-O2", "-g0", "-w"])
+    preamble = '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>'
+    ffi.set_source(module, preamble, sources=[str(folder / name) for name in src.sources],
+                   include_dirs=[str(folder), "/usr/include/suitesparse"], libraries=src.libraries,
+                   extra_compile_args=[src.opt["model.c"], "-g0", "-w"])
     failure = None
     with _COMPILING, _compiler_output() as output:
         try:
@@ -406,12 +471,82 @@ def _compile(cmodel, key: str, record: BuildRecord, folder: Path) -> None:
     if failure is not None:
         raise compile_error(output[0], folder, failure)
     _remove_objects(folder)
-    library = Path(lib_path).name
-    files = sorted(p.name for p in folder.iterdir())
-    sums = {name: _sha256(folder / name) for name in (library, "model.c")}
-    record = dataclasses.replace(record, module=module, library=library, key=key, files=files, sha256=sums,
-                                 version=__version__)
-    (folder / "meta.json").write_text(json.dumps(record.to_json(), indent=1))
+    return Path(lib_path).name
+
+
+def _jobs() -> int:
+    """How many compilers to run at once: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _compile_parallel(src: CSources, folder: Path, library: str) -> str:
+    """gcc directly: the model's units at once (as many as there are cores), bgc's runtime objects
+    from a cache of their own (compiled once per bgc version), then one link into a plain shared
+    library (loaded with cffi's dlopen: no Python extension module to compile)."""
+    objects = folder / ".objects"
+    objects.mkdir()
+    units = [n for n in src.sources if n not in RUNTIME_SOURCES]
+    runtime = _runtime_objects(src)
+    try:
+        _run_gcc(folder, [["gcc", "-c", src.opt[n], *src.cflags, "-I.", n, "-o", str(objects / (n[:-2] + ".o"))]
+                          for n in sorted(units, key=lambda n: -len(src.files[n]))])
+        objs = [str(objects / (n[:-2] + ".o")) for n in units] + [str(o) for o in runtime]
+        _run_gcc(folder, [["gcc", "-shared", "-Wl,-Bsymbolic", "-o", library, *objs,
+                           *[f"-l{lib}" for lib in src.libraries]]])
+    finally:
+        shutil.rmtree(objects, ignore_errors=True)
+    return library
+
+
+def _run_gcc(folder: Path, commands: list[list[str]]) -> list[str]:
+    """Run the compiler commands in `folder`, `_jobs()` at a time; their outputs, or the BgcError of
+    the first that failed (compile_error: its first error line)."""
+    import subprocess
+
+    running, outputs, pending = [], [], list(commands)
+    failure = None
+    while pending or running:
+        while pending and len(running) < _jobs() and failure is None:
+            running.append(subprocess.Popen(pending.pop(0), cwd=folder, stdout=subprocess.PIPE,
+                                            stderr=subprocess.STDOUT, text=True, errors="replace"))
+        proc = running.pop(0)
+        out, _ = proc.communicate()
+        outputs.append(out)
+        if proc.returncode != 0 and failure is None:
+            failure = compile_error(out, folder, RuntimeError(f"gcc exited with status {proc.returncode}"))
+            pending = []
+    if failure is not None:
+        raise failure
+    return outputs
+
+
+def _runtime_objects(src: CSources) -> list[Path]:
+    """driver.o and bgc_support.o, compiled once per bgc version into the cache (`.runtime-FP`) and
+    reused by every model; rebuilt when one is missing."""
+    root = _build_root() / f".runtime-{compiler_fingerprint()}"
+    names = [name[:-2] + ".o" for name in RUNTIME_SOURCES]
+    if all((root / n).is_file() for n in names):
+        return [root / n for n in names]
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with _locked(root.parent / f".runtime-{compiler_fingerprint()}.lock"):
+        if all((root / n).is_file() for n in names):
+            return [root / n for n in names]
+        tmp = _new_folder(root.parent, f".runtime-{compiler_fingerprint()}.tmp")
+        try:
+            for name in RUNTIME_FILES:
+                (tmp / name).write_text(src.files[name])
+            _run_gcc(tmp, [["gcc", "-c", RUNTIME_OPT, *src.cflags, "-I.", name, "-o", name[:-2] + ".o"]
+                           for name in RUNTIME_SOURCES])
+            if root.exists():
+                shutil.rmtree(root, ignore_errors=True)
+            os.rename(tmp, root)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+    return [root / n for n in names]
 
 
 def _remove_objects(folder: Path) -> None:

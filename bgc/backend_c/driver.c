@@ -13,8 +13,10 @@
 #include <sundials/sundials_context.h>
 #include <sunlinsol/sunlinsol_band.h>
 #include <sunlinsol/sunlinsol_dense.h>
+#include <sunlinsol/sunlinsol_klu.h>
 #include <sunmatrix/sunmatrix_band.h>
 #include <sunmatrix/sunmatrix_dense.h>
+#include <sunmatrix/sunmatrix_sparse.h>
 
 #include "bgc_model.h"
 #include "bgc_support.h"
@@ -30,7 +32,9 @@ typedef struct {
     double bad_time;
     char *msg;
     int msg_len;
-    double *jac_dense;      /* n x n scratch when the linear solver is banded */
+    double *jac_vals;       /* the bgc_jac_nnz() values of the CSR pattern */
+    const int *rowptr, *colind;
+    int solver;             /* BGC_LS_DENSE, BGC_LS_BAND or BGC_LS_KLU */
     int ml, mu;
     int eval_code;          /* what the last failed evaluation returned (1 + Newton block), or 0 */
     double eval_time;
@@ -220,22 +224,45 @@ static int rhs(sunrealtype t, N_Vector y, N_Vector ydot, void *user_data) {
     return 0;
 }
 
+int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, double *work) {
+    int n = bgc_n_states(), nnz = bgc_jac_nnz();
+    const int *rowptr, *colind;
+    bgc_jac_pattern(&rowptr, &colind);
+    double *vals = calloc((size_t)nnz + 1, sizeof(double));
+    if (!vals) return 1;
+    int rc = bgc_jac_values(t, x, p, u, vals, work);
+    memset(J, 0, sizeof(double) * (size_t)n * (size_t)n);
+    for (int i = 0; i < n; i++)
+        for (int k = rowptr[i]; k < rowptr[i + 1]; k++) J[(size_t)colind[k] * n + i] = vals[k];
+    free(vals);
+    return rc;
+}
+
+/* CVODE's Jacobian: the values of the CSR pattern, written into the dense, band or sparse matrix. */
 static int jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user_data,
                N_Vector t1, N_Vector t2, N_Vector t3) {
     (void)fy; (void)t1; (void)t2; (void)t3;
     bgc_ud *ud = (bgc_ud *)user_data;
     eval_inputs(ud, t);
-    int n = bgc_n_states();
-    double *a = ud->jac_dense ? ud->jac_dense : SM_DATA_D(J);
-    memset(a, 0, sizeof(double) * (size_t)n * (size_t)n);
-    if (bgc_jac(t, NV_DATA_S(y), ud->p, ud->u, a, ud->work) != 0) return 1;
-    for (long i = 0; i < (long)n * n; i++) if (!isfinite(a[i])) return 1;
-    if (ud->jac_dense) {           /* copy the band into CVODE's band matrix */
+    int n = bgc_n_states(), nnz = bgc_jac_nnz();
+    const int *rowptr = ud->rowptr, *colind = ud->colind;
+    double *v = ud->solver == BGC_LS_KLU ? SM_DATA_S(J) : ud->jac_vals;
+    memset(v, 0, sizeof(double) * (size_t)nnz);
+    if (bgc_jac_values(t, NV_DATA_S(y), ud->p, ud->u, v, ud->work) != 0) return 1;
+    for (int k = 0; k < nnz; k++) if (!isfinite(v[k])) return 1;
+    if (ud->solver == BGC_LS_KLU) {
+        sunindextype *ptr = SM_INDEXPTRS_S(J), *ind = SM_INDEXVALS_S(J);
+        for (int i = 0; i <= n; i++) ptr[i] = rowptr[i];
+        for (int k = 0; k < nnz; k++) ind[k] = colind[k];
+    } else if (ud->solver == BGC_LS_BAND) {
         SUNMatZero(J);
-        for (int j = 0; j < n; j++) {
-            int lo = j - ud->mu < 0 ? 0 : j - ud->mu, hi = j + ud->ml > n - 1 ? n - 1 : j + ud->ml;
-            for (int i = lo; i <= hi; i++) SM_ELEMENT_B(J, i, j) = a[(size_t)j * n + i];
-        }
+        for (int i = 0; i < n; i++)
+            for (int k = rowptr[i]; k < rowptr[i + 1]; k++) SM_ELEMENT_B(J, i, colind[k]) = v[k];
+    } else {
+        double *a = SM_DATA_D(J);
+        memset(a, 0, sizeof(double) * (size_t)n * (size_t)n);
+        for (int i = 0; i < n; i++)
+            for (int k = rowptr[i]; k < rowptr[i + 1]; k++) a[(size_t)colind[k] * n + i] = v[k];
     }
     return 0;
 }
@@ -313,17 +340,19 @@ static int worst_state(void *mem, N_Vector y) {
 int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
-                 double rtol, double atol, double max_step, long max_steps,
+                 double rtol, double atol, double max_step, long max_steps, int linear_solver,
                  int *flag, double *t_reached, long *stats, char *msg, int msg_len,
                  int n_sens, const double *sens_p, const double *sens_pbar, double *sx_out, double *sy_out) {
     int n = bgc_n_states(), ny = bgc_n_outputs(), nu = bgc_n_inputs(), nw = bgc_n_work();
     int rows = 0, nstate = n > 0 ? n : 1;
+    long root_stops = 0;   /* CVODE stops at a root of a switching function */
     *flag = 0;
     *t_reached = times[0];
     if (msg_len > 0) msg[0] = 0;
     bgc_samples outer = bgc_current_inputs;
     bgc_use_inputs(in_len, in_t, in_v);
-    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, -1, 0.0, msg, msg_len, NULL, 0, 0, 0, 0.0, sens_p};
+    bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, -1, 0.0, msg, msg_len, NULL, NULL, NULL, BGC_LS_DENSE, 0, 0,
+                 0, 0.0, sens_p};
     ud.u = calloc((size_t)(nu + 1), sizeof(double));
     /* the start sensitivities: x0 = bgc_initial(p) copies parameters, so its tangent is bgc_initial(sp) */
     double *s0 = calloc((size_t)(n_sens > 0 ? n_sens : 1) * (size_t)(n + 1), sizeof(double));
@@ -363,15 +392,24 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     CVodeSetUserData(mem, &ud);
     CVodeSStolerances(mem, rtol, atol);
     bgc_bandwidth(&ud.ml, &ud.mu);
-    if (n >= 16 && 3 * (ud.ml + ud.mu + 1) < n && bgc_has_jacobian()) {
+    bgc_jac_pattern(&ud.rowptr, &ud.colind);
+    /* the linear solver the runtime asks for (the compiler's choice, or the user's); without an
+     * analytic Jacobian only the dense one (CVODE's difference quotients) */
+    ud.solver = bgc_has_jacobian() ? linear_solver : BGC_LS_DENSE;
+    ud.jac_vals = calloc((size_t)bgc_jac_nnz() + 1, sizeof(double));
+    if (ud.solver == BGC_LS_KLU) {
+        A = SUNSparseMatrix(n, n, bgc_jac_nnz(), CSR_MAT, ctx);
+        LS = A ? SUNLinSol_KLU(y, A, ctx) : NULL;
+    } else if (ud.solver == BGC_LS_BAND) {
         /* a banded Jacobian (chains, ladders): the band LU costs O(n b^2), not O(n^3) */
-        ud.jac_dense = calloc((size_t)n * (size_t)n, sizeof(double));
         A = SUNBandMatrix(n, ud.mu, ud.ml, ctx);
         LS = bgc_direct_solver(n, ctx);
     } else {
+        ud.solver = BGC_LS_DENSE;
         A = SUNDenseMatrix(n, n, ctx);
         LS = bgc_direct_solver(n, ctx);
     }
+    if (!A || !LS) { *flag = -101; goto done; }
     if ((*flag = CVodeSetLinearSolver(mem, LS, A)) < 0) goto done;
     if (bgc_has_jacobian()) CVodeSetJacFn(mem, jac);
     CVodeSetMaxNumSteps(mem, max_steps);
@@ -415,6 +453,8 @@ done:
         int q = 0;
         CVodeGetLastOrder(mem, &q);
         stats[7] = q;
+        stats[8] = ud.solver;
+        stats[9] = root_stops;
     }
     char extra[160];
     if (ud.bad_index >= 0 && *flag < 0) {
@@ -439,7 +479,7 @@ done:
     if (y) N_VDestroy(y);
     if (mem) CVodeFree(&mem);
     if (ctx) SUNContext_Free(&ctx);
-    free(ud.u); free(ud.work); free(ud.jac_dense); free(dx); free(s0);
+    free(ud.u); free(ud.work); free(ud.jac_vals); free(dx); free(s0);
     bgc_current_inputs = outer;
     return rows;
 }

@@ -38,6 +38,13 @@ class CModel:
     n_work: int
     analytic_jacobian: bool
     info: dict = field(default_factory=dict)
+    units: list[str] = field(default_factory=list)   # translation units (model.c, model_1.c, ...); [] = [source]
+    linear_solver: str = "dense"                      # the automatic choice: dense, band or klu
+
+    def unit_files(self) -> dict[str, str]:
+        """File name -> C text of every translation unit of the model (model.c first)."""
+        units = self.units or [self.source]
+        return {unit_name(k): text for k, text in enumerate(units)}
 
     def format(self) -> str:
         return self.source
@@ -160,6 +167,9 @@ class _Body:
         self.segments: list[tuple[str | None, list[list[str]]]] = [(None, [])]
         self.locals: set[str] = set()     # the C names of the temporaries that are locals
         self.helpers: list[str] = []      # static functions the body calls (residuals of its blocks)
+        # C text of a defined value -> (its segment, its name): a value is computed once per function
+        # (the gradients of a model of repeated stages are mostly the same few quotients of parameters)
+        self.seen: dict[str, tuple[int, str]] = {}
 
     def begin(self, condition: str | None) -> None:
         self.segments.append((condition, []))
@@ -183,10 +193,17 @@ class _Body:
         if expr.is_Number:
             self.names[var] = f"({self.pr.doprint(expr)})"
             return
+        text = self.pr.doprint(expr)
+        segment = len(self.segments) - 1
+        seen = self.seen.get(text)
+        if seen is not None and seen[0] in (0, segment):   # the same value, computed where it is visible
+            self.names[var] = seen[1]
+            return
         name = self.temp()
         decl = "" if self.big else "const double "
-        self.emit([f"    {decl}{name} = {self.pr.doprint(expr)};  /* {var.name} */"])
+        self.emit([f"    {decl}{name} = {text};  /* {var.name} */"])
         self.names[var] = name
+        self.seen[text] = (segment, name)
 
     def blocks(self, blocks: list, slots: dict) -> None:
         """Statements for the blocks; `slots` maps each Newton block (by id) to its `_Slot`."""
@@ -296,8 +313,9 @@ class _Body:
     SIG = ("double t, const double *x, const double *p, const double *u, double *work, "
            "double *dx, double *y, double *J")
 
-    def function(self) -> str:
-        """The C text: the helpers, then one function, or chunk functions and a driver that calls them."""
+    def functions(self) -> list[str]:
+        """The C definitions: the helpers, then one function, or chunk functions and a driver that
+        calls them (each a `static` definition of its own, which `split_units` can move)."""
         name = self.name
         args = ", ".join(self.ARGS)
         sig = self.SIG
@@ -320,7 +338,11 @@ class _Body:
                 lines = [f"    {head} {{"] + ["    " + l for l in lines] + ["    }"]
             calls += lines
         main = f"static int {name}_body({sig}) {{\n{prologue}" + "\n".join(calls) + "\n    return 0;\n}"
-        return "\n\n".join(self.helpers + parts + [main])
+        return self.helpers + parts + [main]
+
+    def function(self) -> str:
+        """The C text of `functions`, one after the other."""
+        return "\n\n".join(self.functions())
 
 
 class _TangentBody(_Body):
@@ -461,10 +483,30 @@ def _tangent_source(eq: Equations, tan: Tangent | None, pr: _Printer, base: dict
     tb.blocks(tan.blocks, slots)
     tb.targets([f"dx[{i}]" for i in range(n)], list(tan.derivatives), "ct", rates)
     tb.targets([f"y[{i}]" for i in range(ny)], list(tan.outputs), "cy", [name for name, _ in eq.outputs])
-    out.append(tb.function())
+    out += tb.functions()
     out.append(f"int bgc_tangent({_TANGENT_ARGS}) {{\n"
                "    return bgc_tangent_body(t, x, p, u, work, ns, S, SP, DS, DY);\n}")
     return out
+
+
+def _param_eval_source(eq: Equations, pr: _Printer) -> str:
+    """`bgc_param_eval`: every parameter not fixed gets its default; the constant ones from a table
+    (a loop, not thousands of statements for gcc), then the derived ones in order."""
+    constant, derived = [], []
+    for i, p in enumerate(eq.params):
+        pr.subject = p.name
+        if p.default.is_Number:
+            constant.append(f"{pr.doprint(p.default)}")
+        else:
+            constant.append("0.0")
+            derived.append(f"    if (!fixed[{i}]) p[{i}] = {pr.doprint(p.default)};  /* {p.name} */")
+    table = ", ".join(constant) or "0.0"
+    names = "".join(f"\n *   {i}: {p.name}" for i, p in enumerate(eq.params))
+    return (f"/* the parameters:{names.replace('*/', '* /')}\n */\n"
+            f"static const double bgc_param_default[] = {{{table}}};\n"
+            "void bgc_param_eval(double *p, const int *fixed) {\n"
+            f"    for (int i = 0; i < {len(eq.params)}; i++) if (!fixed[i]) p[i] = bgc_param_default[i];\n"
+            + "\n".join(derived) + "\n}")
 
 
 def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
@@ -480,13 +522,12 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     src = [_PRELUDE % {"version": version, "model": eq.name, "tables": _tables(eq.tables)}]
     counts = {"states": len(eq.states), "params": len(params), "inputs": len(eq.inputs), "outputs": len(eq.outputs)}
     # param_eval and initial
-    body = []
-    for i, p in enumerate(eq.params):
-        pr.subject = p.name
-        body.append(f"    if (!fixed[{i}]) p[{i}] = {pr.doprint(p.default)};  /* {p.name} */")
-    src.append("void bgc_param_eval(double *p, const int *fixed) {\n" + "\n".join(body) + "\n}")
-    init = [f"    x[{i}] = p[{params.index(s.start)}];  /* {s.name} */" for i, s in enumerate(eq.states)]
-    src.append("void bgc_initial(const double *p, double *x) {\n    (void)p; (void)x;\n" + "\n".join(init) + "\n}")
+    src.append(_param_eval_source(eq, pr))
+    position = {n: i for i, n in enumerate(params)}
+    starts = ", ".join(str(position[s.start]) for s in eq.states) or "0"
+    src.append(f"static const int bgc_start_param[] = {{{starts}}};  /* the parameter of each state's start */\n"
+               "void bgc_initial(const double *p, double *x) {\n"
+               f"    for (int i = 0; i < {len(eq.states)}; i++) x[i] = p[bgc_start_param[i]];\n}}")
     # eval: the sorted blocks, then derivatives and (optionally) outputs
     big = len(eq.blocks) + len(jac.blocks) > _BIG_MODEL
     newton = sum(len(b.unknowns) for b in eq.blocks if isinstance(b, NewtonBlock))
@@ -499,21 +540,23 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     ev.begin("y")
     ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co",
                [n for n, _ in eq.outputs])
-    src.append(ev.function())
+    src += ev.functions()
     src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, "
                "double *work) {\n    return bgc_eval_body(t, x, p, u, work, dx, y, 0);\n}")
     # jacobian: only the blocks its entries need
     n = len(eq.states)
     keys = sorted(jac.entries)
+    pattern = jacobian_pattern(n, keys)     # CSR order, with the diagonal
+    slot = {k: i for i, k in enumerate(pattern)}
     roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[_free(b) for b in jac.blocks])
     jb = _Body(pr, dict(base), big, newton, "bgc_jac")
     pr.names = jb.names
     jb.blocks(_needed_blocks(eq.blocks, roots), slots)
     jb.blocks(jac.blocks, slots)
-    jb.targets([f"J[{j * n + i}]" for i, j in keys], [jac.entries[k] for k in keys], "cj",
+    jb.targets([f"J[{slot[k]}]" for k in keys], [jac.entries[k] for k in keys], "cj",
                [rates[i] for i, _ in keys])
-    src.append(jb.function())
-    src.append("int bgc_jac(double t, const double *x, const double *p, const double *u, double *J, "
+    src += jb.functions()
+    src.append("int bgc_jac_values(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
     src += _tangent_source(eq, jac.tangent, pr, base, big, newton, slots, rates)
     n_work = newton + (max(ev.count, jb.count) if big else 0)
@@ -526,7 +569,96 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     if not jac.analytic:
         lower = upper = max(n - 1, 0)
     src.append(f"void bgc_bandwidth(int *lower, int *upper) {{ *lower = {lower}; *upper = {upper}; }}")
-    return CModel("\n\n".join(src) + "\n", [s.name for s in eq.states], [s.start for s in eq.states], params,
+    src.append(_pattern_source(n, pattern))
+    units = split_units(src[0], src[1:])
+    return CModel("\n\n".join(src) + "\n" if len(units) == 1 else _joined(units), [s.name for s in eq.states], [s.start for s in eq.states], params,
                   [p.doc for p in eq.params], list(eq.inputs),
                   list(eq.input_defaults), [n for n, _ in eq.outputs], n_work, jac.analytic,
-                  {"newton_blocks": block_info})
+                  {"newton_blocks": block_info}, units=units if len(units) > 1 else [],
+                  linear_solver=choose_linear_solver(n, len(pattern), lower, upper, jac.analytic))
+
+
+# --- the Jacobian's sparsity pattern and the linear solver ------------------------------------------
+
+def jacobian_pattern(n: int, entries) -> list[tuple[int, int]]:
+    """The structural non-zeros of d(der x)/dx in CSR order (by row, then column): the analytic
+    Jacobian's entries and the whole diagonal (CVODE's Newton matrix I - gamma J has it)."""
+    return sorted(set(entries) | {(i, i) for i in range(n)})
+
+
+def _pattern_source(n: int, pattern: list[tuple[int, int]]) -> str:
+    """`bgc_jac_nnz` and `bgc_jac_pattern`: the CSR pattern of `bgc_jac_values` (row pointers of
+    n + 1 entries, column indices of nnz)."""
+    rowptr, k = [0], 0
+    for i in range(n):
+        while k < len(pattern) and pattern[k][0] == i:
+            k += 1
+        rowptr.append(k)
+    cols = [j for _, j in pattern] or [0]
+
+    def ints(values):
+        return ",".join(map(str, values))
+
+    return (f"static const int bgc_rowptr[] = {{{ints(rowptr)}}};\n"
+            f"static const int bgc_colind[] = {{{ints(cols)}}};\n"
+            f"int bgc_jac_nnz(void) {{ return {len(pattern)}; }}\n"
+            "void bgc_jac_pattern(const int **rowptr, const int **colind) "
+            "{ *rowptr = bgc_rowptr; *colind = bgc_colind; }")
+
+
+LINEAR_SOLVERS = ("dense", "band", "klu")
+_SPARSE_MIN_STATES = 100      # below this, a dense LU is cheaper than any bookkeeping
+
+
+def choose_linear_solver(n: int, nnz: int, lower: int, upper: int, analytic: bool) -> str:
+    """The linear solver of CVODE's Newton iteration: `band` when the band (n (lower + upper + 1)
+    entries) holds little more than the non-zeros (chains, ladders: LU in O(n b^2)); `klu` (a sparse
+    LU) when the matrix is large and sparse but not banded (grids, networks); else `dense`.  Without an
+    analytic Jacobian only dense works here (CVODE's difference quotients)."""
+    if not analytic or n < 16:
+        return "dense"
+    band = n * (lower + upper + 1)
+    if 3 * (lower + upper + 1) < n and band <= 4 * nnz:
+        return "band"
+    if n >= _SPARSE_MIN_STATES and nnz <= 0.1 * n * n:
+        return "klu"
+    if 3 * (lower + upper + 1) < n:
+        return "band"
+    return "dense"
+
+
+# --- translation units --------------------------------------------------------------------------------
+
+UNIT_BYTES = 150_000   # C text per translation unit of a large model (gcc's time grows faster than its size)
+MAX_UNITS = 16
+
+
+def unit_name(k: int) -> str:
+    """The file of translation unit k: model.c, model_1.c, model_2.c, ..."""
+    return "model.c" if k == 0 else f"model_{k}.c"
+
+
+def split_units(prelude: str, pieces: list[str]) -> list[str]:
+    """The C text as translation units: one when it is small; else the definitions spread over
+    several units of about UNIT_BYTES each (the build compiles them in parallel).  A moved `static`
+    definition becomes external, declared in every unit after the prelude; unit 0 keeps the rest."""
+    total = sum(len(p) for p in pieces)
+    count = min(MAX_UNITS, -(-total // UNIT_BYTES))
+    if count <= 1:
+        return [prelude + "\n\n" + "\n\n".join(pieces) + "\n"]
+    movable = [p.startswith("static int ") or p.startswith("static void ") for p in pieces]
+    external = [p[len("static "):] if m else p for p, m in zip(pieces, movable)]
+    protos = [e[:e.index("{")].rstrip() + ";" for e, m in zip(external, movable) if m]
+    head = prelude + "\n/* the model's functions, in any unit */\n" + "\n".join(protos) + "\n"
+    bodies: list[list[str]] = [[] for _ in range(count)]
+    sizes = [0] * count
+    for text, m in zip(external, movable):
+        k = sizes.index(min(sizes)) if m else 0
+        bodies[k].append(text)
+        sizes[k] += len(text)
+    return [head + "\n" + "\n\n".join(b) + "\n" for b in bodies if b]
+
+
+def _joined(units: list[str]) -> str:
+    """The units as one text to read (`--dump codegen`), each under a line naming its file."""
+    return "".join(f"/* ==== {unit_name(k)} ==== */\n{u}" for k, u in enumerate(units))

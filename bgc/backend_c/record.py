@@ -44,6 +44,7 @@ class BuildRecord:
     experiment: dict[str, float] = field(default_factory=dict)   # of the model that built the folder
     report: str = ""                                        # the `bgc check` summary
     newton_blocks: list[NewtonInfo] = field(default_factory=list)   # in the order of their failure codes
+    linear_solver: str = "dense"               # the compiler's choice for CVODE: dense, band or klu
     key: str = ""                              # the cache key (set by the build)
     module: str = ""                           # the Python extension module's name
     library: str = ""                          # its file name in the folder
@@ -58,7 +59,8 @@ class BuildRecord:
                    params=list(cmodel.params), param_docs=list(cmodel.param_docs), inputs=list(cmodel.inputs),
                    input_defaults=list(cmodel.input_defaults), outputs=list(cmodel.outputs),
                    experiment=dict(experiment), report=report,
-                   newton_blocks=[NewtonInfo(**b) for b in cmodel.info.get("newton_blocks", [])])
+                   newton_blocks=[NewtonInfo(**b) for b in cmodel.info.get("newton_blocks", [])],
+                   linear_solver=cmodel.linear_solver)
 
     def to_json(self) -> dict:
         data = asdict(self)
@@ -90,7 +92,7 @@ class BuildRecord:
 
 _TYPES = {"name": str, "states": list, "state_starts": list, "params": list, "param_docs": list,
           "inputs": list, "input_defaults": list, "outputs": list, "experiment": dict, "report": str,
-          "newton_blocks": list, "key": str, "module": str, "library": str, "files": list, "sha256": dict,
+          "newton_blocks": list, "linear_solver": str, "key": str, "module": str, "library": str, "files": list, "sha256": dict,
           "version": str}
 
 

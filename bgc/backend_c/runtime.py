@@ -16,6 +16,7 @@ import numpy as np
 from .build import load_module
 
 _MSG_LEN = 1024
+_SOLVER_NAMES = {1: "dense", 2: "band", 3: "klu"}   # BGC_LS_* of bgc_model.h
 MAX_RESULT_BYTES = 1 << 30      # the default cap on a run's results: time, states and outputs as doubles
 
 
@@ -154,6 +155,7 @@ class Model:
         self._state_starts = list(self.record.state_starts)
         self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
         self.experiment = dict(self.record.experiment if experiment is None else experiment)
+        self.linear_solver = self.record.linear_solver   # CVODE's linear solver: dense, band or klu
         self.report = self.record.report
 
     @property
@@ -264,7 +266,7 @@ class Model:
                  atol: float | None = None,
                  t_start: float | None = None, times=None, max_step: float = 0.0,
                  max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES,
-                 sensitivities: list[str] | None = None) -> Result:
+                 sensitivities: list[str] | None = None, linear_solver: str | None = None) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
 
         `sensitivities`: parameter names; the Result then also carries d(column)/d(param) for every
@@ -279,8 +281,12 @@ class Model:
         0 < rtol < 1, atol >= 0 (0 only while no state is zero: CVODE's error weights are 1/(rtol |x| + atol)),
         max_step >= 0 (0: no limit), max_steps >= 1; every time, parameter,
         start value and input sample finite.  A run whose results (time, states, outputs as doubles)
-        would exceed max_result_bytes is refused before it starts.  Bad arguments raise ValueError."""
+        would exceed max_result_bytes is refused before it starts.  Bad arguments raise ValueError.
+
+        `linear_solver`: "dense", "band" or "klu" (sparse LU) for CVODE's Newton iteration; default
+        `self.linear_solver`, the compiler's choice (`bgc check` says which)."""
         rtol, atol = self._tolerances(rtol, atol)
+        solver = self._solver_code(self.linear_solver if linear_solver is None else linear_solver)
         max_step = float(max_step)
         if not (math.isfinite(max_step) and max_step >= 0):
             raise ValueError(f"max_step must be a finite number >= 0 (0: no limit), got {max_step:g}")
@@ -298,13 +304,13 @@ class Model:
         flag = self._ffi.new("int *")
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
-        stats = self._ffi.new("long[8]")
+        stats = self._ffi.new("long[10]")
         directions, pbar = self._directions(sens, p, fixed)
         sxs = np.zeros((times.size, max(len(sens), 1), max(ns, 1)))
         sys_ = np.zeros((times.size, max(len(sens), 1), max(ny, 1)))
         rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                       self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
-                                      self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
+                                      self._ptr(in_v), rtol, atol, max_step, max_steps, solver, flag, t_reached,
                                       stats, msg, _MSG_LEN, len(sens), self._ptr(directions), self._ptr(pbar),
                                       self._ptr(sxs), self._ptr(sys_))
         result = Result(times[:rows].copy())
@@ -314,6 +320,8 @@ class Model:
             result.sensitivities[name] = columns
         result.stats = dict(zip(("steps", "rhs_evals", "jac_evals", "lin_setups", "err_test_fails",
                                  "conv_fails", "last_step_ns", "last_order"), list(stats)))
+        result.stats["linear_solver"] = _SOLVER_NAMES.get(stats[8], "none")
+        result.stats["root_stops"] = int(stats[9])
         for j, name in enumerate(self._state_names):
             result.columns[name] = xs[:rows, j].copy()
         for j, name in enumerate(self.outputs):
@@ -341,6 +349,13 @@ class Model:
         what = "the linear solve for" if b.linear else "the Newton block for"
         verdict = "found a singular matrix" if b.linear else "did not converge"
         return f"{what} {', '.join(b.unknowns)}{where} {verdict} at t = {t}"
+
+    def _solver_code(self, name: str) -> int:
+        """The driver's code of a linear solver name (ValueError for another name)."""
+        codes = {v: k for k, v in _SOLVER_NAMES.items()}
+        if name not in codes:
+            raise ValueError(f"linear_solver must be one of {', '.join(codes)}, got {name!r}")
+        return codes[name]
 
     def _tolerances(self, rtol, atol) -> tuple[float, float]:
         """rtol and atol (the experiment's, else 1e-6 and 1e-9), checked: 0 < rtol < 1, atol >= 0."""

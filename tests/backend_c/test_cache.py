@@ -217,7 +217,8 @@ def test_meta_json_is_one_typed_build_record(clean_build, tmp_path):
     data = json.loads((folder / "meta.json").read_text())
     record = read_record(folder)
     assert record.to_json() == data and BuildRecord.from_json(data) == record
-    assert sorted(data) == ["bgc", "experiment", "input_defaults", "inputs", "key", "library", "module", "name",
+    assert sorted(data) == ["bgc", "experiment", "input_defaults", "inputs", "key", "library", "linear_solver",
+                            "module", "name",
                             "newton_blocks", "outputs", "param_docs", "params", "report", "state_starts", "states"]
     assert sorted(data["bgc"]) == ["files", "format", "sha256", "version"] and data["bgc"]["format"] == SCHEMA == 2
     assert (record.name, record.states, record.params) == ("MassSpringDamper", ["mass.p", "spring.q", "v.x"],
@@ -280,7 +281,7 @@ def test_orphaned_build_folders_and_locks_are_removed(tmp_path, monkeypatch):
     with open(cache / ".held.lock") as held:
         fcntl.flock(held, fcntl.LOCK_EX)                         # a build still running in another process
         bgc.compile(source=TEXT.replace("k = 200.0", "k = 205.0"))
-    left = sorted(p.name for p in cache.iterdir() if p.name.startswith("."))
+    left = sorted(p.name for p in cache.iterdir() if p.name.startswith(".") and not p.name.startswith(".runtime-"))
     assert left == [".held.lock", ".held.tmp5678", ".young.tmp9abc"]
 
 
@@ -304,7 +305,8 @@ def test_a_c_error_shows_the_compilers_first_error(tmp_path, monkeypatch):
     message = err.value.message.replace("\u2018", "'").replace("\u2019", "'")     # gcc's quotes follow the locale
     assert "model.c:2:30: error: expected expression before ';' token" in message
     assert "libsundials-dev" not in str(err.value) and "bgc's own C" in err.value.hint
-    assert [p.name for p in (tmp_path / "cache").iterdir()] == []      # no temporary folder or lock left
+    left = [p.name for p in (tmp_path / "cache").iterdir() if not p.name.startswith(".runtime-")]
+    assert left == []      # no temporary folder or lock left (the shared runtime objects stay)
 
 
 def test_a_missing_sundials_header_gives_the_sundials_hint(tmp_path, monkeypatch):

@@ -173,12 +173,16 @@ end Loops;
 def test_the_generated_model_has_no_loops_of_its_own():
     """Newton, bracketing, LU and interpolation are bgc_support.c's: model.c only holds the
     blocks' residual and Jacobian functions, the calls, and the tables' data (and, in the
-    sensitivity function, the one loop over the directions)."""
+    sensitivity function, the one loop over the directions, and the loops over the tables of
+    parameter defaults and start values)."""
     import bgc
 
     model = bgc.compile(source=TABLE_AND_LOOPS)
     source = (model.folder / "model.c").read_text()
-    assert source.count("for (") == 1 and "for (int k = 0; k < ns; k++) {" in source and "while (" not in source
+    # the loops over the tables of parameter defaults and start values (one statement each)
+    tables = ["if (!fixed[i]) p[i] = bgc_param_default[i];", "x[i] = p[bgc_start_param[i]];"]
+    assert all(t in source for t in tables)
+    assert source.count("for (") == 3 and "for (int k = 0; k < ns; k++) {" in source and "while (" not in source
     # eval, jac and the tangent: block 2's own slot
     assert source.count("bgc_newton_block(1, work + 1, z, ") == 3
     assert "static const bgc_table bgc_tables[] = {{3, bgc_t0x, bgc_t0y}};" in source
