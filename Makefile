@@ -14,6 +14,10 @@ $(VENV)/.installed: pyproject.toml
 	  echo "installing libsundials-dev (SUNDIALS CVODE) with apt-get"; \
 	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libsundials-dev gcc; \
 	fi
+	@if command -v apt-get >/dev/null 2>&1 && ! dpkg -s libsuitesparse-dev >/dev/null 2>&1; then \
+	  echo "installing libsuitesparse-dev (KLU, the sparse LU of sunlinsol_klu) with apt-get"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libsuitesparse-dev; \
+	fi
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -e '.[dev]'

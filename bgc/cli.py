@@ -24,7 +24,7 @@ def _run(args, until):
 def cmd_check(args) -> int:
     from .pipeline import later
 
-    comp = _run(args, later("equations", args.dump))
+    comp = _run(args, later("jacobian", args.dump))   # the Jacobian's pattern chooses the linear solver
     if args.dump:
         print(comp.dump(args.dump))
     else:
@@ -58,7 +58,7 @@ def cmd_equations(args) -> int:
 def cmd_compile(args) -> int:
     from .pipeline import run
 
-    comp = run(args.file, model=args.model, until="build", out_dir=args.output)
+    comp = run(args.file, model=args.model, until="build", out_dir=args.output, linear_solver=args.linear_solver)
     where = comp.results["build"]
     print(f"{'cache hit' if comp.cache_hit else 'compiled'}: {where}")
     return 0
@@ -179,7 +179,7 @@ def cmd_simulate(args) -> int:
     params = _numbers(args.param, "param")
     inputs, input_files = _simulate_inputs(args.input)
     _check_outputs(args, {"--out": args.out, "--plot": args.plot}, input_files)
-    model = bgc.compile(args.file, model=args.model)
+    model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver)
     _check_names(model, params, inputs)
     try:
         result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,
@@ -302,7 +302,7 @@ def cmd_linearize(args) -> int:
     values = _numbers(args.input, "input")
     params = _numbers(args.param, "param")
     _check_outputs(args, {"--bode": args.bode})
-    model = bgc.compile(args.file, model=args.model)
+    model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver)
     lin = linearize(model, inputs, outputs, t=t, x=x, input_values=values, params=params)
     print(lin.format())
     if args.symbolic:
@@ -363,6 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser("compile", help="generate C and build the library (cached)")
     common(k)
     k.add_argument("-o", "--output", help="write the build here instead of the cache")
+    k.add_argument("--linear-solver", choices=["dense", "band", "klu"],
+                   help="CVODE's linear solver instead of the compiler's choice (bgc check says which)")
     k.set_defaults(func=cmd_compile)
     s = sub.add_parser("simulate", help="simulate and write a CSV of every state and output")
     common(s)
@@ -375,6 +377,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="output CSV (default: standard output)")
     s.add_argument("--plot", help="write a PNG plot of the outputs")
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
+    s.add_argument("--linear-solver", choices=["dense", "band", "klu"],
+                   help="CVODE's linear solver instead of the compiler's choice (bgc check says which)")
     s.set_defaults(func=cmd_simulate)
     lz = sub.add_parser("linearize", help="state-space matrices and transfer functions at an operating point")
     common(lz)

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from .backend_c.build import build_library, cache_key, cached, output_folder
-from .backend_c.emit import emit_c
+from .backend_c.emit import LINEAR_SOLVERS, emit_c, solver_choice
 from .backend_c.record import BuildRecord
 from .middle.causality import assign_causality
 from .middle.equations import derive_equations
@@ -107,6 +107,8 @@ def summary(cg, eq, jac=None) -> str:
         lines.append("jacobian: analytic")
     else:
         lines.append("jacobian: difference quotients (Newton block too large for the analytic form)")
+    if jac is not None:
+        lines.append(solver_choice(len(eq.states), jac).describe())
     tangent = getattr(jac, "tangent", None)
     if tangent is not None:
         lines.append("sensitivities: analytic (CVODES forward sensitivities)" if tangent.available else
@@ -175,16 +177,23 @@ def _codegen(eq, jac):
     return emit_c(eq, jac, __version__)
 
 
-def _build(cm, flat, cg, eq, jac, key: str, out_dir) -> Path:
-    """The build pass: the C model compiled into its library folder, with its build record."""
-    record = BuildRecord.of_model(cm, flat.name, flat.experiment, summary(cg, eq, jac))
+def _build(cm, flat, cg, eq, jac, key: str, out_dir, linear_solver) -> Path:
+    """The build pass: the C model compiled into its library folder, with its build record (which
+    names the linear solver: the compiler's choice, or `linear_solver` when given)."""
+    report = summary(cg, eq, jac)
+    if linear_solver is not None:
+        cm = dataclasses.replace(cm, linear_solver=linear_solver)
+        report += f"\nlinear solver used: {linear_solver} (chosen by the user)"
+    record = BuildRecord.of_model(cm, flat.name, flat.experiment, report)
     return build_library(cm, key, record, out_dir)
 
 
-def cache_key_of(flat) -> str:
+def cache_key_of(flat, linear_solver: str | None = None) -> str:
     """The cache key of a flat graph: its canonical text without the run-time settings of
-    experiment(...), which the library does not depend on (changing a tolerance never rebuilds)."""
-    return cache_key(dataclasses.replace(flat, experiment={}).format())
+    experiment(...), which the library does not depend on (changing a tolerance never rebuilds);
+    a linear solver chosen by the user is part of it (the build record names it)."""
+    text = dataclasses.replace(flat, experiment={}).format()
+    return cache_key(text if linear_solver is None else f"{text}\nlinear_solver={linear_solver}")
 
 
 @dataclass(frozen=True)
@@ -208,7 +217,8 @@ PASSES: tuple[Pass, ...] = (
     Pass("equations", derive_equations, ("causality",), "Equations", verify=verify_equations),
     Pass("jacobian", jacobian, ("equations",), "Jacobian"),
     Pass("codegen", _codegen, ("equations", "jacobian"), "CModel"),
-    Pass("build", _build, ("codegen", "flatten", "causality", "equations", "jacobian", "key", "out_dir"),
+    Pass("build", _build, ("codegen", "flatten", "causality", "equations", "jacobian", "key", "out_dir",
+                           "linear_solver"),
          "Path", str),
 )
 PASS = {p.name: p for p in PASSES}
@@ -234,22 +244,25 @@ def _name_of(path, source, tree) -> str:
 
 def run(path=None, *, source: str | None = None, tree: SourceFile | None = None, model: str | None = None,
         until: str = "build", out_dir=None, use_cache: bool = True, search_path=None,
-        verify: bool | None = None) -> Compilation:
+        verify: bool | None = None, linear_solver: str | None = None) -> Compilation:
     """Run the passes up to and including `until` on the file `path`, the text `source` or the parsed
     (and perhaps edited) `tree` -- exactly one of them; a tree is read, never changed.
 
     A positional argument is always a path (a file named `model x.bg` is a file, not text).
     Imports are searched in the model file's folder, bgc's libraries, the folders of `search_path`,
     then those of $BGC_PATH (read here, once).  `verify`: check each intermediate form between passes
-    (default: `verifying()`)."""
+    (default: `verifying()`).  `linear_solver`: dense, band or klu for CVODE instead of the compiler's
+    choice (recorded in the build)."""
     if until not in PASS:
         raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(NAMES))
+    if linear_solver is not None and linear_solver not in LINEAR_SOLVERS:
+        raise BgcError(f"no linear solver `{linear_solver}`", None, hint="choose one of " + ", ".join(LINEAR_SOLVERS))
     if until == "build" and out_dir is not None:
         out_dir = output_folder(out_dir)       # absolute, and refused before any work if unusable
     loader = Loader(search_path=[*(search_path or ()), *environment_search_path()])
     comp = Compilation(_name_of(path, source, tree),
                        inputs={"path": path, "source": source, "tree": tree, "model": model, "loader": loader,
-                               "out_dir": out_dir})
+                               "out_dir": out_dir, "linear_solver": linear_solver})
     verify = verifying() if verify is None else verify
     with deep_recursion():
         for p in PASSES[:NAMES.index(until) + 1]:
@@ -262,7 +275,7 @@ def run(path=None, *, source: str | None = None, tree: SourceFile | None = None,
 def _cache_hit(comp: Compilation, look_up: bool) -> bool:
     """After flattening: the cache key (a run input of the build pass), and, when `look_up`, the valid
     cache entry for it as the build's result, skipping the passes in between."""
-    comp.inputs["key"] = cache_key_of(comp["flatten"])
+    comp.inputs["key"] = cache_key_of(comp["flatten"], comp.inputs.get("linear_solver"))
     hit = cached(comp.inputs["key"]) if look_up else None
     if hit:
         comp.cache_hit = True

@@ -413,11 +413,11 @@ class CSources:
     libraries: list[str]
 
 
-def unit_opt(text: str, units: int) -> str:
-    """The optimisation level of one generated unit: -O2, but -O1 for the units of a model split in
-    several (gcc -O2 takes ~2x as long on the long straight-line code of large models for a few
-    per cent of speed; `bench/bench_compile.py` measures both)."""
-    return "-O2" if units == 1 else "-O1"
+def unit_opt(large: bool) -> str:
+    """The optimisation level of the generated units: -O2, but -O1 for a large model (its code is
+    split into chunk functions over the `work` array: gcc -O2 takes twice as long on that long
+    straight-line code, for little speed; `bench/bench_compile.py` measures both)."""
+    return "-O1" if large else "-O2"
 
 
 def generated_sources(cmodel) -> CSources:
@@ -425,7 +425,7 @@ def generated_sources(cmodel) -> CSources:
     units = cmodel.unit_files()
     files = dict(units)
     files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
-    opt = {name: unit_opt(text, len(units)) for name, text in units.items()}
+    opt = {name: unit_opt(bool(cmodel.info.get("large"))) for name in units}
     opt.update({name: RUNTIME_OPT for name in RUNTIME_SOURCES})
     return CSources(files, list(units) + list(RUNTIME_SOURCES), opt, list(CFLAGS), list(LIBRARIES))
 

@@ -574,7 +574,7 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     return CModel("\n\n".join(src) + "\n" if len(units) == 1 else _joined(units), [s.name for s in eq.states], [s.start for s in eq.states], params,
                   [p.doc for p in eq.params], list(eq.inputs),
                   list(eq.input_defaults), [n for n, _ in eq.outputs], n_work, jac.analytic,
-                  {"newton_blocks": block_info}, units=units if len(units) > 1 else [],
+                  {"newton_blocks": block_info, "large": big}, units=units if len(units) > 1 else [],
                   linear_solver=choose_linear_solver(n, len(pattern), lower, upper, jac.analytic))
 
 
@@ -607,6 +607,36 @@ def _pattern_source(n: int, pattern: list[tuple[int, int]]) -> str:
 
 
 LINEAR_SOLVERS = ("dense", "band", "klu")
+
+
+@dataclass
+class SolverChoice:
+    """The linear solver of a model and what it was chosen from (`bgc check` prints `describe()`)."""
+
+    name: str
+    states: int
+    nnz: int                 # structural non-zeros of the Newton matrix (Jacobian and diagonal)
+    lower: int               # half-bandwidths
+    upper: int
+    analytic: bool
+
+    def describe(self) -> str:
+        if not self.analytic:
+            return f"linear solver: {self.name} (difference-quotient Jacobian)"
+        return (f"linear solver: {self.name} ({self.states} states, {self.nnz} non-zeros in the Newton matrix, "
+                f"half-bandwidths {self.lower}/{self.upper})")
+
+
+def solver_choice(n: int, jac: Jacobian) -> SolverChoice:
+    """The automatic linear solver of a model of `n` states with this Jacobian (`choose_linear_solver`)."""
+    keys = list(jac.entries)
+    lower = max([i - j for i, j in keys if i > j], default=0)
+    upper = max([j - i for i, j in keys if j > i], default=0)
+    if not jac.analytic:
+        lower = upper = max(n - 1, 0)
+    nnz = len(jacobian_pattern(n, keys))
+    return SolverChoice(choose_linear_solver(n, nnz, lower, upper, jac.analytic), n, nnz, lower, upper,
+                        jac.analytic)
 _SPARSE_MIN_STATES = 100      # below this, a dense LU is cheaper than any bookkeeping
 
 

@@ -1,0 +1,113 @@
+"""Benchmark: the whole compile (every pass, gcc included) of the chain of N I-C-R stages and of the
+machines, with bgc's build and with the old one (one translation unit at -O2 through cffi and
+setuptools, the runtime recompiled each time: `build.PARALLEL_BUILD = False`, `emit.MAX_UNITS = 1`),
+in the same run, each from a cold cache; then the simulation time of each library (the -O1 units of
+a large model against the old -O2 one).  Prints seconds per pass and the ratios; no thresholds.
+
+    python bench/bench_compile.py [--sizes 100,1000,10000] [--machines] [--old-above 3000]
+
+Targets of issue 13: 100 stages <= 0.5 s, 1 000 <= 3 s, 10 000 <= 30 s (whole compile).
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+import bgc  # noqa: E402
+from bgc.backend_c import build, emit  # noqa: E402
+from bgc.pipeline import NAMES, run  # noqa: E402
+from bench_chain import chain_source  # noqa: E402
+
+TARGETS = {100: 0.5, 1000: 3.0, 10000: 30.0}
+
+
+def compile_once(label: str, source: str | None, path: str | None, old: bool) -> dict:
+    """One cold compile (a fresh cache) with the new or the old build; pass times and the model."""
+    cache = tempfile.mkdtemp(prefix="bgc-bench-compile-")
+    os.environ["BGC_CACHE_DIR"] = cache
+    saved = build.PARALLEL_BUILD, emit.MAX_UNITS
+    build.PARALLEL_BUILD, emit.MAX_UNITS = (False, 1) if old else (True, saved[1])
+    try:
+        t0, c0 = time.perf_counter(), cpu_seconds()
+        comp = run(path, source=source) if path else run(source=source)
+        total, cpu = time.perf_counter() - t0, cpu_seconds() - c0
+    finally:
+        build.PARALLEL_BUILD, emit.MAX_UNITS = saved
+    model = bgc.Model(comp["build"], experiment=comp.experiment)
+    return {"label": label, "old": old, "total": total, "cpu": cpu, "timings": dict(comp.timings), "model": model,
+            "units": max(1, len(comp["codegen"].units)), "cache": cache}
+
+
+def cpu_seconds() -> float:
+    """CPU seconds of this process and of its finished children (gcc): a measure that a machine
+    shared with other work disturbs less than the wall clock."""
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def sim_time(model, t_end: float, repeat: int = 3) -> float:
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        model.simulate(t_end=t_end, dt=t_end / 100, rtol=1e-6, atol=1e-9)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sizes", default="100,1000")
+    ap.add_argument("--machines", action="store_true", help="also the excavator and the LUDV boom")
+    ap.add_argument("--old-above", type=int, default=3000, help="skip the old build above this many stages")
+    ap.add_argument("--t-end", type=float, default=2.0)
+    args = ap.parse_args(argv)
+    cases = [(f"chain N={n}", chain_source(int(n)), None, int(n)) for n in args.sizes.split(",")]
+    if args.machines:
+        cases += [(name, None, str(ROOT / "machines" / f"{name}.bg"), None)
+                  for name in ("excavator_hx60w", "excavator_boom_ludv")]
+    rows = []
+    for label, source, path, n in cases:
+        for old in (True, False):
+            if old and n is not None and n > args.old_above:
+                continue
+            r = compile_once(label, source, path, old)
+            t_end = args.t_end if n else float(r["model"].experiment.get("t_end", 1.0))
+            r["sim"] = sim_time(r["model"], t_end, repeat=3 if (n or 0) <= 1000 else 1)
+            r["target"] = TARGETS.get(n)
+            rows.append(r)
+            shutil.rmtree(r["cache"], ignore_errors=True)
+            print(f"  {label} {'old' if old else 'new'}: {r['total']:.2f} s", file=sys.stderr)
+    passes = [p for p in NAMES]
+    print(f"{'model':<22}{'build':>6}{'units':>6}" + "".join(f"{p[:9]:>10}" for p in passes)
+          + f"{'total s':>9}{'cpu s':>8}{'target':>8}{'sim s':>9}")
+    for r in rows:
+        t = r["timings"]
+        print(f"{r['label']:<22}{'old' if r['old'] else 'new':>6}{r['units']:>6}"
+              + "".join(f"{t.get(p, 0.0):>10.2f}" for p in passes)
+              + f"{r['total']:>9.2f}{r['cpu']:>8.2f}" + (f"{r['target']:>8.1f}" if r["target"] else f"{'-':>8}")
+              + f"{r['sim']:>9.4f}")
+    print("\nratios in this run (old / new):")
+    by = {}
+    for r in rows:
+        by.setdefault(r["label"], {})["old" if r["old"] else "new"] = r
+    for label, pair in by.items():
+        if "old" in pair and "new" in pair:
+            o, n = pair["old"], pair["new"]
+            print(f"  {label:<22} compile {o['total'] / n['total']:5.2f}x faster (cpu {o['cpu'] / n['cpu']:5.2f}x), "
+                  f"build pass (gcc, link) "
+                  f"{o['timings']['build'] / n['timings']['build']:5.2f}x, simulation {o['sim'] / n['sim']:5.2f}x")
+    print(f"({build._jobs()} cores for gcc; the old build compiles one source after the other; wall-clock "
+          "times on a shared machine vary with its load: cpu s is the process's and gcc's CPU time)")
+
+
+if __name__ == "__main__":
+    main()
