@@ -302,7 +302,7 @@ def cmd_linearize(args) -> int:
     values = _numbers(args.input, "input")
     params = _numbers(args.param, "param")
     _check_outputs(args, {"--bode": args.bode})
-    model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver)
+    model = bgc.compile(args.file, model=args.model)
     lin = linearize(model, inputs, outputs, t=t, x=x, input_values=values, params=params)
     print(lin.format())
     if args.symbolic:
