@@ -24,6 +24,11 @@ int bgc_jac_nnz(void);
 void bgc_jac_pattern(const int **rowptr, const int **colind);
 /* vals[k] = the k-th non-zero of the pattern (vals zeroed by the caller). Nonzero: failed. */
 int bgc_jac_values(double t, const double *x, const double *p, const double *u, double *vals, double *work);
+/* The switching functions (events): g[0 .. bgc_n_roots() - 1] at (t, x), each changing sign where the
+ * right-hand side switches or has a kink (an `if` condition, abs/sign/min/max, a table breakpoint).
+ * dx: n_states of scratch. Nonzero: failed. */
+int bgc_n_roots(void);
+int bgc_roots(double t, const double *x, const double *p, const double *u, double *g, double *work, double *dx);
 /* Parameter sensitivities (CVODES forward sensitivities).  1 when the model has them (else its
  * laws could not be differentiated: the caller uses finite differences). */
 int bgc_has_sensitivities(void);
@@ -45,17 +50,25 @@ double bgc_input_at(int k, double t);
 double bgc_input_slope(int k, double t);
 
 enum { BGC_LS_DENSE = 1, BGC_LS_BAND = 2, BGC_LS_KLU = 3 };
+enum { BGC_EV_OFF = 0, BGC_EV_STOP = 1, BGC_EV_RESTART = 2 };
 
 /* The time loop (driver.c). Returns the number of output rows written.
  * stats: steps, rhs evals, jac evals, lin setups, error test fails, convergence fails,
- * last step (ns), last order, the linear solver used (BGC_LS_*), root stops.
+ * last step (ns), last order, the linear solver used (BGC_LS_*), root stops, switching-function
+ * evaluations, Newton iterations (12 entries).
  * linear_solver: BGC_LS_DENSE, BGC_LS_BAND or BGC_LS_KLU (the runtime passes the model's choice).
+ * events: BGC_EV_OFF (no root finding), BGC_EV_STOP (CVODE stops at each root of a switching
+ * function and goes on: a switching function that stays exactly zero, e.g. max(u, 0) at u = 0, makes
+ * CVODE fail with "root found at and very near t"; the runtime does not offer it) or BGC_EV_RESTART
+ * (and restarts there: CVodeReInit, order 1, no history across the switch; a function that is zero
+ * at the restart is inactive until it leaves zero); the first event_cap root times go to event_t.
  * n_sens > 0: forward sensitivities for n_sens directions sens_p (n_sens rows of n_params, from
  * bgc_param_tangent), sens_pbar their parameters' magnitudes (error weights); sx_out[row][k][state] and sy_out[row][k][output] receive them. */
 int bgc_simulate(const double *p, const double *x0, int n_times, const double *times,
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
                  double rtol, double atol, double max_step, long max_steps, int linear_solver,
+                 int events, double *event_t, int event_cap,
                  int *flag, double *t_reached, long *stats, char *msg, int msg_len,
                  int n_sens, const double *sens_p, const double *sens_pbar, double *sx_out, double *sy_out);
 #endif

@@ -39,7 +39,15 @@ typedef struct {
     int eval_code;          /* what the last failed evaluation returned (1 + Newton block), or 0 */
     double eval_time;
     const double *sens_p;   /* n_sens directions in the parameter array (rows of n_params) */
+    double *root_dx;        /* scratch derivatives of the switching functions' evaluation */
+    int *root_count;        /* per switching function: how often it switched */
+    double *root_masked;    /* 0, or the constant (+-1) a chattering function is replaced by */
 } bgc_ud;
+
+/* A switching function that switches more often than this is chattering (a relief valve or check
+ * valve held on its kink, a sliding mode): from then on it is no event (the steps are cut there, as
+ * without events) -- each of its roots would restart the integration, at more cost than it saves. */
+#define BGC_MAX_SWITCHES 4
 
 /* ---- vector kernels.  Debian's SUNDIALS serial N_Vector is built without optimisation; these
  * replace its hot operations (same semantics, compiled here with -O2) on every vector CVODE uses. */
@@ -267,6 +275,28 @@ static int jac(sunrealtype t, N_Vector y, N_Vector fy, SUNMatrix J, void *user_d
     return 0;
 }
 
+/* CVODE's root function: the model's switching functions (bgc_roots). */
+static int roots(sunrealtype t, N_Vector y, sunrealtype *g, void *user_data) {
+    bgc_ud *ud = (bgc_ud *)user_data;
+    eval_inputs(ud, t);
+    if (bgc_roots(t, NV_DATA_S(y), ud->p, ud->u, g, ud->work, ud->root_dx) != 0) return 1;
+    for (int i = 0, n = bgc_n_roots(); i < n; i++) if (ud->root_masked[i] != 0.0) g[i] = ud->root_masked[i];
+    return 0;
+}
+
+/* After a root at t: count the switches of the functions that fired; one that chatters gets masked
+ * by the sign it has beyond the switch (consistent with CVODE's restart there). */
+static void count_switches(void *mem, bgc_ud *ud, double t, N_Vector y) {
+    int n = bgc_n_roots();
+    int found[n];
+    double g[n];
+    if (CVodeGetRootInfo(mem, found) != CV_SUCCESS) return;
+    roots(t, y, g, ud);
+    for (int i = 0; i < n; i++)
+        if (found[i] != 0 && ++ud->root_count[i] > BGC_MAX_SWITCHES && ud->root_masked[i] == 0.0)
+            ud->root_masked[i] = found[i] > 0 ? 1.0 : -1.0;
+}
+
 /* CVODES' sensitivity right-hand side: d/dt s_k = df/dx s_k + df/dp sp_k, all k in one call of the
  * generated tangent (the model's variables and partial derivatives are computed once). */
 static int sens_rhs(int n_sens, sunrealtype t, N_Vector y, N_Vector ydot, N_Vector *yS, N_Vector *ySdot,
@@ -299,6 +329,21 @@ static int sens_row(bgc_ud *ud, double t, const double *x, int n_sens, N_Vector 
         memcpy(sx_row + (size_t)k * n, S[k], sizeof(double) * (size_t)n);
     }
     return bgc_tangent(t, x, ud->p, ud->u, ud->work, n_sens, S, ud->sens_p, DS, sy_row) != 0;
+}
+
+/* CVODE's counters (steps, rhs evals, jac evals, lin setups, error test fails, convergence fails,
+ * switching-function evals, Newton iterations) added to acc: CVodeReInit sets them back to zero. */
+static void add_counters(void *mem, int with_roots, long *acc) {
+    long v[8] = {0};
+    CVodeGetNumSteps(mem, &v[0]);
+    CVodeGetNumRhsEvals(mem, &v[1]);
+    CVodeGetNumJacEvals(mem, &v[2]);
+    CVodeGetNumLinSolvSetups(mem, &v[3]);
+    CVodeGetNumErrTestFails(mem, &v[4]);
+    CVodeGetNumNonlinSolvConvFails(mem, &v[5]);
+    if (with_roots) CVodeGetNumGEvals(mem, &v[6]);
+    CVodeGetNumNonlinSolvIters(mem, &v[7]);
+    for (int k = 0; k < 8; k++) acc[k] += v[k];
 }
 
 static void on_error(int code, const char *module, const char *function, char *message, void *user_data) {
@@ -341,18 +386,20 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
                  double *x_out, double *y_out,
                  const int *in_len, const double *in_t, const double *in_v,
                  double rtol, double atol, double max_step, long max_steps, int linear_solver,
+                 int events, double *event_t, int event_cap,
                  int *flag, double *t_reached, long *stats, char *msg, int msg_len,
                  int n_sens, const double *sens_p, const double *sens_pbar, double *sx_out, double *sy_out) {
     int n = bgc_n_states(), ny = bgc_n_outputs(), nu = bgc_n_inputs(), nw = bgc_n_work();
     int rows = 0, nstate = n > 0 ? n : 1;
     long root_stops = 0;   /* CVODE stops at a root of a switching function */
+    long counters[8] = {0};  /* CVODE's counters, summed over the restarts (add_counters) */
     *flag = 0;
     *t_reached = times[0];
     if (msg_len > 0) msg[0] = 0;
     bgc_samples outer = bgc_current_inputs;
     bgc_use_inputs(in_len, in_t, in_v);
     bgc_ud ud = {p, NULL, in_len, in_t, in_v, NULL, -1, 0.0, msg, msg_len, NULL, NULL, NULL, BGC_LS_DENSE, 0, 0,
-                 0, 0.0, sens_p};
+                 0, 0.0, sens_p, NULL, NULL, NULL};
     ud.u = calloc((size_t)(nu + 1), sizeof(double));
     /* the start sensitivities: x0 = bgc_initial(p) copies parameters, so its tangent is bgc_initial(sp) */
     double *s0 = calloc((size_t)(n_sens > 0 ? n_sens : 1) * (size_t)(n + 1), sizeof(double));
@@ -425,9 +472,30 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
         if ((*flag = CVodeSensEEtolerances(mem)) < 0) goto done;
         if ((*flag = CVodeSetSensErrCon(mem, SUNTRUE)) < 0) goto done;
     }
+    if (events != BGC_EV_OFF && bgc_n_roots() > 0) {
+        ud.root_dx = calloc((size_t)nstate, sizeof(double));
+        ud.root_count = calloc((size_t)bgc_n_roots(), sizeof(int));
+        ud.root_masked = calloc((size_t)bgc_n_roots(), sizeof(double));
+        if ((*flag = CVodeRootInit(mem, bgc_n_roots(), roots)) < 0) goto done;
+        CVodeSetNoInactiveRootWarn(mem);
+    }
     for (; rows < n_times; rows++) {
         sunrealtype tret = times[rows - 1];
-        int rc = CVode(mem, times[rows], y, &tret, CV_NORMAL);
+        int rc, restarted = 0;
+        while ((rc = CVode(mem, times[rows], y, &tret, CV_NORMAL)) == CV_ROOT_RETURN) {
+            /* a switching function changed sign at tret (located to CVODE's root tolerance) */
+            if (root_stops < event_cap) event_t[root_stops] = tret;
+            root_stops++;
+            count_switches(mem, &ud, tret, y);
+            if (events == BGC_EV_RESTART) {
+                if (n_sens > 0 && (rc = CVodeGetSens(mem, &tret, yS)) < 0) break;
+                add_counters(mem, 1, counters);
+                if ((rc = CVodeReInit(mem, tret, y)) < 0) break;
+                if (n_sens > 0 && (rc = CVodeSensReInit(mem, CV_STAGGERED, yS)) < 0) break;
+                restarted = 1;
+            }
+        }
+        if (rc == CV_TOO_CLOSE && restarted) rc = CV_SUCCESS;   /* restarted on the output time: y is there */
         *t_reached = tret;
         if (rc < 0) { *flag = rc; break; }
         double *xr = x_out + (size_t)rows * n;
@@ -441,12 +509,8 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     }
 done:
     if (mem) {
-        CVodeGetNumSteps(mem, &stats[0]);
-        CVodeGetNumRhsEvals(mem, &stats[1]);
-        CVodeGetNumJacEvals(mem, &stats[2]);
-        CVodeGetNumLinSolvSetups(mem, &stats[3]);
-        CVodeGetNumErrTestFails(mem, &stats[4]);
-        CVodeGetNumNonlinSolvConvFails(mem, &stats[5]);
+        add_counters(mem, events != BGC_EV_OFF && bgc_n_roots() > 0, counters);
+        for (int k = 0; k < 6; k++) stats[k] = counters[k];
         double h = 0.0;
         CVodeGetLastStep(mem, &h);
         stats[6] = (long)(h * 1e9);     /* last step in ns */
@@ -455,6 +519,8 @@ done:
         stats[7] = q;
         stats[8] = ud.solver;
         stats[9] = root_stops;
+        stats[10] = counters[6];
+        stats[11] = counters[7];
     }
     char extra[160];
     if (ud.bad_index >= 0 && *flag < 0) {
@@ -479,7 +545,7 @@ done:
     if (y) N_VDestroy(y);
     if (mem) CVodeFree(&mem);
     if (ctx) SUNContext_Free(&ctx);
-    free(ud.u); free(ud.work); free(ud.jac_vals); free(dx); free(s0);
+    free(ud.u); free(ud.work); free(ud.jac_vals); free(ud.root_dx); free(ud.root_count); free(ud.root_masked); free(dx); free(s0);
     bgc_current_inputs = outer;
     return rows;
 }

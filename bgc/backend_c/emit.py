@@ -19,7 +19,7 @@ from sympy.printing.codeprinter import PrintMethodNotImplementedError
 from ..middle.equations import Assign, Equations, NewtonBlock
 from ..diagnostics import BgcError
 from ..middle.jacobian import Jacobian, Tangent, tangent_symbol
-from ..middle.symbols import T, sym
+from ..middle.symbols import Interp, T, sym
 
 _CSE_LIMIT = 4000  # expressions; above this, skip the global cse (its cost grows fast)
 _BIG_MODEL = 1500  # blocks; above this, temporaries go to an array and functions are split
@@ -540,7 +540,13 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     ev.begin("y")
     ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co",
                [n for n, _ in eq.outputs])
+    roots = switching_functions(eq)
+    ev.begin("J")                 # bgc_roots passes its g array in the J slot of the body
+    ev.targets([f"J[{i}]" for i in range(len(roots))], roots, "cg", ["a switching function"] * len(roots))
     src += ev.functions()
+    src.append(f"int bgc_n_roots(void) {{ return {len(roots)}; }}\n"
+               "int bgc_roots(double t, const double *x, const double *p, const double *u, double *g, double *work, "
+               "double *dx) {\n    return bgc_eval_body(t, x, p, u, work, dx, 0, g);\n}")
     src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, "
                "double *work) {\n    return bgc_eval_body(t, x, p, u, work, dx, y, 0);\n}")
     # jacobian: only the blocks its entries need
@@ -692,3 +698,58 @@ def split_units(prelude: str, pieces: list[str]) -> list[str]:
 def _joined(units: list[str]) -> str:
     """The units as one text to read (`--dump codegen`), each under a line naming its file."""
     return "".join(f"/* ==== {unit_name(k)} ==== */\n{u}" for k, u in enumerate(units))
+
+
+# --- events: the switching functions of the model ----------------------------------------------------
+
+MAX_ROOTS = 400   # switching functions handed to CVODE's root finding (a model with more gets the first)
+
+
+def switching_functions(eq: Equations) -> list[sp.Expr]:
+    """The functions whose sign changes where the right-hand side switches or has a kink: for each
+    `if` condition a < b its a - b, for abs/sign/Heaviside the argument, for min/max the difference
+    of the arguments, for interp(table, x) x minus each breakpoint.  Those of the derivatives and of
+    the blocks they are computed from (not the outputs'), that vary with a state, an input or the time
+    (one of parameters only never switches), each once, in order of appearance; at most MAX_ROOTS."""
+    varying = {sym(s.name) for s in eq.states} | {sym(n) for n in eq.inputs} | {T}
+    exprs = []
+    for b in eq.blocks:
+        if isinstance(b, Assign):
+            exprs.append(b.expr)
+            if b.expr.free_symbols & varying:
+                varying.add(b.var)
+        else:
+            exprs += b.residuals
+            varying.update(b.unknowns)
+    exprs += list(eq.derivatives)
+    tables = {t.index: t for t in eq.tables}
+    out: dict[sp.Expr, None] = {}
+
+    def add(g) -> None:
+        g = sp.sympify(g)
+        if not g.is_Number and g not in out and g.free_symbols & varying:
+            out[g] = None
+
+    def condition(c) -> None:
+        if isinstance(c, sp.core.relational.Relational):
+            add(c.lhs - c.rhs)
+        elif isinstance(c, (sp.And, sp.Or, sp.Not)):
+            for a in c.args:
+                condition(a)
+
+    for e in exprs:
+        for node in sp.preorder_traversal(e):
+            if isinstance(node, sp.Piecewise):
+                for _, c in node.args:
+                    condition(c)
+            elif isinstance(node, (sp.Abs, sp.sign, sp.Heaviside)):
+                add(node.args[0])
+            elif isinstance(node, (sp.Min, sp.Max)):
+                for a, b in zip(node.args, node.args[1:]):
+                    add(a - b)
+            elif isinstance(node, Interp) and int(node.args[0]) in tables:
+                for x in sorted(set(tables[int(node.args[0])].xs)):
+                    add(node.args[1] - float(x))
+        if len(out) >= MAX_ROOTS:
+            break
+    return list(out)[:MAX_ROOTS]

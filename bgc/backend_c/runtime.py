@@ -17,6 +17,9 @@ from .build import load_module
 
 _MSG_LEN = 1024
 _SOLVER_NAMES = {1: "dense", 2: "band", 3: "klu"}   # BGC_LS_* of bgc_model.h
+_EVENT_MODES = ("off", "restart")                   # BGC_EV_OFF, BGC_EV_RESTART of bgc_model.h
+DEFAULT_EVENTS = "off"        # measured on the excavator (bench/bench_events.py): restarts cost more than they save
+EVENT_TIMES_KEPT = 10_000
 MAX_RESULT_BYTES = 1 << 30      # the default cap on a run's results: time, states and outputs as doubles
 
 
@@ -156,6 +159,7 @@ class Model:
         self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
         self.experiment = dict(self.record.experiment if experiment is None else experiment)
         self.linear_solver = self.record.linear_solver   # CVODE's linear solver: dense, band or klu
+        self.events = DEFAULT_EVENTS                      # at the switching functions: off, stop, restart
         self.report = self.record.report
 
     @property
@@ -266,7 +270,8 @@ class Model:
                  atol: float | None = None,
                  t_start: float | None = None, times=None, max_step: float = 0.0,
                  max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES,
-                 sensitivities: list[str] | None = None, linear_solver: str | None = None) -> Result:
+                 sensitivities: list[str] | None = None, linear_solver: str | None = None,
+                 events: str | None = None) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
 
         `sensitivities`: parameter names; the Result then also carries d(column)/d(param) for every
@@ -284,9 +289,19 @@ class Model:
         would exceed max_result_bytes is refused before it starts.  Bad arguments raise ValueError.
 
         `linear_solver`: "dense", "band" or "klu" (sparse LU) for CVODE's Newton iteration; default
-        `self.linear_solver`, the compiler's choice (`bgc check` says which)."""
+        `self.linear_solver`, the compiler's choice (`bgc check` says which).
+
+        `events`: what CVODE does at the switching functions of the model (`if` conditions, abs, sign,
+        min, max, table breakpoints): "off" (integrate across them, cutting the steps) or "restart"
+        (CVODE's root finding ends a step on each switch, and the integration restarts there, at order
+        1, without the history of the other side); default `self.events`.  The switch times are
+        `Result.stats["event_times"]` (the first EVENT_TIMES_KEPT), their number `stats["root_stops"]`."""
         rtol, atol = self._tolerances(rtol, atol)
         solver = self._solver_code(self.linear_solver if linear_solver is None else linear_solver)
+        events = self.events if events is None else events
+        if events not in _EVENT_MODES:
+            raise ValueError(f"events must be one of {', '.join(_EVENT_MODES)}, got {events!r}")
+        event_t = np.zeros(EVENT_TIMES_KEPT)
         max_step = float(max_step)
         if not (math.isfinite(max_step) and max_step >= 0):
             raise ValueError(f"max_step must be a finite number >= 0 (0: no limit), got {max_step:g}")
@@ -304,13 +319,14 @@ class Model:
         flag = self._ffi.new("int *")
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
-        stats = self._ffi.new("long[10]")
+        stats = self._ffi.new("long[12]")
         directions, pbar = self._directions(sens, p, fixed)
         sxs = np.zeros((times.size, max(len(sens), 1), max(ns, 1)))
         sys_ = np.zeros((times.size, max(len(sens), 1), max(ny, 1)))
         rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                       self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
-                                      self._ptr(in_v), rtol, atol, max_step, max_steps, solver, flag, t_reached,
+                                      self._ptr(in_v), rtol, atol, max_step, max_steps, solver,
+                                      2 * _EVENT_MODES.index(events), self._ptr(event_t), EVENT_TIMES_KEPT, flag, t_reached,
                                       stats, msg, _MSG_LEN, len(sens), self._ptr(directions), self._ptr(pbar),
                                       self._ptr(sxs), self._ptr(sys_))
         result = Result(times[:rows].copy())
@@ -322,6 +338,9 @@ class Model:
                                  "conv_fails", "last_step_ns", "last_order"), list(stats)))
         result.stats["linear_solver"] = _SOLVER_NAMES.get(stats[8], "none")
         result.stats["root_stops"] = int(stats[9])
+        result.stats["root_evals"] = int(stats[10])
+        result.stats["newton_iters"] = int(stats[11])
+        result.stats["event_times"] = event_t[:min(int(stats[9]), EVENT_TIMES_KEPT)].tolist()
         for j, name in enumerate(self._state_names):
             result.columns[name] = xs[:rows, j].copy()
         for j, name in enumerate(self.outputs):

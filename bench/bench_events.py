@@ -1,0 +1,89 @@
+"""Benchmark: CVODE's root finding on the switching functions (issue 13.3) on the HX60W-2 excavator.
+
+A 10 s working cycle (boom up, arm in, bucket curl, then back; the cylinders reach their end stops)
+is run with events off (the integrator crosses the valve and stop kinks by cutting its steps) and
+"restart" (root finding: a step ends on each switch, and CVODE restarts there), at the model's
+tolerances; each against a reference at rtol = 1e-10 (events restart, agreeing with the
+reference of events off).  Prints steps, error-test and convergence failures, the events, the
+real-time factor and the largest error of the outputs, all measured in this run.
+
+    python bench/bench_events.py [--t-end 10] [--repeat 3]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import bgc  # noqa: E402
+
+MODES = ("off", "restart")
+
+
+def cycle(t_end: float) -> dict:
+    """The valve commands of the working cycle (piecewise linear, 50 ms ramps), scaled to t_end."""
+    def series(points):
+        t = np.array([p[0] for p in points]) * t_end / 10.0
+        return t, np.array([p[1] for p in points])
+    return {
+        "u_boom": series([(0, 0), (0.5, 0), (0.55, 1), (4.0, 1), (4.05, -1), (7.0, -1), (7.05, 0), (10, 0)]),
+        "u_arm": series([(0, 0), (1.0, 0), (1.05, 0.8), (5.0, 0.8), (5.05, -0.8), (8.5, -0.8), (8.55, 0), (10, 0)]),
+        "u_bucket": series([(0, 0), (2.0, 0), (2.05, 1), (6.0, 1), (6.05, -1), (9.0, -1), (9.05, 0), (10, 0)]),
+    }
+
+
+def run(model, t_end, events, rtol=None, repeat=1, atol=None):
+    best, result = float("inf"), None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        result = model.simulate(t_end=t_end, dt=0.01, inputs=cycle(t_end), events=events, rtol=rtol, atol=atol)
+        best = min(best, time.perf_counter() - t0)
+    return best, result
+
+
+def error(result, ref) -> float:
+    """The largest difference of an output over the run, relative to that output's range."""
+    worst = 0.0
+    for name in result.names:
+        if name in result.columns and "." not in name:
+            span = float(np.ptp(ref[name])) or 1.0
+            worst = max(worst, float(np.max(np.abs(result[name] - ref[name]))) / span)
+    return worst
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--t-end", type=float, default=10.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--model", default=str(ROOT / "machines" / "excavator_hx60w.bg"))
+    args = ap.parse_args(argv)
+    os.environ.setdefault("BGC_CACHE_DIR", tempfile.mkdtemp(prefix="bgc-bench-events-"))
+    model = bgc.compile(args.model)
+    print(f"{model.name}: {len(model.states)} states, {model._lib.bgc_n_roots()} switching functions")
+    _, ref = run(model, args.t_end, "restart", rtol=1e-10)
+    _, ref_off = run(model, args.t_end, "off", rtol=1e-10)
+    print(f"reference (rtol 1e-10): restart vs off differ by {error(ref, ref_off):.2e} of the outputs' ranges")
+    print(f"{'events':<9}{'steps':>8}{'err fails':>11}{'conv fails':>12}{'rhs evals':>11}{'events':>8}"
+          f"{'wall s':>9}{'x real time':>13}{'max error':>11}")
+    rows = {}
+    for mode in MODES:
+        wall, r = run(model, args.t_end, mode, repeat=args.repeat)
+        s = r.stats
+        rows[mode] = (wall, s)
+        print(f"{mode:<9}{s['steps']:>8}{s['err_test_fails']:>11}{s['conv_fails']:>12}{s['rhs_evals']:>11}"
+              f"{s['root_stops']:>8}{wall:>9.4f}{args.t_end / wall:>13.0f}{error(r, ref):>11.2e}")
+    off = rows["off"][0]
+    for mode in MODES[1:]:
+        print(f"  {mode}: {off / rows[mode][0]:.2f}x the speed of events off (same run)")
+    print("target of issue 13: >= 1000x real time at the same accuracy against the reference")
+
+
+if __name__ == "__main__":
+    main()

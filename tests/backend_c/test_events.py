@@ -1,0 +1,76 @@
+"""Events (issue 13.3): CVODE's root finding on the switching functions the language shows (`if`
+conditions, abs/sign/min/max, table breakpoints) stops the integration on the switch and restarts it
+there."""
+import numpy as np
+import pytest
+
+import bgc
+from bgc.backend_c.emit import switching_functions
+from bgc.pipeline import run
+
+# a tank filled at 1 m^3/s until it holds 1 m^3 (a float switch): q(t) = t until t = 1, then q = 1
+FILL = """model Fill
+  Sf s(f = if c.q < 1 then 1 else 0);
+  0 n;
+  C c(c = 1);
+  bond s -> n -> c;
+end Fill;
+"""
+
+# a mass thrown up at 3 m/s onto a stiff floor at x = 0 (a penalty spring, k = 1e6 N/m, only for x < 0):
+# it lands at t = 2 v0 / g, when x changes sign (the C only integrates the position: c = 1e12 m/N)
+BOUNCE = """model Bounce
+  parameter m = 1.0;
+  Se w(e = -m*g);
+  1 body;
+  I mass(m = m, p0 = 3.0);
+  C pos(c = 1e12, q0 = 0.0);
+  R floor(e = if pos.q < 0 then -1e6*pos.q else 0);
+  bond w -> body;
+  bond body -> mass;
+  bond body -> pos;
+  bond floor -> body;
+end Bounce;
+"""
+
+
+def test_the_switching_functions_are_the_conditions_and_kinks():
+    eq = run(source="""model K
+  input u = 0.0;
+  table tab = [0, 0; 1, 2; 3, 2];
+  Sf s(f = abs(c.q - 2) + max(u, 0.5) + interp(tab, c.q) + (if t > 0.25 then 1 else 0));
+  0 n;
+  C c(c = 1);
+  bond s -> n -> c;
+end K;
+""", until="equations")["equations"]
+    texts = {str(g) for g in switching_functions(eq)}
+    # sympy orders the arguments of Max: max(u, 0.5) gives 0.5 - u; the sign does not matter to a root
+    assert texts == {"c.q - 2", "0.5 - u", "c.q", "c.q - 1.0", "c.q - 3.0", "t - 0.25"}
+
+
+def test_a_filling_tank_switches_at_the_exact_time():
+    model = bgc.compile(source=FILL)
+    on = model.simulate(t_end=3.0, dt=0.25, events="restart", rtol=1e-10, atol=1e-12)
+    off = model.simulate(t_end=3.0, dt=0.25, events="off", rtol=1e-10, atol=1e-12)
+    assert on.stats["root_stops"] == 1 and off.stats["root_stops"] == 0 and off.stats["event_times"] == []
+    assert on.stats["event_times"][0] == pytest.approx(1.0, abs=1e-8)
+    assert np.allclose(on["c.q"], np.minimum(on.time, 1.0), atol=1e-8)
+    assert on.stats["steps"] < off.stats["steps"]      # the kink is not crossed by cutting steps
+
+
+def test_a_thrown_mass_lands_at_the_exact_time():
+    model = bgc.compile(source=BOUNCE)
+    g, v0 = 9.80665, 3.0
+    r = model.simulate(t_end=0.7, dt=0.05, events="restart", rtol=1e-10, atol=1e-12)
+    assert r.stats["event_times"][0] == pytest.approx(2 * v0 / g, abs=1e-8)
+    # the flight before the landing is the parabola
+    before = r.time < 2 * v0 / g
+    assert np.allclose(r["pos.q"][before], v0 * r.time[before] - g / 2 * r.time[before] ** 2, atol=1e-8)
+    # the counters add up over the restarts (CVodeReInit sets CVODE's own back to zero)
+    assert r.stats["steps"] > r.stats["root_stops"] >= 2 and r.stats["root_evals"] > r.stats["steps"]
+
+
+def test_a_bad_events_mode_is_refused():
+    with pytest.raises(ValueError, match="events must be one of off, restart"):
+        bgc.compile(source=FILL).simulate(t_end=1.0, events="stop")
