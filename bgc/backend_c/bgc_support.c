@@ -102,6 +102,7 @@ int bgc_band_factor(int n, int ml, int mu, int smu, double *const *cols, int *pi
         if (l != k) { double s = col_k[l - k + smu]; col_k[l - k + smu] = col_k[smu]; col_k[smu] = s; }
         double mult = -1.0 / col_k[smu];
         for (int i = k + 1; i <= last_row; i++) col_k[i - k + smu] *= mult;
+        col_k[smu] = -mult;        /* the diagonal of U kept as its reciprocal: the solves multiply */
         int last_col = k + smu < n - 1 ? k + smu : n - 1;
         for (int j = k + 1; j <= last_col; j++) {
             double *col_j = cols[j];
@@ -127,7 +128,7 @@ void bgc_band_backsolve(int n, int ml, int smu, double *const *cols, const int *
     for (int k = n - 1; k >= 0; k--) {              /* U x = y */
         const double *diag = cols[k] + smu;
         int first_row = k - smu > 0 ? k - smu : 0;
-        b[k] /= diag[0];
+        b[k] *= diag[0];                             /* diag[0] = 1 / U(k, k) */
         double mult = -b[k];
         for (int i = first_row; i < k; i++) b[i] += mult * diag[i - k];
     }

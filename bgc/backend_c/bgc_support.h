@@ -34,6 +34,7 @@ int bgc_dense_solve(int n, double *a, double *b);
 /* The same for a band matrix in SUNDIALS' band storage: column j at cols[j], A(i, j) at
  * cols[j][i - j + smu], half-bandwidths ml and mu, smu >= mu rows for the fill-in. */
 int bgc_band_factor(int n, int ml, int mu, int smu, double *const *cols, int *piv);
+/* (The factors keep 1 / U(k, k) on the diagonal: the back substitution multiplies, it does not divide.) */
 void bgc_band_backsolve(int n, int ml, int smu, double *const *cols, const int *piv, double *b);
 
 /* ---- algebraic loops of the model ------------------------------------------------------------ */

@@ -51,7 +51,7 @@ LIBRARIES = ["sundials_cvodes", "sundials_nvecserial", "sundials_sunlinsoldense"
              "sundials_sunlinsolband", "sundials_sunmatrixband", "sundials_sunlinsolklu", "sundials_sunmatrixsparse",
              "klu", "m"]
 CFLAGS = ["-fPIC", "-g0", "-w", "-I/usr/include/suitesparse"]   # klu.h (libsuitesparse-dev)   # and per unit an optimisation level (`unit_opt`)
-RUNTIME_OPT = "-O2"
+RUNTIME_OPT = "-O3"   # driver.c and bgc_support.c, compiled once per bgc version: CVODE's vector kernels vectorised
 RUNTIME_SOURCES = ["driver.c", "bgc_support.c"]   # compiled with every model, beside model.c
 RUNTIME_FILES = RUNTIME_SOURCES + ["bgc_model.h", "bgc_support.h"]
 ORPHAN_AGE_S = 3600              # a temporary folder or lock older than this, and not locked, is left over
