@@ -644,18 +644,22 @@ def solver_choice(n: int, jac: Jacobian) -> SolverChoice:
     return SolverChoice(choose_linear_solver(n, nnz, lower, upper, jac.analytic), n, nnz, lower, upper,
                         jac.analytic)
 _SPARSE_MIN_STATES = 100      # below this, a dense LU is cheaper than any bookkeeping
+_BAND_MAX_STATES = 5000       # above this, KLU beats the band LU even on a tridiagonal matrix
 
 
 def choose_linear_solver(n: int, nnz: int, lower: int, upper: int, analytic: bool) -> str:
     """The linear solver of CVODE's Newton iteration: `band` when the band (n (lower + upper + 1)
     entries) holds little more than the non-zeros (chains, ladders: LU in O(n b^2)); `klu` (a sparse
-    LU) when the matrix is large and sparse but not banded (grids, networks); else `dense`.  Without an
-    analytic Jacobian only dense works here (CVODE's difference quotients)."""
+    LU) when the matrix is large and sparse but not banded (grids, networks), or banded and very large;
+    else `dense`.  Without an analytic Jacobian only dense works here (CVODE's difference quotients).
+    Measured by bench/bench_sparse.py: the chain of 2 000 states runs 1.1x faster with band than with
+    KLU, that of 20 000 states 1.5x faster with KLU; the 50 x 50 grid of tanks 1.6x faster with KLU
+    than with band (71x than dense)."""
     if not analytic or n < 16:
         return "dense"
     band = n * (lower + upper + 1)
     if 3 * (lower + upper + 1) < n and band <= 4 * nnz:
-        return "band"
+        return "band" if n <= _BAND_MAX_STATES else "klu"
     if n >= _SPARSE_MIN_STATES and nnz <= 0.1 * n * n:
         return "klu"
     if 3 * (lower + upper + 1) < n:
