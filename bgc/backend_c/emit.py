@@ -66,13 +66,19 @@ class _Printer(C99CodePrinter):
     PrintMethodNotImplementedError or text that reaches gcc."""
 
     def __init__(self, names: dict, eq: Equations | None = None):
-        super().__init__()
+        super().__init__({"order": "none"})   # the terms as sympy holds them: sorting them cost 1/4 of codegen
         self.names = names
         self.eq = eq          # locates a variable for an error (Equations.locate)
         self.subject = None   # the variable whose statement is printed: it locates an error
 
     def doprint(self, expr, assign_to=None):
         try:
+            if assign_to is None:
+                # sympy's doprint only adds what this printer never needs (UnevaluatedExpr, comments
+                # for unsupported functions: ours raise) and walked every expression once more:
+                # a third of a large model's codegen
+                self._not_supported, self._number_symbols = set(), set()
+                return self._print(expr)
             return super().doprint(expr, assign_to)
         except PrintMethodNotImplementedError:
             raise self._error(_Unprintable(expr, "cannot be written in C")) from None
