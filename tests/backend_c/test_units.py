@@ -1,0 +1,65 @@
+"""The build (issue 13.1): a large model is split into translation units compiled in parallel; the
+split changes nothing in the numbers; `generated_sources` describes the C of a model for other back
+ends; bgc's runtime objects are compiled once per version and shared by the models of a cache."""
+import sys
+
+import numpy as np
+
+import bgc
+from bgc.backend_c import build, emit
+from bgc.pipeline import run
+
+from ..conftest import ROOT
+
+sys.path.insert(0, str(ROOT / "bench"))
+from bench_chain import chain_source  # noqa: E402
+
+
+def test_split_units_give_the_same_numbers_as_one(tmp_path, monkeypatch):
+    source = chain_source(30)
+    monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path / "one"))
+    one = bgc.compile(source=source)
+    monkeypatch.setattr(emit, "UNIT_BYTES", 4000)        # a small model in many units
+    monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path / "split"))
+    comp = run(source=source)
+    split = bgc.Model(comp["build"])
+    units = comp["codegen"].unit_files()
+    assert len(units) >= 3 and list(units)[:2] == ["model.c", "model_1.c"]   # one function per unit at most
+    assert all((split.folder / name).is_file() for name in units)
+    a, b = one.simulate(t_end=1.0, dt=0.1), split.simulate(t_end=1.0, dt=0.1)
+    for name in a.names:
+        assert np.array_equal(a[name], b[name]), name
+    x = np.linspace(0.1, 1.0, len(one.states))
+    assert np.array_equal(one.jacobian(0.2, x), split.jacobian(0.2, x))
+
+
+def test_generated_sources_lists_the_c_files_and_how_to_build_them():
+    cm = run(source=chain_source(3), until="codegen")["codegen"]
+    src = build.generated_sources(cm)
+    assert src.sources == ["model.c", "driver.c", "bgc_support.c"]
+    assert set(src.files) == {"model.c", "driver.c", "bgc_support.c", "bgc_model.h", "bgc_support.h"}
+    assert src.files["model.c"] == cm.source and src.opt["model.c"] == "-O2"
+    assert "sundials_cvodes" in src.libraries and "klu" in src.libraries and "-fPIC" in src.cflags
+
+
+def test_the_runtime_is_compiled_once_per_cache(tmp_path, monkeypatch):
+    monkeypatch.setenv("BGC_CACHE_DIR", str(tmp_path))
+    bgc.compile(source=chain_source(2))
+    runtime = [p for p in tmp_path.iterdir() if p.name.startswith(".runtime-")]
+    assert len(runtime) == 1 and sorted(p.name for p in runtime[0].iterdir()) == ["bgc_model.h", "bgc_support.c",
+                                                                                 "bgc_support.h", "bgc_support.o",
+                                                                                 "driver.c", "driver.o"]
+    stamp = (runtime[0] / "driver.o").stat().st_mtime_ns
+    bgc.compile(source=chain_source(4))
+    assert (runtime[0] / "driver.o").stat().st_mtime_ns == stamp
+
+
+def test_a_value_computed_twice_is_emitted_once():
+    # every stage's gradient divides by the same mass m: 1.0/p[0] once in the Jacobian function
+    comp = run(source=chain_source(20), until="codegen")
+    source = comp["codegen"].source
+    start = source.index("static int bgc_jac_body(")
+    jac = source[start:source.index("\n}\n", start)]
+    assert jac.count("1.0/p[0]") == 1
+    # the 20 identical stages share 6 gradient values; every Jacobian entry is still written
+    assert jac.count("/* d(b#") == 6 and jac.count("    J[") == len(comp["jacobian"].entries)
