@@ -48,9 +48,11 @@ from .record import BuildRecord, RecordError, written_files
 HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
 LIBRARIES = ["sundials_cvodes", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
-             "sundials_sunlinsolband", "sundials_sunmatrixband", "sundials_sunlinsolklu", "sundials_sunmatrixsparse",
-             "klu", "m"]
-CFLAGS = ["-fPIC", "-g0", "-w", "-I/usr/include/suitesparse"]   # klu.h (libsuitesparse-dev)   # and per unit an optimisation level (`unit_opt`)
+             "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
+# The sparse direct solver: driver.c compiled with -DBGC_WITH_KLU (the library build here) links these;
+# without it (an FMU's build from generated_sources) the driver has only the dense and band solvers.
+KLU_LIBRARIES = ["sundials_sunlinsolklu", "sundials_sunmatrixsparse", "klu"]
+KLU_CFLAGS = ["-DBGC_WITH_KLU", "-I/usr/include/suitesparse"]   # klu.h (libsuitesparse-dev)   # and per unit an optimisation level (`unit_opt`)
 RUNTIME_OPT = "-O3"   # driver.c and bgc_support.c, compiled once per bgc version: CVODE's vector kernels vectorised
 RUNTIME_SOURCES = ["driver.c", "bgc_support.c"]   # compiled with every model, beside model.c
 RUNTIME_FILES = RUNTIME_SOURCES + ["bgc_model.h", "bgc_support.h"]
@@ -401,16 +403,18 @@ def _build_locked(cmodel, key: str, record: BuildRecord, final: Path, owned: boo
 
 @dataclasses.dataclass
 class CSources:
-    """Everything needed to compile a model's C: `files` (name -> text: the generated units, then
-    bgc's runtime sources and headers), which of them are compiled (`sources`, with the optimisation
-    flag of each in `opt`), the common `cflags` and the `libraries` to link (-l names).  The one
-    description of a model's C that the build and other back ends (FMU export) share."""
+    """The C of one compiled model: every file the build writes beside each other (`files`, name ->
+    text: the generated translation units model.c, model_1.c, ... and bgc's runtime), the .c files
+    among them that are compiled (`sources`, in order), the compiler flags (the generated units'
+    optimisation level first) and the libraries (SUNDIALS' and libm) to link.  `opt`: each source's
+    own optimisation flag (the runtime's -O3), which the library build here uses.  The one list of a
+    model's C files and flags: the library build here and the FMU build (fmu.py) both compile it."""
 
-    files: dict[str, str]
-    sources: list[str]
-    opt: dict[str, str]
-    cflags: list[str]
-    libraries: list[str]
+    files: dict
+    sources: list
+    cflags: list
+    libraries: list
+    opt: dict = dataclasses.field(default_factory=dict)
 
 
 def unit_opt(large: bool) -> str:
@@ -425,9 +429,10 @@ def generated_sources(cmodel) -> CSources:
     units = cmodel.unit_files()
     files = dict(units)
     files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
-    opt = {name: unit_opt(bool(cmodel.info.get("large"))) for name in units}
+    level = unit_opt(bool(cmodel.info.get("large")))
+    opt = {name: level for name in units}
     opt.update({name: RUNTIME_OPT for name in RUNTIME_SOURCES})
-    return CSources(files, list(units) + list(RUNTIME_SOURCES), opt, list(CFLAGS), list(LIBRARIES))
+    return CSources(files, list(units) + list(RUNTIME_SOURCES), [level, "-g0", "-w"], list(LIBRARIES), opt)
 
 
 #: False: the old build (cffi + setuptools, one gcc after the other, the runtime recompiled each
@@ -460,8 +465,8 @@ def _compile_setuptools(module: str, src: CSources, folder: Path) -> str:
     ffi.cdef(_cdef())
     preamble = '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>'
     ffi.set_source(module, preamble, sources=[str(folder / name) for name in src.sources],
-                   include_dirs=[str(folder), "/usr/include/suitesparse"], libraries=src.libraries,
-                   extra_compile_args=[src.opt["model.c"], "-g0", "-w"])
+                   include_dirs=[str(folder)], libraries=src.libraries + KLU_LIBRARIES,
+                   extra_compile_args=src.cflags + KLU_CFLAGS)
     failure = None
     with _COMPILING, _compiler_output() as output:
         try:
@@ -491,11 +496,12 @@ def _compile_parallel(src: CSources, folder: Path, library: str) -> str:
     units = [n for n in src.sources if n not in RUNTIME_SOURCES]
     runtime = _runtime_objects(src)
     try:
-        _run_gcc(folder, [["gcc", "-c", src.opt[n], *src.cflags, "-I.", n, "-o", str(objects / (n[:-2] + ".o"))]
+        _run_gcc(folder, [["gcc", "-c", "-fPIC", src.opt[n], *src.cflags[1:], "-I.", n,
+                           "-o", str(objects / (n[:-2] + ".o"))]
                           for n in sorted(units, key=lambda n: -len(src.files[n]))])
         objs = [str(objects / (n[:-2] + ".o")) for n in units] + [str(o) for o in runtime]
         _run_gcc(folder, [["gcc", "-shared", "-Wl,-Bsymbolic", "-o", library, *objs,
-                           *[f"-l{lib}" for lib in src.libraries]]])
+                           *[f"-l{lib}" for lib in src.libraries + KLU_LIBRARIES]]])
     finally:
         shutil.rmtree(objects, ignore_errors=True)
     return library
@@ -538,8 +544,8 @@ def _runtime_objects(src: CSources) -> list[Path]:
         try:
             for name in RUNTIME_FILES:
                 (tmp / name).write_text(src.files[name])
-            _run_gcc(tmp, [["gcc", "-c", RUNTIME_OPT, *src.cflags, "-I.", name, "-o", name[:-2] + ".o"]
-                           for name in RUNTIME_SOURCES])
+            _run_gcc(tmp, [["gcc", "-c", "-fPIC", RUNTIME_OPT, *src.cflags[1:], *KLU_CFLAGS, "-I.", name,
+                            "-o", name[:-2] + ".o"] for name in RUNTIME_SOURCES])
             if root.exists():
                 shutil.rmtree(root, ignore_errors=True)
             os.rename(tmp, root)

@@ -13,7 +13,9 @@
 #include <sundials/sundials_context.h>
 #include <sunlinsol/sunlinsol_band.h>
 #include <sunlinsol/sunlinsol_dense.h>
+#ifdef BGC_WITH_KLU        /* the library build; an FMU's build has the dense and band solvers only */
 #include <sunlinsol/sunlinsol_klu.h>
+#endif
 #include <sunmatrix/sunmatrix_band.h>
 #include <sunmatrix/sunmatrix_dense.h>
 #include <sunmatrix/sunmatrix_sparse.h>
@@ -444,10 +446,15 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
      * analytic Jacobian only the dense one (CVODE's difference quotients) */
     ud.solver = bgc_has_jacobian() ? linear_solver : BGC_LS_DENSE;
     ud.jac_vals = calloc((size_t)bgc_jac_nnz() + 1, sizeof(double));
+#ifdef BGC_WITH_KLU
     if (ud.solver == BGC_LS_KLU) {
         A = SUNSparseMatrix(n, n, bgc_jac_nnz(), CSR_MAT, ctx);
         LS = A ? SUNLinSol_KLU(y, A, ctx) : NULL;
-    } else if (ud.solver == BGC_LS_BAND) {
+    } else
+#else
+    if (ud.solver == BGC_LS_KLU) ud.solver = 3 * (ud.ml + ud.mu + 1) < n ? BGC_LS_BAND : BGC_LS_DENSE;
+#endif
+    if (ud.solver == BGC_LS_BAND) {
         /* a banded Jacobian (chains, ladders): the band LU costs O(n b^2), not O(n^3) */
         A = SUNBandMatrix(n, ud.mu, ud.ml, ctx);
         LS = bgc_direct_solver(n, ctx);
