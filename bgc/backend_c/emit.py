@@ -66,7 +66,7 @@ class _Printer(C99CodePrinter):
     PrintMethodNotImplementedError or text that reaches gcc."""
 
     def __init__(self, names: dict, eq: Equations | None = None):
-        super().__init__({"order": "none"})   # the terms as sympy holds them: sorting them cost 1/4 of codegen
+        super().__init__()
         self.names = names
         self.eq = eq          # locates a variable for an error (Equations.locate)
         self.subject = None   # the variable whose statement is printed: it locates an error
