@@ -183,7 +183,7 @@ def cmd_simulate(args) -> int:
     _check_names(model, params, inputs)
     try:
         result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,
-                                rtol=args.rtol, atol=args.atol)
+                                rtol=args.rtol, atol=args.atol, events=args.events)
         status = 0
     except bgc.SolverError as exc:
         print(f"bgc: error: {exc}", file=sys.stderr)
@@ -379,6 +379,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--force", action="store_true", help=FORCE_HELP)
     s.add_argument("--linear-solver", choices=["dense", "band", "klu"],
                    help="CVODE's linear solver instead of the compiler's choice (bgc check says which)")
+    s.add_argument("--events", choices=["off", "restart"],
+                   help="root finding on the model's switching functions (if, abs, min, max, tables): "
+                        "restart the integration at each switch (default: off)")
     s.set_defaults(func=cmd_simulate)
     lz = sub.add_parser("linearize", help="state-space matrices and transfer functions at an operating point")
     common(lz)

@@ -1,12 +1,18 @@
 """Events (issue 13.3): CVODE's root finding on the switching functions the language shows (`if`
 conditions, abs/sign/min/max, table breakpoints) stops the integration on the switch and restarts it
 there."""
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
 import bgc
 from bgc.backend_c.emit import switching_functions
 from bgc.pipeline import run
+
+from ..conftest import ROOT
 
 # a tank filled at 1 m^3/s until it holds 1 m^3 (a float switch): q(t) = t until t = 1, then q = 1
 FILL = """model Fill
@@ -74,3 +80,15 @@ def test_a_thrown_mass_lands_at_the_exact_time():
 def test_a_bad_events_mode_is_refused():
     with pytest.raises(ValueError, match="events must be one of off, restart"):
         bgc.compile(source=FILL).simulate(t_end=1.0, events="stop")
+
+
+def test_the_cli_simulates_with_events(tmp_path):
+    model = tmp_path / "fill.bg"
+    model.write_text(FILL)
+    out = tmp_path / "fill.csv"
+    r = subprocess.run([sys.executable, "-m", "bgc", "simulate", str(model), "--t-end", "2", "--dt", "0.5",
+                        "--events", "restart", "--linear-solver", "dense", "--out", str(out)],
+                       capture_output=True, text=True, cwd=ROOT, env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert r.returncode == 0, r.stderr
+    rows = [line.split(",") for line in out.read_text().splitlines()[1:]]
+    assert [float(row[1]) for row in rows] == pytest.approx([0.0, 0.5, 1.0, 1.0, 1.0], abs=1e-6)
