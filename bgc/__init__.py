@@ -14,18 +14,20 @@ from .version import __version__
 
 
 def compile(path=None, *, source: str | None = None, tree=None, model: str | None = None, out_dir=None,
-            search_path=None, linear_solver: str | None = None) -> Model:
+            search_path=None, linear_solver: str | None = None, sensitivities: bool = True) -> Model:
     """Compile the .bg file `path`, the text `source=` or the parsed SourceFile `tree=` (exactly one)
     to a simulatable Model; cached by content.
 
     A positional argument is always a file path; source text is passed only as `source=`.  A tree is
     what tools that edit models pass (bgc/frontend/edit.py).  `search_path=[folders]`: where imports
     are also looked for (after the model file's folder and bgc's libraries, before $BGC_PATH).
-    `linear_solver="dense"|"band"|"klu"`: CVODE's linear solver instead of the compiler's choice."""
+    `linear_solver="dense"|"band"|"klu"`: CVODE's linear solver instead of the compiler's choice.
+    `sensitivities=False`: without the sensitivity code (for models that are only simulated: it
+    roughly doubles the C of a machine model); a separate cache entry."""
     from .pipeline import run
 
     comp = run(path, source=source, tree=tree, model=model, until="build", out_dir=out_dir,
-               search_path=search_path, linear_solver=linear_solver)
+               search_path=search_path, linear_solver=linear_solver, sensitivities=sensitivities)
     m = Model(comp.results["build"], experiment=comp.experiment)   # a cache entry may be another's
     m.cache_hit = comp.cache_hit
     m.timings = comp.timings

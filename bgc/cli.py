@@ -179,7 +179,8 @@ def cmd_simulate(args) -> int:
     params = _numbers(args.param, "param")
     inputs, input_files = _simulate_inputs(args.input)
     _check_outputs(args, {"--out": args.out, "--plot": args.plot}, input_files)
-    model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver)
+    model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver,
+                        sensitivities=False)   # a run needs no sensitivity code: about 2/3 of the compile
     _check_names(model, params, inputs)
     try:
         result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,

@@ -110,6 +110,8 @@ def summary(cg, eq, jac=None) -> str:
     if jac is not None:
         lines.append(solver_choice(len(eq.states), jac).describe())
     tangent = getattr(jac, "tangent", None)
+    if jac is not None and tangent is None:
+        lines.append("sensitivities: not compiled (sensitivities=False)")
     if tangent is not None:
         lines.append("sensitivities: analytic (CVODES forward sensitivities)" if tangent.available else
                      f"sensitivities: unavailable ({tangent.reason}): fits use finite differences")
@@ -172,6 +174,11 @@ def _format_source(sf) -> str:
     return format_source_file(sf)
 
 
+def _jacobian(eq, sensitivities):
+    """The jacobian pass: with the sensitivity system unless the run asked for none."""
+    return jacobian(eq, sensitivities=sensitivities is not False)
+
+
 def _codegen(eq, jac):
     """The codegen pass: C source of the equations and their Jacobian, stamped with bgc's version."""
     return emit_c(eq, jac, __version__)
@@ -188,12 +195,16 @@ def _build(cm, flat, cg, eq, jac, key: str, out_dir, linear_solver) -> Path:
     return build_library(cm, key, record, out_dir)
 
 
-def cache_key_of(flat, linear_solver: str | None = None) -> str:
+def cache_key_of(flat, linear_solver: str | None = None, sensitivities: bool = True) -> str:
     """The cache key of a flat graph: its canonical text without the run-time settings of
     experiment(...), which the library does not depend on (changing a tolerance never rebuilds);
-    a linear solver chosen by the user is part of it (the build record names it)."""
+    a linear solver chosen by the user, and a build without sensitivity code, are part of it."""
     text = dataclasses.replace(flat, experiment={}).format()
-    return cache_key(text if linear_solver is None else f"{text}\nlinear_solver={linear_solver}")
+    if linear_solver is not None:
+        text += f"\nlinear_solver={linear_solver}"
+    if sensitivities is False:
+        text += "\nsensitivities=off"
+    return cache_key(text)
 
 
 @dataclass(frozen=True)
@@ -215,7 +226,7 @@ PASSES: tuple[Pass, ...] = (
     Pass("flatten", flatten, ("elaborate",), "FlatGraph", verify=verify_flat),
     Pass("causality", assign_causality, ("flatten",), "CausalGraph", verify=verify_causal),
     Pass("equations", derive_equations, ("causality",), "Equations", verify=verify_equations),
-    Pass("jacobian", jacobian, ("equations",), "Jacobian"),
+    Pass("jacobian", _jacobian, ("equations", "sensitivities"), "Jacobian"),
     Pass("codegen", _codegen, ("equations", "jacobian"), "CModel"),
     Pass("build", _build, ("codegen", "flatten", "causality", "equations", "jacobian", "key", "out_dir",
                            "linear_solver"),
@@ -244,7 +255,7 @@ def _name_of(path, source, tree) -> str:
 
 def run(path=None, *, source: str | None = None, tree: SourceFile | None = None, model: str | None = None,
         until: str = "build", out_dir=None, use_cache: bool = True, search_path=None,
-        verify: bool | None = None, linear_solver: str | None = None) -> Compilation:
+        verify: bool | None = None, linear_solver: str | None = None, sensitivities: bool = True) -> Compilation:
     """Run the passes up to and including `until` on the file `path`, the text `source` or the parsed
     (and perhaps edited) `tree` -- exactly one of them; a tree is read, never changed.
 
@@ -252,7 +263,8 @@ def run(path=None, *, source: str | None = None, tree: SourceFile | None = None,
     Imports are searched in the model file's folder, bgc's libraries, the folders of `search_path`,
     then those of $BGC_PATH (read here, once).  `verify`: check each intermediate form between passes
     (default: `verifying()`).  `linear_solver`: dense, band or klu for CVODE instead of the compiler's
-    choice (recorded in the build)."""
+    choice (recorded in the build).  `sensitivities=False`: no sensitivity code (a model only simulated
+    compiles in about 2/3 of the time; `Model.simulate(sensitivities=...)` then says to compile with it)."""
     if until not in PASS:
         raise BgcError(f"no pass named `{until}`", None, hint="passes: " + ", ".join(NAMES))
     if linear_solver is not None and linear_solver not in LINEAR_SOLVERS:
@@ -262,7 +274,8 @@ def run(path=None, *, source: str | None = None, tree: SourceFile | None = None,
     loader = Loader(search_path=[*(search_path or ()), *environment_search_path()])
     comp = Compilation(_name_of(path, source, tree),
                        inputs={"path": path, "source": source, "tree": tree, "model": model, "loader": loader,
-                               "out_dir": out_dir, "linear_solver": linear_solver})
+                               "out_dir": out_dir, "linear_solver": linear_solver,
+                               "sensitivities": sensitivities})
     verify = verifying() if verify is None else verify
     with deep_recursion():
         for p in PASSES[:NAMES.index(until) + 1]:
@@ -275,7 +288,8 @@ def run(path=None, *, source: str | None = None, tree: SourceFile | None = None,
 def _cache_hit(comp: Compilation, look_up: bool) -> bool:
     """After flattening: the cache key (a run input of the build pass), and, when `look_up`, the valid
     cache entry for it as the build's result, skipping the passes in between."""
-    comp.inputs["key"] = cache_key_of(comp["flatten"], comp.inputs.get("linear_solver"))
+    comp.inputs["key"] = cache_key_of(comp["flatten"], comp.inputs.get("linear_solver"),
+                                      comp.inputs.get("sensitivities") is not False)
     hit = cached(comp.inputs["key"]) if look_up else None
     if hit:
         comp.cache_hit = True

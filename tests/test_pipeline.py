@@ -81,7 +81,7 @@ def test_one_table_drives_until_dump_and_timings():
 
     assert pipeline.NAMES == ("parse", "elaborate", "flatten", "causality", "equations", "jacobian", "codegen",
                               "build")
-    inputs = {"path", "source", "tree", "model", "loader", "out_dir", "key", "linear_solver"}
+    inputs = {"path", "source", "tree", "model", "loader", "out_dir", "key", "linear_solver", "sensitivities"}
     for i, p in enumerate(pipeline.PASSES):      # a pass takes only earlier results and the run's inputs
         assert set(p.takes) <= inputs | set(pipeline.NAMES[:i]), p.name
     for i, name in enumerate(pipeline.NAMES[:-1]):

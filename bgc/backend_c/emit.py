@@ -454,7 +454,7 @@ def _tangent_source(eq: Equations, tan: Tangent | None, pr: _Printer, base: dict
     when the tangent was not derived, or for a model whose code is split into chunk functions."""
     if tan is None or not tan.available or big:
         reason = (tan.reason if tan and not tan.available else "the model is too large" if big
-                  else "not derived").replace("*/", "* /")
+                  else "not compiled (sensitivities=False)").replace("*/", "* /")
         return [f"/* no sensitivities: {reason} */",
                 "int bgc_has_sensitivities(void) { return 0; }",
                 "void bgc_param_tangent(const double *p, const int *fixed, double *sp) "

@@ -190,6 +190,10 @@ class Model:
                 raise ValueError(f"sensitivities: no parameter {name!r}; parameters: {', '.join(self._param_names)}")
         if len(set(names)) != len(names):
             raise ValueError("sensitivities: a parameter is named twice")
+        if names and not self.has_sensitivities and "sensitivities: not compiled" in self.report:
+            raise SensitivitiesUnavailable(f"model {self.name} was compiled without sensitivity code "
+                                           "(sensitivities=False): compile it with bgc.compile(..., "
+                                           "sensitivities=True), or use finite differences")
         if names and not self.has_sensitivities:
             raise SensitivitiesUnavailable(f"model {self.name} has no sensitivity equations (a law could not be "
                                            "differentiated, or the model is too large): use finite differences")

@@ -50,7 +50,9 @@ _MAX_SYMBOLIC_SIZE = 2   # unknowns; larger blocks get their Jacobian columns by
 _TERMWISE_MIN = 16       # terms; a longer sum is differentiated term by term (smaller ones stay factored)
 
 
-def jacobian(eq: Equations) -> Jacobian:
+def jacobian(eq: Equations, sensitivities: bool = True) -> Jacobian:
+    """The analytic Jacobian of `eq`, with the sensitivity system (`tangent`) unless `sensitivities`
+    is False (a model that is only simulated: the tangent roughly doubles the C to compile)."""
     index = {sp.Symbol(s.name, real=True): j for j, s in enumerate(eq.states)}
     grad: dict[sp.Symbol, dict[int, sp.Expr]] = {}
     out: list[Assign] = []
@@ -114,7 +116,7 @@ def jacobian(eq: Equations) -> Jacobian:
         for j, e in chain(d).items():
             if e != 0:
                 entries[(i, j)] = e
-    return Jacobian(out, entries, tangent=tangent(eq))
+    return Jacobian(out, entries, tangent=tangent(eq) if sensitivities else None)
 
 
 # --- parameter sensitivities: the tangent of the whole system ---------------------------------------

@@ -65,3 +65,24 @@ def test_a_value_computed_twice_is_emitted_once():
     assert jac.count("1.0/p[0]") == 1
     # the 20 identical stages share 6 gradient values; every Jacobian entry is still written
     assert jac.count("/* d(b#") == 6 and jac.count("    J[") == len(comp["jacobian"].entries)
+
+
+def test_a_model_compiled_without_sensitivities(tmp_path, monkeypatch):
+    """Issue 11's leftover: the sensitivity code is compiled only when asked for; a build without it is
+    a cache entry of its own, says so, and a sensitivity run on it is a clear error."""
+    import pytest
+
+    from bgc.backend_c.runtime import SensitivitiesUnavailable
+
+    source = (ROOT / "examples" / "mass_spring_damper.bg").read_text()
+    full = bgc.compile(source=source)
+    bare = bgc.compile(source=source, sensitivities=False)
+    assert full.folder != bare.folder and full.has_sensitivities and not bare.has_sensitivities
+    assert "sensitivities: not compiled (sensitivities=False)" in bare.report
+    assert "bgc_tangent_body" in (full.folder / "model.c").read_text()
+    assert "bgc_tangent_body" not in (bare.folder / "model.c").read_text()
+    a, b = full.simulate(t_end=1.0, dt=0.25), bare.simulate(t_end=1.0, dt=0.25)
+    assert all(np.array_equal(a[n], b[n]) for n in a.names)
+    with pytest.raises(SensitivitiesUnavailable, match="compiled without sensitivity code"):
+        bare.simulate(t_end=1.0, sensitivities=["k"])
+    assert bgc.compile(source=source, sensitivities=False).cache_hit
