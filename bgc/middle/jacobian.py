@@ -46,6 +46,18 @@ class Jacobian:
         return "\n".join(out)
 
 
+def _product(a: sp.Expr, b: sp.Expr) -> sp.Expr:
+    """a * b, without sympy's general multiplication for the common cases of the chain rule: a factor 1,
+    and a number times a symbol (built as the Mul sympy would build, numbers first)."""
+    if a is sp.S.One:
+        return b
+    if b is sp.S.One:
+        return a
+    if a.is_Number and b.is_Symbol and a is not sp.S.Zero:
+        return sp.Mul._from_args((a, b))
+    return a * b
+
+
 _MAX_SYMBOLIC_SIZE = 2   # unknowns; larger blocks get their Jacobian columns by a solve in C
 _TERMWISE_MIN = 16       # terms; a longer sum is differentiated term by term (smaller ones stay factored)
 
@@ -86,8 +98,8 @@ def jacobian(eq: Equations, sensitivities: bool = True) -> Jacobian:
                 if ds == 0:
                     continue
                 for j, g in parts.items():
-                    contributions.setdefault(j, []).append(ds * g)
-        return {j: sp.Add(*c) for j, c in contributions.items()}
+                    contributions.setdefault(j, []).append(_product(ds, g))
+        return {j: c[0] if len(c) == 1 else sp.Add(*c) for j, c in contributions.items()}
 
     for b in eq.blocks:
         if isinstance(b, Assign):
@@ -171,7 +183,7 @@ def _directional(expr: sp.Expr, known: dict, coefficients: list | None = None) -
                 c = sp.Symbol(f"d#{len(coefficients)}/d({s.name})", real=True)
                 coefficients.append(Assign(c, ds))
                 ds = c
-            parts.append(ds * known[s])
+            parts.append(_product(ds, known[s]))
     return sp.Add(*parts)
 
 
