@@ -3,6 +3,9 @@ machines, with bgc's build and with the old one (one translation unit at -O2 thr
 setuptools, the runtime recompiled each time: `build.PARALLEL_BUILD = False`, `emit.MAX_UNITS = 1`),
 in the same run, each from a cold cache; then the simulation time of each library (the -O1 units of
 a large model against the old -O2 one).  Prints seconds per pass and the ratios; no thresholds.
+Both use this version's codegen (a value computed once, tables for the parameter defaults, the
+printer's own _print): the ratios are those of the build alone; docs/compiler.md gives the whole
+compile against the bgc before (measured with that version's checkout).
 
     python bench/bench_compile.py [--sizes 100,1000,10000] [--machines] [--old-above 3000]
 
@@ -34,14 +37,16 @@ def compile_once(label: str, source: str | None, path: str | None, old: bool) ->
     """One cold compile (a fresh cache) with the new or the old build; pass times and the model."""
     cache = tempfile.mkdtemp(prefix="bgc-bench-compile-")
     os.environ["BGC_CACHE_DIR"] = cache
-    saved = build.PARALLEL_BUILD, emit.MAX_UNITS
+    saved = build.PARALLEL_BUILD, emit.MAX_UNITS, build.unit_opt
     build.PARALLEL_BUILD, emit.MAX_UNITS = (False, 1) if old else (True, saved[1])
+    if old:   # the old level: -O2 (-O1 only above 2 MB of C, more than the old build is run on here)
+        build.unit_opt = lambda large: "-O2"
     try:
         t0, c0 = time.perf_counter(), cpu_seconds()
         comp = run(path, source=source) if path else run(source=source)
         total, cpu = time.perf_counter() - t0, cpu_seconds() - c0
     finally:
-        build.PARALLEL_BUILD, emit.MAX_UNITS = saved
+        build.PARALLEL_BUILD, emit.MAX_UNITS, build.unit_opt = saved
     model = bgc.Model(comp["build"], experiment=comp.experiment)
     return {"label": label, "old": old, "total": total, "cpu": cpu, "timings": dict(comp.timings), "model": model,
             "units": max(1, len(comp["codegen"].units)), "cache": cache}

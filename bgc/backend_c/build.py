@@ -418,10 +418,11 @@ class CSources:
 
 
 def unit_opt(large: bool) -> str:
-    """The optimisation level of the generated units: -O2, but -O1 for a large model (its code is
-    split into chunk functions over the `work` array: gcc -O2 takes twice as long on that long
-    straight-line code, for little speed; `bench/bench_compile.py` measures both)."""
-    return "-O1" if large else "-O2"
+    """The optimisation flags of the generated units (one string, split at spaces): -O2, but -O1 for a
+    large model (its code is split into chunk functions over the `work` array: gcc -O2 takes twice as
+    long on that long straight-line code, for little speed), without the redundancy elimination and
+    dominator passes whose alias walks over `work` are most of -O1's time there (-35%)."""
+    return "-O1 -fno-tree-fre -fno-tree-dominator-opts" if large else "-O2"
 
 
 def generated_sources(cmodel) -> CSources:
@@ -466,7 +467,7 @@ def _compile_setuptools(module: str, src: CSources, folder: Path) -> str:
     preamble = '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>'
     ffi.set_source(module, preamble, sources=[str(folder / name) for name in src.sources],
                    include_dirs=[str(folder)], libraries=src.libraries + KLU_LIBRARIES,
-                   extra_compile_args=src.cflags + KLU_CFLAGS)
+                   extra_compile_args=src.cflags[0].split() + src.cflags[1:] + KLU_CFLAGS)
     failure = None
     with _COMPILING, _compiler_output() as output:
         try:
@@ -496,7 +497,7 @@ def _compile_parallel(src: CSources, folder: Path, library: str) -> str:
     units = [n for n in src.sources if n not in RUNTIME_SOURCES]
     runtime = _runtime_objects(src)
     try:
-        _run_gcc(folder, [["gcc", "-c", "-fPIC", src.opt[n], *src.cflags[1:], "-I.", n,
+        _run_gcc(folder, [["gcc", "-c", "-fPIC", *src.opt[n].split(), *src.cflags[1:], "-I.", n,
                            "-o", str(objects / (n[:-2] + ".o"))]
                           for n in sorted(units, key=lambda n: -len(src.files[n]))])
         objs = [str(objects / (n[:-2] + ".o")) for n in units] + [str(o) for o in runtime]
