@@ -87,12 +87,14 @@ class BuildRecord:
             blocks = [NewtonInfo(**b) for b in merged["newton_blocks"]]
         except TypeError:
             raise RecordError("meta.json has a malformed `newton_blocks`") from None
-        return cls(**dict({k: merged[k] for k in _TYPES}, newton_blocks=blocks))
+        solver = merged.get("linear_solver")      # optional: a record of this schema may lack it (dense)
+        return cls(**dict({k: merged[k] for k in _TYPES}, newton_blocks=blocks,
+                          linear_solver=solver if solver in ("dense", "band", "klu") else "dense"))
 
 
 _TYPES = {"name": str, "states": list, "state_starts": list, "params": list, "param_docs": list,
           "inputs": list, "input_defaults": list, "outputs": list, "experiment": dict, "report": str,
-          "newton_blocks": list, "linear_solver": str, "key": str, "module": str, "library": str, "files": list, "sha256": dict,
+          "newton_blocks": list, "key": str, "module": str, "library": str, "files": list, "sha256": dict,
           "version": str}
 
 
