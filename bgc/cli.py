@@ -15,16 +15,17 @@ from .diagnostics import BgcError, Loc
 from .output_paths import check_output_file
 
 
-def _run(args, until):
+def _run(args, until, **options):
     from .pipeline import run
 
-    return run(args.file, model=args.model, until=until)
+    return run(args.file, model=args.model, until=until, **options)
 
 
 def cmd_check(args) -> int:
     from .pipeline import later
 
-    comp = _run(args, later("jacobian", args.dump))   # the Jacobian's pattern chooses the linear solver
+    # the Jacobian's pattern chooses the linear solver (its sensitivity system is not needed here)
+    comp = _run(args, later("jacobian", args.dump), sensitivities=args.dump in ("jacobian", "codegen", "build"))
     if args.dump:
         print(comp.dump(args.dump))
     else:

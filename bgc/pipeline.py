@@ -110,8 +110,6 @@ def summary(cg, eq, jac=None) -> str:
     if jac is not None:
         lines.append(solver_choice(len(eq.states), jac).describe())
     tangent = getattr(jac, "tangent", None)
-    if jac is not None and tangent is None:
-        lines.append("sensitivities: not compiled (sensitivities=False)")
     if tangent is not None:
         lines.append("sensitivities: analytic (CVODES forward sensitivities)" if tangent.available else
                      f"sensitivities: unavailable ({tangent.reason}): fits use finite differences")
@@ -188,6 +186,8 @@ def _build(cm, flat, cg, eq, jac, key: str, out_dir, linear_solver) -> Path:
     """The build pass: the C model compiled into its library folder, with its build record (which
     names the linear solver: the compiler's choice, or `linear_solver` when given)."""
     report = summary(cg, eq, jac)
+    if jac.tangent is None:
+        report += "\nsensitivities: not compiled (sensitivities=False)"
     if linear_solver is not None:
         cm = dataclasses.replace(cm, linear_solver=linear_solver)
         report += f"\nlinear solver used: {linear_solver} (chosen by the user)"
