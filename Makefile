@@ -10,13 +10,12 @@ OUT    ?= out
 setup: $(VENV)/.installed
 
 $(VENV)/.installed: pyproject.toml
-	@if command -v apt-get >/dev/null 2>&1 && ! dpkg -s libsundials-dev >/dev/null 2>&1; then \
-	  echo "installing libsundials-dev (SUNDIALS CVODE) with apt-get"; \
-	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq libsundials-dev gcc; \
-	fi
-	@if command -v apt-get >/dev/null 2>&1 && ! dpkg -s graphviz >/dev/null 2>&1; then \
-	  echo "installing graphviz (dot, for bgc draw) with apt-get"; \
-	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq graphviz; \
+	@missing=""; for pkg in libsundials-dev gcc graphviz libsuitesparse-dev; do \
+	  dpkg -s $$pkg >/dev/null 2>&1 || missing="$$missing $$pkg"; \
+	done; \
+	if [ -n "$$missing" ] && command -v apt-get >/dev/null 2>&1; then \
+	  echo "installing$$missing with apt-get (SUNDIALS CVODE, gcc, graphviz for bgc draw, SuiteSparse KLU)"; \
+	  $(SUDO) apt-get update -qq && $(SUDO) apt-get install -y -qq $$missing; \
 	fi
 	python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip

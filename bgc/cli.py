@@ -15,16 +15,17 @@ from .diagnostics import BgcError, Loc
 from .output_paths import check_output_file
 
 
-def _run(args, until):
+def _run(args, until, **options):
     from .pipeline import run
 
-    return run(args.file, model=args.model, until=until)
+    return run(args.file, model=args.model, until=until, **options)
 
 
 def cmd_check(args) -> int:
     from .pipeline import later
 
-    comp = _run(args, later("equations", args.dump))
+    # the Jacobian's pattern chooses the linear solver (its sensitivity system is not needed here)
+    comp = _run(args, later("jacobian", args.dump), sensitivities=args.dump in ("jacobian", "codegen", "build"))
     if args.dump:
         print(comp.dump(args.dump))
     else:
@@ -58,7 +59,7 @@ def cmd_equations(args) -> int:
 def cmd_compile(args) -> int:
     from .pipeline import run
 
-    comp = run(args.file, model=args.model, until="build", out_dir=args.output)
+    comp = run(args.file, model=args.model, until="build", out_dir=args.output, linear_solver=args.linear_solver)
     where = comp.results["build"]
     print(f"{'cache hit' if comp.cache_hit else 'compiled'}: {where}")
     return 0
@@ -179,11 +180,13 @@ def cmd_simulate(args) -> int:
     params = _numbers(args.param, "param")
     inputs, input_files = _simulate_inputs(args.input)
     _check_outputs(args, {"--out": args.out, "--plot": args.plot}, input_files)
-    model = bgc.compile(args.file, model=args.model)
+    model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver,
+                        sensitivities=False)   # a run needs no sensitivity code: about 2/3 of the compile
     _check_names(model, params, inputs)
     try:
         result = model.simulate(t_end=args.t_end, dt=args.dt, params=params, inputs=inputs,
-                                rtol=args.rtol, atol=args.atol, progress=_show_progress(args))
+                                rtol=args.rtol, atol=args.atol, progress=_show_progress(args),
+                                events=args.events)
         status = 0
     except bgc.SolverError as exc:
         print(f"bgc: error: {exc}", file=sys.stderr)
@@ -407,6 +410,8 @@ def build_parser() -> argparse.ArgumentParser:
     k = sub.add_parser("compile", help="generate C and build the library (cached)")
     common(k)
     k.add_argument("-o", "--output", help="write the build here instead of the cache")
+    k.add_argument("--linear-solver", choices=["dense", "band", "klu"],
+                   help="CVODE's linear solver instead of the compiler's choice (bgc check says which)")
     k.set_defaults(func=cmd_compile)
     s = sub.add_parser("simulate", help="simulate and write a CSV of every state and output")
     common(s)
@@ -422,6 +427,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--progress", action="store_true",
                    help="a progress bar on stderr also when it is not a terminal (drawn once a run takes 0.5 s)")
     s.add_argument("--quiet", action="store_true", help="no progress bar, not even on a terminal")
+    s.add_argument("--linear-solver", choices=["dense", "band", "klu"],
+                   help="CVODE's linear solver instead of the compiler's choice (bgc check says which)")
+    s.add_argument("--events", choices=["off", "restart"],
+                   help="root finding on the model's switching functions (if, abs, min, max, tables): "
+                        "restart the integration at each switch (default: off)")
     s.set_defaults(func=cmd_simulate)
     lz = sub.add_parser("linearize", help="state-space matrices and transfer functions at an operating point")
     common(lz)

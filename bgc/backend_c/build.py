@@ -27,7 +27,6 @@ import dataclasses
 import errno
 import fcntl
 import hashlib
-import importlib.util
 import json
 import os
 import re
@@ -36,6 +35,7 @@ import shutil
 import sys
 import tempfile
 import threading
+import types
 import time
 from functools import lru_cache
 from pathlib import Path
@@ -49,6 +49,11 @@ HERE = Path(__file__).resolve().parent
 PACKAGE = HERE.parent
 LIBRARIES = ["sundials_cvodes", "sundials_nvecserial", "sundials_sunlinsoldense", "sundials_sunmatrixdense",
              "sundials_sunlinsolband", "sundials_sunmatrixband", "m"]
+# The sparse direct solver: driver.c compiled with -DBGC_WITH_KLU (the library build here) links these;
+# without it (an FMU's build from generated_sources) the driver has only the dense and band solvers.
+KLU_LIBRARIES = ["sundials_sunlinsolklu", "sundials_sunmatrixsparse", "klu"]
+KLU_CFLAGS = ["-DBGC_WITH_KLU", "-I/usr/include/suitesparse"]   # klu.h (libsuitesparse-dev)   # and per unit an optimisation level (`unit_opt`)
+RUNTIME_OPT = "-O3"   # driver.c and bgc_support.c, compiled once per bgc version: CVODE's vector kernels vectorised
 RUNTIME_SOURCES = ["driver.c", "bgc_support.c"]   # compiled with every model, beside model.c
 RUNTIME_FILES = RUNTIME_SOURCES + ["bgc_model.h", "bgc_support.h"]
 ORPHAN_AGE_S = 3600              # a temporary folder or lock older than this, and not locked, is left over
@@ -188,17 +193,30 @@ def load_module(folder: Path):
                        hint="compile the model again (bgc compile MODEL.bg -o FOLDER)")
     record = read_record(folder)
     name = record.module
-    if name in sys.modules:
-        return sys.modules[name], record
+    if name in _LOADED:
+        return _LOADED[name], record
+    ffi = _abi_ffi()
     try:
-        spec = importlib.util.spec_from_file_location(name, folder / record.library)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
-    except ImportError as exc:
+        lib = ffi.dlopen(str(folder / record.library))
+    except OSError as exc:
         raise BgcError(f"cannot load the compiled model in {folder}: {exc}", None,
                        hint="is libsundials-dev installed? (apt-get install libsundials-dev)") from None
-    sys.modules[name] = mod
-    return mod, record
+    _LOADED[name] = types.SimpleNamespace(ffi=ffi, lib=lib)
+    return _LOADED[name], record
+
+
+_LOADED: dict = {}     # module name -> its loaded library (a library is loaded once per process)
+
+
+@lru_cache(maxsize=1)
+def _abi_ffi():
+    """The cffi FFI of every model library (cffi's ABI mode: the library is a plain shared object,
+    opened with dlopen; only bgc_simulate's one call per run crosses into it)."""
+    import cffi
+
+    ffi = cffi.FFI()
+    ffi.cdef(_cdef())
+    return ffi
 
 
 # --- the output folder of `-o DIR` ---------------------------------------------------------------------
@@ -386,37 +404,70 @@ def _build_locked(cmodel, key: str, record: BuildRecord, final: Path, owned: boo
 @dataclasses.dataclass
 class CSources:
     """The C of one compiled model: every file the build writes beside each other (`files`, name ->
-    text: the generated model and bgc's runtime), the .c files among them that are compiled
-    (`sources`, in order), the compiler flags and the libraries (SUNDIALS' and libm) it links."""
+    text: the generated translation units model.c, model_1.c, ... and bgc's runtime), the .c files
+    among them that are compiled (`sources`, in order), the compiler flags (the generated units'
+    optimisation level first) and the libraries (SUNDIALS' and libm) to link.  `opt`: each source's
+    own optimisation flag (the runtime's -O3), which the library build here uses.  The one list of a
+    model's C files and flags: the library build here and the FMU build (fmu.py) both compile it."""
 
     files: dict
     sources: list
     cflags: list
     libraries: list
+    opt: dict = dataclasses.field(default_factory=dict)
+
+
+def unit_opt(large: bool) -> str:
+    """The optimisation flags of the generated units (one string, split at spaces): -O2, but -O1 for a
+    large model (its code is split into chunk functions over the `work` array: gcc -O2 takes twice as
+    long on that long straight-line code, for little speed), without the redundancy elimination and
+    dominator passes whose alias walks over `work` are most of -O1's time there (-35%)."""
+    return "-O1 -fno-tree-fre -fno-tree-dominator-opts" if large else "-O2"
 
 
 def generated_sources(cmodel) -> CSources:
-    """The one list of a model's C files and flags: the cffi build here and the FMU build
-    (fmu.py) both compile what this returns."""
-    files = {"model.c": cmodel.source}
+    """The C files of the model `cmodel` (emit.CModel) and how to compile and link them."""
+    units = cmodel.unit_files()
+    files = dict(units)
     files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
-    big = len(cmodel.source) > 2_000_000
-    return CSources(files, ["model.c"] + RUNTIME_SOURCES, ["-O1" if big else "-O2", "-g0", "-w"], list(LIBRARIES))
+    level = unit_opt(bool(cmodel.info.get("large")))
+    opt = {name: level for name in units}
+    opt.update({name: RUNTIME_OPT for name in RUNTIME_SOURCES})
+    return CSources(files, list(units) + list(RUNTIME_SOURCES), [level, "-g0", "-w"], list(LIBRARIES), opt)
+
+
+#: False: the old build (cffi + setuptools, one gcc after the other, the runtime recompiled each
+#: time); kept as the baseline of bench/bench_compile.py
+PARALLEL_BUILD = True
 
 
 def _compile(cmodel, key: str, record: BuildRecord, folder: Path) -> None:
-    import cffi
-
-    csrc = generated_sources(cmodel)
-    for name, text in csrc.files.items():
+    """Write the model's C into `folder` and compile it into the module `_bgc_KEY`, then the record."""
+    src = generated_sources(cmodel)
+    for name, text in src.files.items():
         (folder / name).write_text(text)
     module = f"_bgc_{key}"
+    if PARALLEL_BUILD:
+        library = _compile_parallel(src, folder, f"{module}.so")
+    else:
+        library = _compile_setuptools(module, src, folder)
+    files = sorted(p.name for p in folder.iterdir())
+    sums = {name: _sha256(folder / name) for name in (library, "model.c")}
+    record = dataclasses.replace(record, module=module, library=library, key=key, files=files, sha256=sums,
+                                 version=__version__)
+    (folder / "meta.json").write_text(json.dumps(record.to_json(), indent=1))
+
+
+def _compile_setuptools(module: str, src: CSources, folder: Path) -> str:
+    """The old build: cffi's compile through setuptools (an extension module), every source in turn."""
+    import cffi
+
     ffi = cffi.FFI()
     ffi.cdef(_cdef())
-    ffi.set_source(module, '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>',
-                   sources=[str(folder / name) for name in csrc.sources],
-                   include_dirs=[str(folder)], libraries=csrc.libraries,
-                   extra_compile_args=csrc.cflags)
+    preamble = '#include "bgc_model.h"\n#include <cvodes/cvodes.h>\n#include <stdlib.h>'
+    ffi.set_source(module, preamble, sources=[str(folder / name) for name in src.sources],
+                   include_dirs=[str(folder)], libraries=src.libraries + KLU_LIBRARIES,
+                   extra_compile_args=src.cflags[0].split() + src.cflags[1:] + KLU_CFLAGS)
     failure = None
     with _COMPILING, _compiler_output() as output:
         try:
@@ -426,12 +477,83 @@ def _compile(cmodel, key: str, record: BuildRecord, folder: Path) -> None:
     if failure is not None:
         raise compile_error(output[0], folder, failure)
     _remove_objects(folder)
-    library = Path(lib_path).name
-    files = sorted(p.name for p in folder.iterdir())
-    sums = {name: _sha256(folder / name) for name in (library, "model.c")}
-    record = dataclasses.replace(record, module=module, library=library, key=key, files=files, sha256=sums,
-                                 version=__version__)
-    (folder / "meta.json").write_text(json.dumps(record.to_json(), indent=1))
+    return Path(lib_path).name
+
+
+def _jobs() -> int:
+    """How many compilers to run at once: the cores this process may use."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def _compile_parallel(src: CSources, folder: Path, library: str) -> str:
+    """gcc directly: the model's units at once (as many as there are cores), bgc's runtime objects
+    from a cache of their own (compiled once per bgc version), then one link into a plain shared
+    library (loaded with cffi's dlopen: no Python extension module to compile)."""
+    objects = folder / ".objects"
+    objects.mkdir()
+    units = [n for n in src.sources if n not in RUNTIME_SOURCES]
+    runtime = _runtime_objects(src)
+    try:
+        _run_gcc(folder, [["gcc", "-c", "-fPIC", *src.opt[n].split(), *src.cflags[1:], "-I.", n,
+                           "-o", str(objects / (n[:-2] + ".o"))]
+                          for n in sorted(units, key=lambda n: -len(src.files[n]))])
+        objs = [str(objects / (n[:-2] + ".o")) for n in units] + [str(o) for o in runtime]
+        _run_gcc(folder, [["gcc", "-shared", "-Wl,-Bsymbolic", "-o", library, *objs,
+                           *[f"-l{lib}" for lib in src.libraries + KLU_LIBRARIES]]])
+    finally:
+        shutil.rmtree(objects, ignore_errors=True)
+    return library
+
+
+def _run_gcc(folder: Path, commands: list[list[str]]) -> list[str]:
+    """Run the compiler commands in `folder`, `_jobs()` at a time; their outputs, or the BgcError of
+    the first that failed (compile_error: its first error line)."""
+    import subprocess
+
+    running, outputs, pending = [], [], list(commands)
+    failure = None
+    while pending or running:
+        while pending and len(running) < _jobs() and failure is None:
+            running.append(subprocess.Popen(pending.pop(0), cwd=folder, stdout=subprocess.PIPE,
+                                            stderr=subprocess.STDOUT, text=True, errors="replace"))
+        proc = running.pop(0)
+        out, _ = proc.communicate()
+        outputs.append(out)
+        if proc.returncode != 0 and failure is None:
+            failure = compile_error(out, folder, RuntimeError(f"gcc exited with status {proc.returncode}"))
+            pending = []
+    if failure is not None:
+        raise failure
+    return outputs
+
+
+def _runtime_objects(src: CSources) -> list[Path]:
+    """driver.o and bgc_support.o, compiled once per bgc version into the cache (`.runtime-FP`) and
+    reused by every model; rebuilt when one is missing."""
+    root = _build_root() / f".runtime-{compiler_fingerprint()}"
+    names = [name[:-2] + ".o" for name in RUNTIME_SOURCES]
+    if all((root / n).is_file() for n in names):
+        return [root / n for n in names]
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with _locked(root.parent / f".runtime-{compiler_fingerprint()}.lock"):
+        if all((root / n).is_file() for n in names):
+            return [root / n for n in names]
+        tmp = _new_folder(root.parent, f".runtime-{compiler_fingerprint()}.tmp")
+        try:
+            for name in RUNTIME_FILES:
+                (tmp / name).write_text(src.files[name])
+            _run_gcc(tmp, [["gcc", "-c", "-fPIC", RUNTIME_OPT, *src.cflags[1:], *KLU_CFLAGS, "-I.", name,
+                            "-o", name[:-2] + ".o"] for name in RUNTIME_SOURCES])
+            if root.exists():
+                shutil.rmtree(root, ignore_errors=True)
+            os.rename(tmp, root)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+    return [root / n for n in names]
 
 
 def _remove_objects(folder: Path) -> None:

@@ -17,6 +17,10 @@ from . import present
 from .build import load_module
 
 _MSG_LEN = 1024
+_SOLVER_NAMES = {1: "dense", 2: "band", 3: "klu"}   # BGC_LS_* of bgc_model.h
+_EVENT_MODES = ("off", "restart")                   # BGC_EV_OFF, BGC_EV_RESTART of bgc_model.h
+DEFAULT_EVENTS = "off"        # measured on the excavator (bench/bench_events.py): restarts cost more than they save
+EVENT_TIMES_KEPT = 10_000
 MAX_RESULT_BYTES = 1 << 30      # the default cap on a run's results: time, states and outputs as doubles
 
 
@@ -166,6 +170,8 @@ class Model:
         self._state_starts = list(self.record.state_starts)
         self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
         self.experiment = dict(self.record.experiment if experiment is None else experiment)
+        self.linear_solver = self.record.linear_solver   # CVODE's linear solver: dense, band or klu
+        self.events = DEFAULT_EVENTS                      # at the switching functions: off, stop, restart
         self.report = self.record.report
         self._present(presentation)
 
@@ -210,6 +216,10 @@ class Model:
                 raise ValueError(f"sensitivities: no parameter {name!r}; parameters: {', '.join(self._param_names)}")
         if len(set(names)) != len(names):
             raise ValueError("sensitivities: a parameter is named twice")
+        if names and not self.has_sensitivities and "sensitivities: not compiled" in self.report:
+            raise SensitivitiesUnavailable(f"model {self.name} was compiled without sensitivity code "
+                                           "(sensitivities=False): compile it with bgc.compile(..., "
+                                           "sensitivities=True), or use finite differences")
         if names and not self.has_sensitivities:
             raise SensitivitiesUnavailable(f"model {self.name} has no sensitivity equations (a law could not be "
                                            "differentiated, or the model is too large): use finite differences")
@@ -290,7 +300,8 @@ class Model:
                  atol: float | None = None,
                  t_start: float | None = None, times=None, max_step: float = 0.0,
                  max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES,
-                 sensitivities: list[str] | None = None, progress=False) -> Result:
+                 sensitivities: list[str] | None = None, linear_solver: str | None = None,
+                 events: str | None = None, progress=False) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
 
         `sensitivities`: parameter names; the Result then also carries d(column)/d(param) for every
@@ -307,10 +318,24 @@ class Model:
         start value and input sample finite.  A run whose results (time, states, outputs as doubles)
         would exceed max_result_bytes is refused before it starts.  Bad arguments raise ValueError.
 
+        `linear_solver`: "dense", "band" or "klu" (sparse LU) for CVODE's Newton iteration; default
+        `self.linear_solver`, the compiler's choice (`bgc check` says which).
+
+        `events`: what CVODE does at the switching functions of the model (`if` conditions, abs, sign,
+        min, max, table breakpoints): "off" (integrate across them, cutting the steps) or "restart"
+        (CVODE's root finding ends a step on each switch, and the integration restarts there, at order
+        1, without the history of the other side); default `self.events`.  The switch times are
+        `Result.stats["event_times"]` (the first EVENT_TIMES_KEPT), their number `stats["root_stops"]`.
+
         `progress`: True draws a tqdm bar on stderr while the run takes longer than half a second; a
         callable is called as progress(rows, t) with the output rows done (about 200 times a run).
         The results are the same with and without it (the C driver calls back between rows)."""
         rtol, atol = self._tolerances(rtol, atol)
+        solver = self._solver_code(self.linear_solver if linear_solver is None else linear_solver)
+        events = self.events if events is None else events
+        if events not in _EVENT_MODES:
+            raise ValueError(f"events must be one of {', '.join(_EVENT_MODES)}, got {events!r}")
+        event_t = np.zeros(EVENT_TIMES_KEPT)
         max_step = float(max_step)
         if not (math.isfinite(max_step) and max_step >= 0):
             raise ValueError(f"max_step must be a finite number >= 0 (0: no limit), got {max_step:g}")
@@ -328,16 +353,17 @@ class Model:
         flag = self._ffi.new("int *")
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
-        stats = self._ffi.new("long[8]")
+        stats = self._ffi.new("long[12]")
         directions, pbar = self._directions(sens, p, fixed)
         sxs = np.zeros((times.size, max(len(sens), 1), max(ns, 1)))
         sys_ = np.zeros((times.size, max(len(sens), 1), max(ny, 1)))
         with present.progress(self._ffi, self._lib, progress, times):
             rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                           self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
-                                          self._ptr(in_v), rtol, atol, max_step, max_steps, flag, t_reached,
-                                          stats, msg, _MSG_LEN, len(sens), self._ptr(directions), self._ptr(pbar),
-                                          self._ptr(sxs), self._ptr(sys_))
+                                          self._ptr(in_v), rtol, atol, max_step, max_steps, solver,
+                                          2 * _EVENT_MODES.index(events), self._ptr(event_t), EVENT_TIMES_KEPT,
+                                          flag, t_reached, stats, msg, _MSG_LEN, len(sens), self._ptr(directions),
+                                          self._ptr(pbar), self._ptr(sxs), self._ptr(sys_))
         result = Result(times[:rows].copy(), units={o: self.units[o] for o in self.outputs if o in self.units},
                         outputs=list(self.outputs))
         for k, name in enumerate(sens):
@@ -346,6 +372,11 @@ class Model:
             result.sensitivities[name] = columns
         result.stats = dict(zip(("steps", "rhs_evals", "jac_evals", "lin_setups", "err_test_fails",
                                  "conv_fails", "last_step_ns", "last_order"), list(stats)))
+        result.stats["linear_solver"] = _SOLVER_NAMES.get(stats[8], "none")
+        result.stats["root_stops"] = int(stats[9])
+        result.stats["root_evals"] = int(stats[10])
+        result.stats["newton_iters"] = int(stats[11])
+        result.stats["event_times"] = event_t[:min(int(stats[9]), EVENT_TIMES_KEPT)].tolist()
         for j, name in enumerate(self._state_names):
             result.columns[name] = xs[:rows, j].copy()
         for j, name in enumerate(self.outputs):
@@ -373,6 +404,13 @@ class Model:
         what = "the linear solve for" if b.linear else "the Newton block for"
         verdict = "found a singular matrix" if b.linear else "did not converge"
         return f"{what} {', '.join(b.unknowns)}{where} {verdict} at t = {t}"
+
+    def _solver_code(self, name: str) -> int:
+        """The driver's code of a linear solver name (ValueError for another name)."""
+        codes = {v: k for k, v in _SOLVER_NAMES.items()}
+        if name not in codes:
+            raise ValueError(f"linear_solver must be one of {', '.join(codes)}, got {name!r}")
+        return codes[name]
 
     def _tolerances(self, rtol, atol) -> tuple[float, float]:
         """rtol and atol (the experiment's, else 1e-6 and 1e-9), checked: 0 < rtol < 1, atol >= 0."""
