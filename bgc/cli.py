@@ -216,7 +216,7 @@ def _mapping(items: list[str], what: str) -> dict[str, str]:
 def cmd_calibrate(args) -> int:
     from .tools.calibrate import calibrate
     from .tools.calibrate.effects import FAMILIES
-    from .tools.calibrate.report import progress_printer
+    from .tools.calibrate.report import ProgressDisplay, progress_printer
 
     if not args.output:
         raise BgcError("calibrate needs at least one --output MODEL_OUTPUT=DATA_COLUMN")
@@ -227,6 +227,9 @@ def cmd_calibrate(args) -> int:
         if unknown:
             raise BgcError(f"--effects: unknown effect `{unknown[0]}`", hint="effects: " + ", ".join(FAMILIES))
     show_progress = _show_progress(args)
+    progress = None                          # a bar (rounds, candidates, fit evaluations) only on a terminal
+    if show_progress:
+        progress = ProgressDisplay() if sys.stderr.isatty() else progress_printer()
     try:
         with _sigterm_as_interrupt():
             cal = calibrate(args.file, args.data, inputs=_mapping(args.input, "input"),
@@ -234,7 +237,7 @@ def cmd_calibrate(args) -> int:
                             diagnose=args.diagnose, report_dir=args.report, force=args.force, model=args.model,
                             max_effects=args.max_effects, multistart=args.multistart, families=families,
                             timeout=args.timeout, shooting=args.shooting,
-                            gradients=args.gradients, progress=progress_printer() if show_progress else None,
+                            gradients=args.gradients, progress=progress,
                             workers=args.workers, scheduler=args.scheduler)
     except KeyboardInterrupt:
         where = f"; the report in {args.report} holds the stages finished so far" if args.report else ""

@@ -78,6 +78,11 @@ GRADIENT_MODES = ("sensitivities", "finite-differences")
 _DEFAULT_GRADIENTS = contextvars.ContextVar("bgc_calibrate_gradients", default="sensitivities")
 
 
+#: Called with the number of model evaluations a fit has made so far, after each one (a progress bar's
+#: counter; None: nobody listens).  A context variable, so a fit in a worker process reports nothing.
+EVALUATION_HOOK = contextvars.ContextVar("bgc_calibrate_evaluation_hook", default=None)
+
+
 @contextlib.contextmanager
 def default_gradients(mode: str):
     """Within the block, a Problem made without `gradients=` uses `mode` (how `calibrate` passes its
@@ -313,11 +318,19 @@ class _Residual:
     accepted point needs no second evaluation there."""
 
     def __init__(self, fun):
-        self.fun, self.last = fun, (None, None)
+        self.fun, self.last, self.calls = fun, (None, None), 0
+        self.hook = EVALUATION_HOOK.get()
 
     def __call__(self, z):
-        r = self.fun(z)
+        r = self._evaluate(z)
         self.last = (np.array(z, copy=True), r)
+        return r
+
+    def _evaluate(self, z):
+        r = self.fun(z)
+        self.calls += 1
+        if self.hook is not None:
+            self.hook(self.calls)
         return r
 
     def jacobian(self, z, lo, hi):
@@ -325,7 +338,7 @@ class _Residual:
         bound.  (scipy's `diff_step` is relative to |z|: a variable near zero, an effect at "no effect"
         or a logarithm near 0, got a step of 1e-8 and a Jacobian of integration noise.)"""
         z = np.asarray(z, float)
-        f0 = self.last[1] if self.last[0] is not None and np.array_equal(self.last[0], z) else self.fun(z)
+        f0 = self.last[1] if self.last[0] is not None and np.array_equal(self.last[0], z) else self._evaluate(z)
         J = np.empty((f0.size, z.size))
         for i in range(z.size):
             h = DIFF_STEP * max(1.0, abs(z[i]))
@@ -333,7 +346,7 @@ class _Residual:
                 h = -h
             zi = z.copy()
             zi[i] += h
-            J[:, i] = (self.fun(zi) - f0) / h
+            J[:, i] = (self._evaluate(zi) - f0) / h
         return J
 
 

@@ -19,7 +19,7 @@ from ...frontend.printer import format_source
 from .data import Dataset, load_data
 from .effects import THRESHOLD_FAMILIES, Candidate, augment, candidates, probe_outputs, with_probes, with_values
 from ..executor import Executor, ModelRef, SerialExecutor, make_executor
-from .fit import _DEFAULT_GRADIENTS, FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
+from .fit import _DEFAULT_GRADIENTS, EVALUATION_HOOK, FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
 from .report import bias_test, stage_warnings, verdict
 from .residuals import analyse
 from . import selection
@@ -165,12 +165,15 @@ def calibrate(model_path, data, inputs: dict[str, str], outputs: dict[str, str],
     (bgc/tools/executor.py), with the same results as in series (the default)."""
     own = executor is None and (workers is not None or scheduler is not None)
     ex = make_executor(workers=workers, scheduler=scheduler) if own else (executor or SerialExecutor())
+    hook = EVALUATION_HOOK.set(getattr(progress, "evaluations", None))
     try:
         with default_gradients(gradients):
             return _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, report_dir, model,
                               max_effects, multistart, families, significance, source, force, timeout, progress,
                               shooting, holdout, ex)
     finally:
+        EVALUATION_HOOK.reset(hook)
+        getattr(progress, "close", lambda: None)()
         if own:
             ex.close()
 
@@ -270,10 +273,15 @@ class _Watch:
         if self.deadline is not None and _now() >= self.deadline:
             raise _TimeUp(partial)
 
+    def round_started(self, round_no: int, n: int) -> None:
+        """A diagnosis round of n candidates begins (a progress display with a bar opens it)."""
+        getattr(self.progress, "round_started", lambda *_: None)(round_no, n)
+
     def candidate(self, round_no: int, k: int, n: int, summary: dict) -> None:
         if self.progress is not None:
             self.progress(f"round {round_no}: candidate {k}/{n} {summary['effect']} at {summary['location']}: "
                           f"ΔBIC {summary['delta_bic']:.1f}")
+            getattr(self.progress, "advance", lambda: None)()
 
 
 def _writer(report_dir, top, data, vdata, inputs, outputs):
@@ -497,6 +505,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
             watch.check([x["summary"] for x in sorted(ranked, key=lambda x: x["delta_bic"])])
 
     watch.check([])
+    watch.round_started(round_no, len(cands))
     results = (executor or SerialExecutor()).map(_fit_candidate, tasks, on_result=finished)
     ranked = [r for r in results if r is not None]       # in the candidates' order, as in series
     for r in ranked:

@@ -396,6 +396,47 @@ def _markdown(cal, rep: dict, top: str, outputs, validated: bool) -> str:
 
 # ----------------------------------------------------------------------------------------- progress
 
+class ProgressDisplay:
+    """calibrate's progress on a terminal: each line printed above a tqdm bar that counts the candidates
+    of the diagnosis round in progress, with the fit evaluations of the candidate in progress (or of
+    the plain fit) as its postfix.  Called with a line like `progress_printer`'s callable; the loop
+    also calls `round_started`, `advance`, `evaluations` and `close` (loop._Watch, fit.EVALUATION_HOOK)."""
+
+    def __init__(self, stream=None):
+        from tqdm import tqdm
+
+        self._tqdm, self.stream, self.bar = tqdm, stream if stream is not None else sys.stderr, None
+
+    def __call__(self, line: str) -> None:
+        self._tqdm.write(line, file=self.stream)
+
+    def round_started(self, round_no: int, n: int) -> None:
+        self.close()
+        self.bar = self._tqdm(total=n, desc=f"round {round_no} candidates", unit="cand", file=self.stream,
+                              leave=False, dynamic_ncols=True, mininterval=0)
+
+    def advance(self) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def evaluations(self, count: int) -> None:
+        """The fit in progress has made `count` model evaluations (shown every 10, not to slow it)."""
+        if count % 10:
+            return
+        if self.bar is None:
+            self.bar = self._tqdm(total=None, desc="fit", unit="eval", file=self.stream, leave=False,
+                                  dynamic_ncols=True, mininterval=0)
+        if self.bar.total is None:
+            self.bar.update(10)
+        else:
+            self.bar.set_postfix_str(f"{count} evaluations")
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+            self.bar = None
+
+
 def progress_printer(stream=None) -> Callable[[str], None]:
     """A progress callback that writes each line to `stream` (stderr) at once; through tqdm's `write`
     where tqdm is installed, so the lines and any bar of another tool share the terminal cleanly."""

@@ -305,3 +305,58 @@ def test_the_candidate_table_shows_the_acceptance_of_each_candidate_where_the_lo
     assert table[1] == "|---|---|---|---|---|---|---|"
     assert table[2:] == ["| overflow | upper | 0.500 | -40.0 | no | the held-out error rose | 0.2 → 0.25 |",
                          "| overflow | upper | 0.500 | -40.0 | yes | – | – |"]
+
+
+class _Recorder:
+    """A progress display that records what the loop tells it (the protocol of report.ProgressDisplay)."""
+
+    def __init__(self):
+        self.lines, self.rounds, self.advanced, self.evals = [], [], 0, []
+
+    def __call__(self, line):
+        self.lines.append(line)
+
+    def round_started(self, round_no, n):
+        self.rounds.append((round_no, n))
+
+    def advance(self):
+        self.advanced += 1
+
+    def evaluations(self, count):
+        self.evals.append(count)
+
+    def close(self):
+        self.lines.append("closed")
+
+
+def test_progress_display_gets_rounds_candidates_and_fit_evaluations(tmp_path):
+    """The loop opens a bar per diagnosis round with its number of candidates, advances it once per
+    candidate, and reports each fit's evaluations as they happen (counting up from 1 within a fit);
+    the tqdm display draws them on its stream."""
+    import io
+
+    from bgc.tools.calibrate.report import ProgressDisplay
+
+    folder, t, q, level = write_case(tmp_path)
+    rec = _Recorder()
+    calibrate(folder / "tank.bg", tmp_path / "d.csv", inputs={"Qin": "pump"}, outputs={"level": "h"},
+              fit=LEAK_FIT, diagnose=True, max_effects=1, families=["external_leakage", "input_lag"],
+              progress=rec)
+    assert rec.rounds == [(1, 2)] and rec.advanced == 2
+    assert rec.lines[-1] == "closed" and len(rec.lines) == 3
+    assert rec.evals and rec.evals[0] == 1
+    restarts = [i for i, c in enumerate(rec.evals) if c == 1]
+    assert len(restarts) >= 2          # the base fit and at least the refit: each counts from 1
+    for a, b in zip(restarts, restarts[1:] + [len(rec.evals)]):
+        assert rec.evals[a:b] == list(range(1, b - a + 1))
+    buf = io.StringIO()
+    shown = ProgressDisplay(stream=buf)
+    shown.round_started(1, 2)
+    shown("round 1: candidate 1/2 x at y: ΔBIC -3.0")
+    shown.advance()
+    for k in range(1, 21):
+        shown.evaluations(k)
+    shown.close()
+    text = buf.getvalue()
+    assert "round 1 candidates" in text and "1/2" in text and "20 evaluations" in text
+    assert "round 1: candidate 1/2 x at y" in text
