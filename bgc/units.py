@@ -63,13 +63,11 @@ def registry():
 @lru_cache(maxsize=4096)
 def _units(text: str):
     """The pint unit of `text`, or None when pint does not know it (or `text` is empty)."""
-    import pint
-
     if not text.strip():
         return None
     try:
         return registry().parse_units(text)
-    except (pint.errors.PintError, AttributeError, TypeError, ValueError, SyntaxError, KeyError):
+    except Exception:   # noqa: BLE001 - pint's parser raises many kinds (tokenize.TokenError on "(..."): not a unit
         return None
 
 

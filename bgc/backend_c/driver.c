@@ -555,7 +555,10 @@ done:
         snprintf(extra, sizeof extra, " [block %d failed at t=%.9g]", ud.eval_code, ud.eval_time);
         append(msg, msg_len, extra);
     }
-    if (*flag < 0 && *flag != -100 && *flag != -101 && *flag != -102 && mem && y) {
+    /* Only after a failed step (too much work or accuracy, error test, convergence: CV_TOO_MUCH_WORK
+     * .. CV_CONV_FAILURE) are CVODE's local error estimates those of a step; after a failure of the
+     * first right-hand side call they were never set. */
+    if (*flag <= -1 && *flag >= -4 && mem && y) {
         int worst = worst_state(mem, y);
         if (worst >= 0) {
             snprintf(extra, sizeof extra, " [largest weighted local error in state %d]", worst);

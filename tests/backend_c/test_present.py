@@ -196,3 +196,14 @@ def test_progress_bar_is_drawn_on_stderr(monkeypatch, capsys):
     r = model.simulate(t_end=1.0, dt=1e-3, progress=True)
     err = capsys.readouterr().err
     assert "simulate:" in err and f"/{r.time.size} " in err      # the bar of this run, cleared at its end
+
+
+def test_a_doc_string_of_prose_with_an_open_parenthesis_names_no_unit():
+    """pint's parser raises tokenize.TokenError on an unclosed "(": such a doc string (the oil law's
+    `air` parameter) is prose, not a unit, and a Model's HTML must still render."""
+    from bgc.units import Unit, is_unit
+
+    doc = "volume fraction of undissolved air at p_atm (estimate: mineral oil in service carries 0.1-1 %"
+    assert not is_unit(doc)
+    assert Unit(doc, "").shown == ""
+    assert is_unit("m^3/s") and Unit("Pa", "bar").shown == "bar"

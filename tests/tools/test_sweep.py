@@ -4,7 +4,6 @@ mid-sweep loses no run, a bad value fails its own row only, a bad metric stops b
 numbers are checked against the closed-form step response of the mass-spring-damper."""
 import math
 import os
-import re
 import signal
 import threading
 import time
@@ -33,15 +32,6 @@ def client():
         yield c
 
 
-def _stable(message: str) -> str:
-    """An error message without the driver's "largest weighted local error" clause where CVODE failed at
-    its first call: no step was taken, so the error estimates it reads are not set yet (they differ
-    between processes; backend_c/driver.c, worst_state)."""
-    if "CV_FIRST_RHSFUNC_ERR" in message:
-        return re.sub(r" \[largest weighted local error in [^\]]*\]", "", message)
-    return message
-
-
 def same_tables(a, b):
     """Every column of two sweep tables identical, floats compared by their bits (NaN included)."""
     assert a.columns == b.columns and len(a) == len(b)
@@ -49,9 +39,7 @@ def same_tables(a, b):
         x, y = a[c], b[c]
         if x.dtype == float:
             assert x.tobytes() == y.tobytes(), c
-        elif c == "error":
-            assert [_stable(m) for m in x] == [_stable(m) for m in y]
-        else:
+        else:     # the error messages too: driver.c names no state where no step was taken
             assert list(x) == list(y), c
 
 
