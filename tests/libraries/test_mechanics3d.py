@@ -440,7 +440,7 @@ end Lumped;
 # --- 9. structure: no transformer is ever driven backwards -------------------------------------
 
 @pytest.mark.parametrize("name", ["four_bar", "bead_on_rod", "strut_bar", "welded_pair", "four_tyres", "cylinder_lift",
-                                  "mini_machine"])
+                                  "mini_machine", "slide_on_support"])
 def test_no_transformer_is_inverted_and_no_storage_is_eliminated(name):
     """Every MTF of the library gets its flow on its input side (a backward MTF would divide by its
     modulus: a rotation entry or an offset, which passes through zero), and the penalty joints leave
@@ -551,3 +551,59 @@ def test_mini_machine_statics():
     assert r["strut_force"][-1] == pytest.approx(Aa * r["p_cap"][-1], rel=1e-6)
     # the boom stays put on the chassis (oil stiffness), the pivot's constraint error stays small
     assert abs(r["boom_angle"][-1]) < 1e-4 and np.max(r["pivot_gap"]) < 2e-5 and np.max(r["pivot_tilt"]) < 1e-6
+
+
+# --- 13. a slid PrismaticJoint carries its couple: support loads of a base with a slider out ------
+
+SLIDE_AXIS = np.array([0.8, 0.6, 0.0])               # slide_on_support.bg: horizontal, oblique
+WELD_O = np.array([0.0, 0.0, 1.0])                   # the weld point on the base
+BASE_COG, M_BASE = np.array([0.4, 0.1, 1.2]), 300.0
+JOINT_A, SLIDER_OFFSET, M_SLIDER = np.array([0.6, 0.0, 1.0]), np.array([0.3, 0.0, -0.15]), 150.0
+
+
+def support_loads(s):
+    """Statics of the rigid assembly about the weld point O (numpy, not bgc), for slides s (array):
+    the weld's force F and torque M on the base balance both weights, the slider's CoG at
+    A + s n + c.  F + sum W = 0, M + sum (r - O) x W = 0."""
+    s = np.atleast_1d(s)
+    W_base, W_slider = np.array([0, 0, -M_BASE * G]), np.array([0, 0, -M_SLIDER * G])
+    cog_slider = JOINT_A + s[:, None] * SLIDE_AXIS + SLIDER_OFFSET
+    M = -(np.cross(BASE_COG - WELD_O, W_base) + np.cross(cog_slider - WELD_O, W_slider))
+    F = -(W_base + W_slider) * np.ones((len(s), 1))
+    return F, M
+
+
+def assert_support_loads(r, s_ref, settled):
+    """The simulated weld loads after the joints' spring-in (t >= settled; the joints start unloaded)
+    against the statics; the joints' constraint errors over the whole run."""
+    F, M = support_loads(s_ref)
+    keep = r.time >= settled
+    scale = M_SLIDER * G * 1.0                            # the couple of the slider's weight per metre of slide
+    for i, c in enumerate("xyz"):
+        assert np.max(np.abs(r[f"F{c}"][keep] - F[keep, i])) < 1e-6 * (M_BASE + M_SLIDER) * G, c
+        assert np.max(np.abs(r[f"M{c}"][keep] - M[keep, i])) < 5e-6 * scale, c   # measured 9e-7 (compliance)
+    assert np.max(r["slide_gap"]) < 1e-5 and np.max(r["slide_tilt"]) < 1e-5
+    assert np.max(r["weld_gap"]) < 1e-5 and np.max(r["weld_tilt"]) < 1e-5
+
+
+@pytest.mark.slow
+def test_slid_prismatic_joint_carries_the_couple_to_the_support():
+    """A slider 1.2 m out from the joint's point on a welded base: the weld's moment holds the slider's
+    weight at its real place (the old joint applied the side force at the base's point: My was short
+    by m g s n_x = 1412 N m, Mx by 1059 N m).  Then the slider driven out at 0.5 m/s through the rod
+    port (a servo): the support moment follows the moving centre of mass."""
+    model = bgc.compile(FIX / "slide_on_support.bg")
+    still = model.simulate()
+    assert np.max(np.abs(still["s"] - 1.2)) < 1e-6              # the servo holds the slide
+    assert_support_loads(still, np.full(len(still.time), 1.2), settled=0.2)
+    # the couple is there to be carried: without it Mx and My would be off by these
+    assert abs(support_loads(1.2)[1][0, 1] - support_loads(0.0)[1][0, 1]) > 1400
+    moving = model.simulate(params={"s0": 0.2, "v": 0.5})
+    s_ref = 0.2 + 0.5 * moving.time
+    assert np.max(np.abs(moving["s"] - s_ref)) < 1e-6          # the servo tracks the ramp
+    # s is where the slider's point really is: the CoG moves along the axis from A + s n
+    cog = np.stack([moving["slider_x"], moving["slider_y"], moving["slider_z"]], axis=1)
+    assert np.max(np.abs(cog - (JOINT_A + s_ref[:, None] * SLIDE_AXIS + SLIDER_OFFSET))) < 2e-5
+    assert_support_loads(moving, s_ref, settled=0.2)
+    late = moving.time >= 0.2
+    assert np.ptp(moving["My"][late]) > 0.85 * M_SLIDER * G * 0.8   # the moment does follow the slide (0.9 m)
