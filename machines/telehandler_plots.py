@@ -38,9 +38,13 @@ def cross(a, b):
 def static_pressures(p):
     """Chamber pressures (Pa) that hold the start pose, from the statics of the boom in its plane.
 
-    The Table 3 leakage across each piston equalises the two chambers of a blocked cylinder, so at
-    rest both sides carry p = F/A_rod (A_rod: the rod's cross-section).  The tilt and slave
-    cylinders share one pressure (cap to cap, rod to rod).  p: the model's parameter values.
+    The Table 3 leakage across the lift, tilt and slave pistons equalises the two chambers of a
+    blocked cylinder, so at rest both sides carry p = F/A_rod (A_rod: the rod's cross-section);
+    they push, so p > 0.  The tilt and slave cylinders share one pressure (cap to cap, rod to rod).
+    The extension cylinder pulls (F < 0: the mobile boom hangs on the down-sloping boom) and is
+    leak-free (hyd.ext_c_leak = 0): its cap side rests at tank pressure, its rod side at -F/A_b.
+    (Equalised, it would need F/A_rod = -25 bar gauge, below what oil holds.)  p: the model's
+    parameter values.
     """
     gv = 9.80665
     s = p["extension"]
@@ -68,7 +72,8 @@ def static_pressures(p):
     us = (sp - sb) / np.linalg.norm(sp - sb)
     gravity = sum(cross(cog[g] - O, w[g]) for g in "BMA")
     F_lift = -(gravity + cross(sp - O, F_slave * us)) / cross(lp - O, ul)
-    return {"lift_p0": F_lift / area_rod["lift"], "ext_p0": F_ext / area_rod["ext"],
+    area_b_ext = math.pi / 4 * (p["hyd.ext_bore"] ** 2 - p["hyd.ext_rod_d"] ** 2)
+    return {"lift_p0": F_lift / area_rod["lift"], "ext_pa0": 0.0, "ext_pb0": -F_ext / area_b_ext,
             "level_pa0": p_level, "level_pb0": p_level,
             "F_lift": F_lift, "F_tilt": F_tilt, "F_slave": F_slave, "F_ext": F_ext}
 
@@ -80,7 +85,7 @@ def start_params(model, extension=0.0, load_mass=None):
         params["load_mass"] = load_mass
     p = dict(zip(model.parameters, model.parameter_values(params)))   # derived ones recomputed
     stat = static_pressures(p)
-    params.update({k: stat[k] for k in ("lift_p0", "ext_p0", "level_pa0", "level_pb0")})
+    params.update({k: stat[k] for k in ("lift_p0", "ext_pa0", "ext_pb0", "level_pa0", "level_pb0")})
     # start tyre deflections: a guess from the rigid statics of tests/machines/telehandler_statics.py
     # (the machine then finds its own equilibrium, without the bounce of a wrong start)
     from tests.machines.telehandler_statics import wheel_loads
@@ -92,7 +97,7 @@ def start_params(model, extension=0.0, load_mass=None):
 def equilibrium(model):
     params, stat = start_params(model)
     print("static cylinder forces (N): " + ", ".join(f"{k} = {v:.1f}" for k, v in stat.items() if k.startswith("F_")))
-    for k in ("lift_p0", "ext_p0", "level_pa0", "level_pb0"):
+    for k in ("lift_p0", "ext_pa0", "ext_pb0", "level_pa0", "level_pb0"):
         print(f"  parameter {k} = {params[k]:.6g};")
     r = model.simulate(t_end=4.0, dt=0.01, params=params)
     k = model.parameters["k_tyre"]
