@@ -115,3 +115,37 @@ def test_extended_boom_shifts_the_load_to_the_front_as_the_statics_say(machine):
     assert expected["RL"] < wheel_loads(640.0)["RL"] - 1000          # 0.5 t less on the rear axle
     for w in WHEELS:
         assert r["wheel_" + w][-1] == pytest.approx(expected[w], rel=0.01), w
+
+
+def hanging_weight_along_the_boom(load_mass=640.0):
+    """N: the weight of what the extension cylinder holds (mobile boom, tilt housing, attachment,
+    tilt piston, load; Table 2) along the boom axis through the boom's and mobile boom's CoGs."""
+    m = sum(TABLE2[k][0] for k in ("mobile_boom", "flip_cylinder_housing", "attachment",
+                                   "flip_cylinder_piston")) + load_mass
+    dx = TABLE2["mobile_boom"][1] - TABLE2["boom"][1]
+    dz = TABLE2["mobile_boom"][3] - TABLE2["boom"][3]
+    return m * 9.80665 * -dz / np.hypot(dx, dz)
+
+
+@pytest.mark.slow
+def test_extension_cylinder_holds_the_mobile_boom_in_tension_above_the_cavitation_floor(machine):
+    """At rest the leak-free extension cylinder (hyd.ext_c_leak = 0) carries the hanging weight on
+    its rod side with the cap side at tank pressure: no chamber below what oil holds (the old
+    linear oil held it at -25 bar gauge on both sides).  With the Table 3 leakage across its
+    piston instead, the rod side feeds the cap side, which cannot go below the floor to balance it:
+    the mobile boom creeps out at the leak rate c_leak*(pb - pa)/A_b, the cap side cavitating."""
+    F = hanging_weight_along_the_boom()                       # 3152 N
+    aa, ab = np.pi / 4 * 0.060 ** 2, np.pi / 4 * (0.060 ** 2 - 0.040 ** 2)     # Table 3: 60/40 mm
+    r = machine.simulate(t_end=2.0, dt=0.01)
+    assert r["p_ext_a"][-1] == pytest.approx(0.0, abs=2e3)                      # Pa, tank pressure
+    assert r["p_ext_b"][-1] == pytest.approx(F / ab, rel=2e-3)                  # 20.1 bar
+    c_leak = 0.01e-3 / 60 / 1e5                                                # Table 3
+    r = machine.simulate(t_end=2.0, dt=0.01, params={"hyd.ext_c_leak": c_leak})
+    pa, pb = r["p_ext_a"], r["p_ext_b"]
+    assert pa.min() + 101325.0 > 1000.0                       # absolute, above p_vap
+    assert pa[-1] + 101325.0 < 0.5e5                          # the cap side is a cavity
+    assert ab * pb[-1] - aa * pa[-1] == pytest.approx(F, rel=5e-3)              # still holds it
+    late = r.time >= 1.0
+    v = np.polyfit(r.time[late], r["slide_s"][late], 1)[0]
+    assert v == pytest.approx(np.mean(c_leak * (pb[late] - pa[late]) / ab), rel=0.05)   # ~2 mm/s
+    assert r["slide_s"][-1] - r["slide_s"][0] > 2e-3
