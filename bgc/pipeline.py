@@ -128,6 +128,10 @@ def summary(cg, eq, jac=None, states: bool = False, verbose: bool = False) -> st
     lines.append(f"causality: {len(integral)} storage in integral causality, "
                  f"{len(cg.derivative)} in derivative causality"
                  + (f" ({_names(list(cg.derivative), verbose, '--verbose')})" if cg.derivative else ""))
+    lines.append("constraints: " + (f"{len(cg.derivative)} dependent storage eliminated (derivative causality, "
+                                    "solved with the others in C: see the loops below)" if cg.derivative else
+                                    "none eliminated: every storage is a state (joints, if any, are compliant "
+                                    "elements, as in mechanics3d)"))
     if not eq.loops:
         lines.append("algebraic loops: none")
     loop_lines = []

@@ -42,6 +42,8 @@ def test_check_summary_gives_counts_and_cuts_long_lists(tmp_path):
     shown = ", ".join(f"c{i}.q" for i in range(SUMMARY_NAMES))
     assert lines[2] == f"states: {shown}, ... ({n - SUMMARY_NAMES} more; --states lists all)"
     assert not any(line.startswith(("inputs:", "parameters:")) for line in lines)
+    assert ("constraints: none eliminated: every storage is a state (joints, if any, are compliant elements, "
+            "as in mechanics3d)") in lines
     every = "states: " + ", ".join(f"c{i}.q" for i in range(n))
     assert every in bgc("check", path, "--states").stdout.splitlines()
     verbose = bgc("check", path, "--verbose").stdout.splitlines()

@@ -39,6 +39,7 @@ def test_structure_and_state_count(merged, two_r):
     assert merged.states.get("manipulator.hlink.spring.q") is not None
     # one degree of freedom per joint: the link CoG inertias are eliminated through the mass matrix
     assert "8 in derivative causality" in report and "linear system (mass matrix) in C" in report
+    assert "constraints: 8 dependent storage eliminated" in report
     assert "algebraic loop solved by Newton iteration in C: confluence.logic2.law, confluence.check.law" in two_r.report
     assert "algebraic loop solved" not in report      # the merged R removes the loop (paper Fig. 11b)
 
