@@ -1,4 +1,5 @@
-"""Checks on the files a command will write, made before anything is compiled or simulated.
+"""Checks on the files a command will write, made before anything is compiled or simulated, and the
+atomic write that replaces a result file (write_atomically).
 
 Results never go over a model source or an input of the run (not even with --force), a folder is
 not a file, the folder of an output must exist, and an existing result is replaced only with --force.
@@ -81,3 +82,21 @@ def check_output_folder(label: str, path, force: bool, names, protected=()) -> N
         ancestor = ancestor.parent
     if not ancestor.is_dir() or not os.access(ancestor, os.W_OK):
         raise BgcError(f"{label} {path}: cannot create it: {ancestor} is not a writable folder")
+
+
+def write_atomically(path: Path, text: str | None = None, data: bytes | None = None, save=None) -> None:
+    """Write `text` or `data` (or call `save(tmp_path)`) to a temporary file beside `path`, then rename it
+    over `path`: a reader, or a run killed meanwhile, sees the old file or the new one, never half of one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        if save is not None:
+            save(tmp)
+        elif data is not None:
+            tmp.write_bytes(data)
+        else:
+            tmp.write_text(text)
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()

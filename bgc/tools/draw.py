@@ -16,13 +16,13 @@ the sorted equations, bgc/middle), never from the source text:
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import sympy as sp
 
 from ..diagnostics import BgcError
+from ..output_paths import write_atomically
 from ..middle import elements
 
 HALF_ARROW, STROKE = "lvee", "tee"
@@ -191,13 +191,7 @@ def render(dot_text: str, out, force: bool = False) -> Path:
     except graphviz.ExecutableNotFound:
         raise BgcError("Graphviz's `dot` program is not installed", None,
                        hint="install it: apt-get install graphviz (make setup does)") from None
-    partial = out.with_name(f".{out.name}.tmp{os.getpid()}")
-    try:
-        partial.write_bytes(data)
-        os.replace(partial, out)
-    finally:
-        if partial.exists():
-            partial.unlink()
+    write_atomically(out, data=data)
     return out
 
 

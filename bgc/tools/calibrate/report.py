@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,7 +16,7 @@ from typing import Callable
 
 import numpy as np
 
-from ...output_paths import check_output_folder
+from ...output_paths import check_output_folder, write_atomically as _atomic_write
 from ...units import Unit
 
 #: a bias is significant when |mean| > BIAS_Z standard errors of the mean (0.3 % false alarms on white noise)
@@ -225,21 +224,6 @@ def check_report_dir(folder, force: bool, top: str, outputs, protected) -> None:
     """Before calibrating: the report folder is a folder, and it is not the home of a file of the run that
     the report would replace (`protected`: (path, what) pairs); one that holds files needs `force`."""
     check_output_folder("report folder", folder, force, report_files(top, outputs), protected)
-
-
-def _atomic_write(path: Path, text: str | None = None, save=None) -> None:
-    """Write `text` (or call `save(tmp_path)`) to a temporary file beside `path`, then rename it over
-    `path`: a reader, or a run killed meanwhile, sees the old file or the new one, never half of one."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        if save is not None:
-            save(tmp)
-        else:
-            tmp.write_text(text)
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 @dataclass
