@@ -57,6 +57,22 @@ def operating_point(model, t: float | None, inputs: dict, x: dict | None = None,
     return t, np.array([r[s][-1] for s in states])
 
 
+STEP = 1e-6     # central differences of C, B, D: a step of STEP times the variable's own size
+
+
+def _step(value: float, floor: float) -> float:
+    """The central-difference step for a variable at `value`: relative to its size, and not below the
+    size `floor` under which it is noise.  (A step of 1e-6 absolute, as before, was 37 % of a chamber's
+    2.7e-6 m^3 oil state and gave a wrong C with exit code 0.)"""
+    return STEP * max(abs(value), floor)
+
+
+def _state_floor(model) -> float:
+    """The size below which a state is noise to the solver: atol / rtol of the model's experiment."""
+    rtol, atol = model._tolerances(None, None)
+    return max(atol / rtol, 1e-12)
+
+
 def linearize(model, inputs: list[str], outputs: list[str], t: float | None = None, x: dict | None = None,
               input_values: dict | None = None, params: dict | None = None) -> LinearModel:
     for u in inputs:
@@ -77,8 +93,9 @@ def linearize(model, inputs: list[str], outputs: list[str], t: float | None = No
     yi = [model.outputs.index(o) for o in outputs]
     n = x0.size
     C = np.zeros((len(outputs), n))
+    floor = _state_floor(model)
     for j in range(n):
-        h = 1e-6 * max(abs(x0[j]), 1.0)
+        h = _step(x0[j], floor)
         xp, xm = x0.copy(), x0.copy()
         xp[j] += h
         xm[j] -= h
@@ -86,7 +103,7 @@ def linearize(model, inputs: list[str], outputs: list[str], t: float | None = No
     B = np.zeros((n, len(inputs)))
     D = np.zeros((len(outputs), len(inputs)))
     for j, u in enumerate(inputs):
-        h = 1e-6 * max(abs(u0[u]), 1.0)
+        h = _step(u0[u], 1.0)
         up, um = dict(u0, **{u: u0[u] + h}), dict(u0, **{u: u0[u] - h})
         B[:, j] = (model.rhs(t0, x0, params, up) - model.rhs(t0, x0, params, um)) / (2 * h)
         D[:, j] = (model.outputs_at(t0, x0, params, up)[yi] - model.outputs_at(t0, x0, params, um)[yi]) / (2 * h)

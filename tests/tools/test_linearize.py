@@ -44,6 +44,52 @@ def test_linear_model_follows_the_nonlinear_tank_for_a_small_step():
     assert np.max(np.abs(nonlinear - y)) < 0.01 * np.max(np.abs(nonlinear))
 
 
+SMALL_STATE = """
+model SmallChamber "1 L of oil with entrained air (its state, the oil's compression, is ~3e-6 m^3) drained by an orifice"
+  import hydraulics.*;
+  input Q_in = 1e-4 "m^3/s";
+  Sf pump(f = Q_in);
+  0 node;
+  Volume volume(V = 1e-3);
+  Orifice orifice(A = 1e-5);
+  Se tank(e = 0);
+  bond pump -> node;
+  bond node -> volume.a;
+  bond node -> orifice.a;
+  bond orifice.b -> tank;
+  output p = volume.p "Pa";
+  experiment(atol = 1e-15);
+end SmallChamber;
+"""
+
+
+def test_output_matrix_of_a_small_state_is_exact():
+    """C = dp/dq of an oil volume whose state is 2.7e-6 m^3 against the air-content law differentiated
+    here; the static gain -C A^-1 B equals the slope of the orifice's steady state.  (The old step,
+    1e-6 absolute, was 37 % of the state: C came out 15 % high, with exit code 0.)"""
+    from scipy.optimize import brentq
+
+    model = bgc.compile(source=SMALL_STATE)
+    lin = linearize(model, ["Q_in"], ["p"], t=1.0)
+    V, beta, air, pa, pv = 1e-3, 1.5e9, 0.005, 101325.0, 1000.0      # hydraulics.Volume's defaults
+    lc, lg = 1 - (pa - pv) / beta, 1 - air + air * (pa - pv) / beta
+    lk = air * (pa - pv) * lc
+
+    def p_of(q):
+        r = 1 + q / V
+        return beta * (math.sqrt((lc - r * lg) ** 2 + 4 * r * lk / beta) - (lc - r * lg)) / 2 + pv - pa
+    q = lin.x0[0]
+    h = 1e-3 * q
+    assert lin.C[0, 0] == pytest.approx((p_of(q + h) - p_of(q - h)) / (2 * h), rel=1e-6)
+    cq = 0.62 * math.sqrt(2 / 860.0)
+
+    def p_ss(Q):
+        return brentq(lambda p: cq * 1e-5 * p / (p * p + 1e8) ** 0.25 - Q, 0.0, 1e8)
+    slope = (p_ss(1e-4 + 1e-9) - p_ss(1e-4 - 1e-9)) / 2e-9
+    gain = (-lin.C @ np.linalg.solve(lin.A, lin.B) + lin.D)[0, 0]
+    assert gain == pytest.approx(slope, rel=1e-5)
+
+
 def test_linearize_command(tmp_path):
     r = run_cli("linearize", EXAMPLES / "mass_spring_damper.bg", "--inputs", "F", "--outputs", "x", "--symbolic",
                 "--bode", tmp_path / "b.png")
