@@ -26,6 +26,12 @@ WHEELS = ("FL", "FR", "RL", "RR")
 POSITIONS = {"A": 0.0, "B": 0.25, "C": 0.5, "D": 0.75, "E": 1.0, "F": 1.235}
 
 
+def save(fig, name: str) -> None:
+    """Lay the figure out and write it to machines/plots/NAME (110 dpi, as the other machines' plots)."""
+    fig.tight_layout()
+    fig.savefig(PLOTS / name, dpi=110)
+
+
 def compile_machine():
     return bgc.compile(str(MODEL), model="TelehandlerT164")
 
@@ -165,8 +171,7 @@ def raise_lower(model, plt):
         ax.legend(loc="upper left", ncol=4)
         ax.grid(True, alpha=0.3)
     axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(PLOTS / "telehandler_raise_lower.png", dpi=110)
+    save(fig, "telehandler_raise_lower.png")
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot([row[1] for row in rows], [row[2] / 1e3 for row in rows], "o-", label="minimum rear wheel load")
     for row in rows:
@@ -177,8 +182,7 @@ def raise_lower(model, plt):
     ax.set_title("raise/lower cycle with 640 kg: minimum rear wheel load")
     ax.legend()
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(PLOTS / "telehandler_min_rear_load.png", dpi=110)
+    save(fig, "telehandler_min_rear_load.png")
     return runs
 
 
@@ -224,8 +228,7 @@ def load_chart(model, plt):
     ax2.set_ylabel("tipping load (kg)")
     ax2.set_title("load where the rear wheels unload (boom at -18.5 deg)")
     ax2.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(PLOTS / "telehandler_load_chart.png", dpi=110)
+    save(fig, "telehandler_load_chart.png")
     return table, tipping
 
 
@@ -247,8 +250,7 @@ def levelling(model, plt):
     ax.set_title("self-levelling over a lift cycle (raise 0.4-10.2 s, lower 12.4-18.2 s), position A")
     ax.legend()
     ax.grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(PLOTS / "telehandler_levelling.png", dpi=110)
+    save(fig, "telehandler_levelling.png")
     return out
 
 
