@@ -1,6 +1,7 @@
 """The AUSA T164 telehandler's experiments (machines/telehandler_t164.bg) and their plots.
 
     python machines/telehandler_plots.py --equilibrium   # start values that hold the Table 2 pose
+    python machines/telehandler_plots.py --fit-levelling # slave and tilt pins that level the fork
     python machines/telehandler_plots.py                 # every experiment, plots into machines/plots/
     python machines/telehandler_plots.py --only raise_lower,load_chart,levelling,realtime
 
@@ -111,6 +112,61 @@ def equilibrium(model):
         print(f"  parameter d0_{wh.lower()} = {r['wheel_' + wh][-1] / k:.7f};   // {r['wheel_' + wh][-1]:.1f} N")
     print("boom angle moved", r["boom_angle"][-1] - r["boom_angle"][0], "rad; fork", r["fork_angle"][-1], "rad")
     return r
+
+
+PIN_NAMES = ("slave_base_x", "slave_base_z", "slave_pin_x", "slave_pin_z",
+             "tilt_base_x", "tilt_base_z", "tilt_pin_x", "tilt_pin_z")
+BOOM_TRAVEL = math.radians(69.6)   # rad, the boom's rotation over the lift cylinder's 689 mm (its pins)
+
+
+def levelling_cost(p, heavy=1600.0):
+    """The fit's objective (deg): the largest kinematic error plus the largest leak-equalisation
+    error at `heavy` kg over the boom's travel, with penalties that keep the cylinders buildable:
+    the slave's travel within its stroke (Table 3: 344 mm, 10 mm start), closed lengths between
+    stroke + 0.12 m and stroke + 0.35 m (the end caps and the rod guide of a cylinder of this size),
+    the slave's base on the platform ahead of its rear end (x >= -2.40 m: the rear axle at -1.75 m
+    plus a 0.65 m overhang, an estimate), and the tilt's levelling travel within its 268 mm with
+    30 mm left to crowd."""
+    from tests.machines.telehandler_levelling import levelling, pins, slave_length
+    try:
+        lev = levelling({**p, "load_mass": heavy, "m_load": heavy}, np.linspace(0.0, BOOM_TRAVEL, 15))
+    except ValueError:                        # no attachment angle follows the slave: not a loop
+        return 1e3
+    g = pins(p)
+    d_slave = slave_length(g, BOOM_TRAVEL) - slave_length(g, 0.0)
+    d_tilt = 0.5625 * d_slave
+    tilt_x0 = d_tilt + 0.02
+    from tests.machines.telehandler_levelling import tilt_length
+    slave_closed, tilt_closed = slave_length(g, 0.0) - 0.01, tilt_length(g, 0.0) - tilt_x0
+    penalty = 1e6 * (max(0.0, d_slave - 0.329) ** 2 + max(0.0, 0.464 - slave_closed) ** 2
+                     + max(0.0, slave_closed - 0.694) ** 2 + max(0.0, -2.40 - p["slave_base_x"]) ** 2
+                     + max(0.0, tilt_x0 - 0.238) ** 2 + max(0.0, 0.388 - tilt_closed) ** 2
+                     + max(0.0, tilt_closed - 0.618) ** 2)
+    if np.any(np.diff(np.sign(lev["arm"]))):
+        penalty += 100.0                      # the tilt crank passes its dead centre
+    return math.degrees(np.abs(lev["kinematic"]).max() + np.abs(lev["leak"]).max()) + penalty
+
+
+def fit_levelling(model):
+    """Polish the slave and tilt pins (Nelder-Mead from the model's values) on levelling_cost and
+    print them with the levelling they give; the model's values are the result of this fit (from a
+    perturbed start, the former estimates)."""
+    from scipy.optimize import minimize
+    from tests.machines.telehandler_levelling import levelling
+    p = dict(zip(model.parameters, model.parameter_values({})))
+    cost = lambda v: levelling_cost({**p, **dict(zip(PIN_NAMES, v))})
+    v0 = np.array([p[n] for n in PIN_NAMES])
+    res = minimize(cost, v0, method="Nelder-Mead", options={"maxiter": 4000, "xatol": 1e-5, "fatol": 1e-6})
+    print(f"levelling cost {cost(v0):.3f} deg -> {res.fun:.3f} deg")
+    best = {**p, **dict(zip(PIN_NAMES, res.x))}
+    for n in PIN_NAMES:
+        print(f"  parameter {n} = {best[n]:.4f};")
+    for mass in (0.0, 1600.0):
+        lev = levelling({**best, "m_load": mass}, np.linspace(0.0, BOOM_TRAVEL, 15))
+        print(f"  {mass:6.0f} kg: kinematic {np.degrees(lev['kinematic']).min():+.3f} .. {np.degrees(lev['kinematic']).max():+.3f} deg,"
+              f" leak {np.degrees(lev['leak']).min():+.3f} .. {np.degrees(lev['leak']).max():+.3f} deg,"
+              f" loop {lev['p_eq'].min() / 1e5:.0f}-{lev['p_eq'].max() / 1e5:.0f} bar, tilt arm {lev['arm'].min():.3f}-{lev['arm'].max():.3f} m")
+    return best
 
 
 LIFT_CYCLE = HERE / "inputs" / "telehandler_lift_cycle.csv"
@@ -265,11 +321,15 @@ def realtime(model):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--equilibrium", action="store_true")
+    ap.add_argument("--fit-levelling", action="store_true", help="fit the slave and tilt pins, print them")
     ap.add_argument("--only", default="")
     args = ap.parse_args(argv)
     model = compile_machine()
     if args.equilibrium:
         equilibrium(model)
+        return 0
+    if args.fit_levelling:
+        fit_levelling(model)
         return 0
     import matplotlib
     matplotlib.use("Agg")
