@@ -3,7 +3,7 @@
     python machines/telehandler_plots.py --equilibrium   # start values that hold the Table 2 pose
     python machines/telehandler_plots.py --fit-levelling # slave and tilt pins that level the fork
     python machines/telehandler_plots.py                 # every experiment, plots into machines/plots/
-    python machines/telehandler_plots.py --only raise_lower,load_chart,levelling,realtime
+    python machines/telehandler_plots.py --only raise_lower,stop,levelling,extension,tilt,load_chart,paper,realtime
 
 Each experiment prints what it measured; machines/README.md has the figures and the numbers.
 """
@@ -85,9 +85,10 @@ def static_pressures(p):
             "F_lift": F_lift, "F_tilt": F_tilt, "F_slave": F_slave, "F_ext": F_ext}
 
 
-def start_params(model, extension=0.0, load_mass=None):
-    """Parameters for a start at rest: the static pressures of this pose and load."""
-    params = {"extension": extension}
+def start_params(model, extension=0.0, load_mass=None, **overrides):
+    """Parameters for a start at rest: the static pressures of this pose and load (with any other
+    parameter values in `overrides`, e.g. other pins)."""
+    params = {"extension": extension, **overrides}
     if load_mass is not None:
         params["load_mass"] = load_mass
     p = dict(zip(model.parameters, model.parameter_values(params)))   # derived ones recomputed
@@ -200,6 +201,36 @@ def nominal_wheel_load(model, load_mass):
     return sum(p["M" + g] for g in "PRBMA") * 9.80665 / 4
 
 
+def STEADY(t):
+    """The lift cycle's steady movement: more than 1.2 s after the valve last moved."""
+    return ((t > 1.6) & (t < 10.2)) | ((t > 13.6) & (t < 18.2))
+
+
+def lift_cycle_with_ramps(ramp):
+    """The lift cycle with each valve movement taking `ramp` seconds instead of 0.2 s."""
+    t = np.array([0, 0.2, 0.2 + ramp, 10.2, 10.2 + ramp, 12.2, 12.2 + ramp, 18.2, 18.2 + ramp, 30.0])
+    return t, np.array([0, 0, 1, 1, 0, 0, -1, -1, 0, 0.0])
+
+
+def stop_study(model, extension=1.235, ramps=(0.2, 1.0, 2.0)):
+    """The end of the lowering at F: the smallest rear wheel load against how fast the lift valve
+    closes (the command's ramp), and the lowering speed and cap-side pressure swing at the stop."""
+    params, _ = start_params(model, extension=extension)
+    x0 = settled_state(model, params)
+    print(f"stop of the lowering at extension {extension} m, 640 kg: valve closing ramp -> smallest rear wheel load")
+    out = {}
+    for ramp in ramps:
+        r = model.simulate(t_end=25.0, dt=0.02, params=params, x0=x0, inputs={"u_lift": lift_cycle_with_ramps(ramp)})
+        rear = np.minimum(r["wheel_RL"], r["wheel_RR"])
+        rate = np.gradient(np.degrees(r["boom_angle"]), r.time)
+        after = r.time > 18.2
+        out[ramp] = rear[after].min()
+        print(f"  ramp {ramp:3.1f} s: smallest rear {rear[after].min():6.0f} N (steady lowering {rear[STEADY(r.time) & (r.time > 12)].min():.0f} N),"
+              f" lowering {-rate[(r.time > 16) & (r.time < 18)].mean():.1f} deg/s, rebound up to {rate[after].max():+.1f} deg/s,"
+              f" lift cap {r['p_lift_a'][after].min() / 1e5:.0f}-{r['p_lift_a'][after].max() / 1e5:.0f} bar after the stop")
+    return out
+
+
 def raise_lower(model, plt):
     """Boom raise and lower with 640 kg at the extension positions A-F: wheel loads, minimum rear load."""
     rows, runs = [], {}
@@ -207,13 +238,13 @@ def raise_lower(model, plt):
         r, cpu = run_cycle(model, extension=s)
         runs[name] = r
         rear = np.minimum(r["wheel_RL"], r["wheel_RR"])
-        rows.append((name, s, rear.min(), r.time[int(np.argmin(rear))], max(r["wheel_FL"].max(), r["wheel_FR"].max()),
-                     np.degrees(r["boom_angle"].max()), cpu))
+        rows.append((name, s, rear[STEADY(r.time)].min(), rear.min(), r.time[int(np.argmin(rear))],
+                     max(r["wheel_FL"].max(), r["wheel_FR"].max()), np.degrees(r["boom_angle"].max()), cpu))
     w4 = nominal_wheel_load(model, 640.0)
     print(f"raise/lower, 640 kg (nominal wheel load W/4 = {w4:.0f} N):")
-    print("  pos  ext (m)  min rear (N)  at t (s)  max front (N)  top boom angle (deg)  CPU (s)")
+    print("  pos  ext (m)  min rear steady (N)  min rear (N)  at t (s)  max front (N)  top boom angle (deg)  CPU (s)")
     for row in rows:
-        print("  {}    {:5.3f}   {:8.0f}      {:5.2f}     {:8.0f}        {:5.1f}            {:5.1f}".format(*row))
+        print("  {}    {:5.3f}   {:8.0f}           {:8.0f}      {:5.2f}     {:8.0f}        {:5.1f}            {:5.1f}".format(*row))
     fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     for ax, name in zip(axes, ("A", "E")):
         r = runs[name]
@@ -229,9 +260,10 @@ def raise_lower(model, plt):
     axes[-1].set_xlabel("time (s)")
     save(fig, "telehandler_raise_lower.png")
     fig, ax = plt.subplots(figsize=(7, 4))
-    ax.plot([row[1] for row in rows], [row[2] / 1e3 for row in rows], "o-", label="minimum rear wheel load")
+    ax.plot([row[1] for row in rows], [row[3] / 1e3 for row in rows], "o-", label="minimum rear wheel load")
+    ax.plot([row[1] for row in rows], [row[2] / 1e3 for row in rows], "s--", label="minimum while moving steadily")
     for row in rows:
-        ax.annotate(row[0], (row[1], row[2] / 1e3), textcoords="offset points", xytext=(4, 4))
+        ax.annotate(row[0], (row[1], row[3] / 1e3), textcoords="offset points", xytext=(4, 4))
     ax.axhline(w4 / 1e3, color="grey", ls=":", label="W/4")
     ax.set_xlabel("extension (m)")
     ax.set_ylabel("kN")
@@ -242,72 +274,231 @@ def raise_lower(model, plt):
     return runs
 
 
-def static_rear_load(model, extension, load_mass):
-    """The smaller rear wheel load at rest at this pose and load (N), after settling."""
+def statics_pose(p):
+    """Keyword arguments for tests/machines/telehandler_statics.py's pose: the model's pivot and head
+    pin (estimates), so the independent statics turn the boom about the same pin."""
+    return {"hinge": (p["hinge_x"], p["hinge_z"]), "head": (p["head_x"], p["head_z"])}
+
+
+def full_raise():
+    """The lift command of the load chart: a full raise from 0.4 s until the lift cylinder's stop."""
+    return np.array([0.0, 0.2, 0.4, 30.0]), np.array([0.0, 0.0, 1.0, 1.0])
+
+
+CHART_ANGLES = np.array([-10.0, 0.0, 10.0, 20.0, 30.0, 40.0, 48.0])   # deg, boom angles of the chart
+CHART_LOADS = (0.0, 400.0)          # kg: two loads every position carries; the rear load is linear in it
+
+
+def rear_during_raise(model, extension, load_mass):
+    """(boom angle deg, smaller rear wheel load N) over a slow full raise from rest at this pose:
+    at 5 deg/s the boom's inertia forces are ~1 % of its weight, so away from the start the loads
+    are the statics of each angle.  The first point is the rest at the Table 2 angle."""
     params, _ = start_params(model, extension=extension, load_mass=load_mass)
-    r = model.simulate(t_end=3.0, dt=0.05, params=params)
-    if min(r["wheel_RL"].min(), r["wheel_RR"].min()) <= 0.0:
-        return np.nan                          # a rear wheel lifted: tipped
-    return min(r["wheel_RL"][-1], r["wheel_RR"][-1])
+    x0 = settled_state(model, params)
+    r = model.simulate(t_end=15.0, dt=0.05, params=params, x0=x0, inputs={"u_lift": full_raise()})
+    rear = np.minimum(r["wheel_RL"], r["wheel_RR"])
+    angle = np.degrees(r["boom_angle"])
+    steady = (r.time > 1.5) & (np.gradient(angle, r.time) > 1.0)     # moving, past the start transient
+    return np.concatenate([[angle[0]], angle[steady]]), np.concatenate([[rear[0]], rear[steady]])
 
 
 def load_chart(model, plt):
-    """Minimum rear wheel load at rest against extension and fork load; the tipping load where it is 0."""
-    loads = np.array([0.0, 400.0, 800.0, 1200.0, 1600.0])
-    table, tipping = {}, {}
+    """Tipping load against boom angle and extension: from slow raises with 0 and 400 kg, the load
+    where the smaller rear wheel load, extrapolated linearly in the fork load, reaches zero; beside
+    it the independent statics (tests/machines/telehandler_statics.py) at the same pose."""
+    from tests.machines.telehandler_statics import tipping_load
+    p = dict(zip(model.parameters, model.parameter_values({})))
+    theta0 = math.degrees(p["theta0"])
+    angles = np.concatenate([[theta0], CHART_ANGLES])
+    sim, stat = {}, {}
     for name, s in POSITIONS.items():
-        rear = []
-        for m in loads:
-            try:
-                rear.append(static_rear_load(model, s, m))
-            except bgc.SolverError:           # tipped over: the rear wheels lifted off
-                rear.append(np.nan)
-        rear = np.array(rear)
-        table[name] = rear
-        ok = np.isfinite(rear)
-        slope, icpt = np.polyfit(loads[ok], rear[ok], 1)          # at rest the statics are linear in the load
-        tipping[name] = -icpt / slope
-    print("load chart at the Table 2 boom angle (-18.5 deg): smaller rear wheel load at rest (N)")
-    print("  pos  " + "  ".join(f"{m:6.0f} kg" for m in loads) + "   tipping load (kg)")
+        curves = [rear_during_raise(model, s, m) for m in CHART_LOADS]
+        rear = [np.concatenate([[c[1][0]], np.interp(CHART_ANGLES, c[0][1:], c[1][1:], left=np.nan, right=np.nan)])
+                for c in curves]
+        slope = (rear[1] - rear[0]) / (CHART_LOADS[1] - CHART_LOADS[0])
+        sim[name] = CHART_LOADS[0] - rear[0] / slope
+        stat[name] = np.array([tipping_load(extension=s, boom_rotation=math.radians(a - theta0), **statics_pose(p))
+                               for a in angles])
+    print("load chart: tipping load (kg) against boom angle, bgc (slow raise, 0 and 400 kg) / independent statics")
+    print("  pos  " + "  ".join(f"{a:11.1f}" for a in angles) + "   (deg)")
     for name in POSITIONS:
-        print(f"  {name}    " + "  ".join(f"{v:9.0f}" for v in table[name]) + f"   {tipping[name]:8.0f}")
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
-    for name, s in POSITIONS.items():
-        ax1.plot(loads, table[name] / 1e3, "o-", label=f"{name} ({s:.2f} m)")
-    ax1.axhline(0, color="k", lw=0.8)
-    ax1.set_xlabel("fork load (kg)")
-    ax1.set_ylabel("smaller rear wheel load (kN)")
-    ax1.legend(title="extension")
-    ax1.grid(True, alpha=0.3)
-    ax2.plot(list(POSITIONS.values()), [tipping[n] for n in POSITIONS], "s-")
-    ax2.set_xlabel("extension (m)")
-    ax2.set_ylabel("tipping load (kg)")
-    ax2.set_title("load where the rear wheels unload (boom at -18.5 deg)")
-    ax2.grid(True, alpha=0.3)
+        print(f"  {name}    " + "  ".join(f"{a:5.0f}/{b:5.0f}" for a, b in zip(sim[name], stat[name])))
+    fig, ax = plt.subplots(figsize=(9, 5))
+    for i, (name, s) in enumerate(POSITIONS.items()):
+        line, = ax.plot(angles, sim[name], "o-", label=f"{name} ({s:.2f} m)")
+        ax.plot(angles, stat[name], ":", color=line.get_color())
+    ax.axhline(640, color="grey", ls="--", lw=0.8)
+    ax.annotate("640 kg: every movement allowed (paper, Sec. 4.1.1)", (angles[0], 660), fontsize=8)
+    ax.axhline(1600, color="grey", ls="--", lw=0.8)
+    ax.annotate("1600 kg: the paper's heaviest test load", (angles[0], 1620), fontsize=8)
+    ax.set_xlabel("boom angle (deg)")
+    ax.set_ylabel("tipping load (kg)")
+    ax.set_title("load chart: fork load at which a rear wheel unloads (dots: bgc, dotted: statics)")
+    ax.legend(title="extension", ncol=3, fontsize=8)
+    ax.grid(True, alpha=0.3)
     save(fig, "telehandler_load_chart.png")
-    return table, tipping
+    return angles, sim, stat
+
+
+EXT_LIFT = HERE / "inputs" / "telehandler_extension_lift.csv"
+EXT_EXT = HERE / "inputs" / "telehandler_extension_ext.csv"
+TILT_CYCLE = HERE / "inputs" / "telehandler_tilt_cycle.csv"
+
+
+def load_input(path):
+    data = np.loadtxt(path, delimiter=",", skiprows=1)
+    return data[:, 0], data[:, 1]
+
+
+def rest_ends(r, commands, quiet=1.5):
+    """Indices where every valve command has been 0 for at least `quiet` s: the ends of the rests."""
+    busy = np.zeros(len(r.time), dtype=bool)
+    for c in commands:
+        busy |= np.abs(np.interp(r.time, *c)) > 1e-9
+    ends, since = [], None
+    for i, t in enumerate(r.time):
+        if busy[i]:
+            if since is not None and r.time[i - 1] - since >= quiet:
+                ends.append(i - 1)
+            since = None
+        elif since is None:
+            since = t
+    if since is not None and r.time[-1] - since >= quiet:
+        ends.append(len(r.time) - 1)
+    return ends
+
+
+def extension_cycle(model, plt):
+    """Raise the boom to about horizontal with 640 kg, extend the mobile boom to its stop (F),
+    retract it, lower: the wheel loads over time, and at each rest the rear loads against the
+    independent statics of the pose the run reached (its boom angle and slide)."""
+    from tests.machines.telehandler_statics import wheel_loads
+    params, _ = start_params(model)
+    x0 = settled_state(model, params)
+    inputs = {"u_lift": load_input(EXT_LIFT), "u_ext": load_input(EXT_EXT)}
+    r = model.simulate(t_end=32.0, dt=0.02, params=params, x0=x0, inputs=inputs)
+    p = dict(zip(model.parameters, model.parameter_values({})))
+    print("extension cycle, 640 kg: at rest, bgc / independent statics of the reached pose (N)")
+    rows = []
+    for i in rest_ends(r, inputs.values()):
+        stat = wheel_loads(640.0, extension=r["slide_s"][i], boom_rotation=r["boom_angle"][i] - p["theta0"],
+                           **statics_pose(p))
+        rows.append((r.time[i], r["slide_s"][i], math.degrees(r["boom_angle"][i]),
+                     r["wheel_RL"][i] + r["wheel_RR"][i], stat["RL"] + stat["RR"]))
+        print("  t {:5.1f} s  slide {:5.3f} m  boom {:5.1f} deg  rear axle {:7.0f} / {:7.0f}".format(*rows[-1]))
+    rear = np.minimum(r["wheel_RL"], r["wheel_RR"])
+    print(f"  smallest rear wheel load {rear.min():.0f} N at {r.time[np.argmin(rear)]:.2f} s")
+    fig, (ax, axs) = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
+    for w in WHEELS:
+        ax.plot(r.time, r["wheel_" + w] / 1e3, label=w)
+    ax.set_ylabel("wheel load (kN)")
+    ax.set_title("640 kg: raise 0.4-3.8 s, extend 6-16 s, retract 18.5-24.5 s, lower 26.5-28.5 s")
+    ax.legend(ncol=4)
+    ax.grid(True, alpha=0.3)
+    axs.plot(r.time, r["slide_s"], label="slide (m)")
+    axs.set_ylabel("extension (m)")
+    ax2 = axs.twinx()
+    ax2.plot(r.time, np.degrees(r["boom_angle"]), "k--", lw=0.8)
+    ax2.set_ylabel("boom angle (deg, dashed)")
+    axs.set_xlabel("time (s)")
+    axs.grid(True, alpha=0.3)
+    save(fig, "telehandler_extension.png")
+    return r, rows
+
+
+def tilt_cycle(model, plt):
+    """Crowd and dump the fork with 640 kg at the Table 2 pose: the wheel loads and the fork angle."""
+    params, _ = start_params(model)
+    x0 = settled_state(model, params)
+    u = load_input(TILT_CYCLE)
+    r = model.simulate(t_end=12.0, dt=0.02, params=params, x0=x0, inputs={"u_tilt": u})
+    fork = np.degrees(r["fork_angle"] - r["fork_angle"][0])
+    print(f"tilt cycle, 640 kg: fork {fork.min():+.1f} .. {fork.max():+.1f} deg; rear axle "
+          f"{(r['wheel_RL'] + r['wheel_RR']).min():.0f} .. {(r['wheel_RL'] + r['wheel_RR']).max():.0f} N; "
+          f"tilt cap {r['p_tilt_a'].min() / 1e5:.0f} .. {r['p_tilt_a'].max() / 1e5:.0f} bar")
+    fig, ax = plt.subplots(figsize=(9, 4))
+    for w in WHEELS:
+        ax.plot(r.time, r["wheel_" + w] / 1e3, label=w)
+    ax.set_ylabel("wheel load (kN)")
+    ax.set_xlabel("time (s)")
+    ax2 = ax.twinx()
+    ax2.plot(r.time, fork, "k--", lw=0.8)
+    ax2.set_ylabel("fork pitch from the start (deg, dashed)")
+    ax.set_title("640 kg, Table 2 pose: tilt valve crowd 1.0-1.5 s, dump 4.0-4.5 s, back 8.0-8.3 s")
+    ax.legend(ncol=4, loc="center left")
+    ax.grid(True, alpha=0.3)
+    save(fig, "telehandler_tilt.png")
+    return r
+
+
+def levelling_prediction(model, r, load_mass, **overrides):
+    """The independent levelling calculation (tests/machines/telehandler_levelling.py) along a
+    run's boom rotation: (kinematic, kinematic + leak-equalised) fork errors in deg, plus the
+    platform's own pitch the run had (the fork angle is absolute, like the paper's inclinometers).
+    `overrides`: parameter values the run had besides the model's (other pins)."""
+    from tests.machines.telehandler_levelling import levelling as lev
+    p = dict(zip(model.parameters, model.parameter_values({"load_mass": load_mass, **overrides})))
+    delta = np.maximum(r["boom_angle"] - r["boom_angle"][0], 0.0)
+    grid = np.linspace(0.0, max(delta.max(), 1e-6), 40)
+    out = lev(p, grid)
+    pitch = -2 * np.arctan2(r["platform.qy_s.q"], r["platform.qw_s.q"])
+    pitch = np.degrees(pitch - pitch[0])
+    kin = np.degrees(np.interp(delta, grid, out["kinematic"])) + pitch
+    return kin, kin + np.degrees(np.interp(delta, grid, out["leak"]))
 
 
 def levelling(model, plt):
-    """Self-levelling: the fork's pitch error over a lift cycle at 0 and 1600 kg (paper: +-0.25 / +-0.5 deg)."""
-    fig, ax = plt.subplots(figsize=(9, 4))
+    """Self-levelling: the fork's pitch error over a lift cycle at 0 and 1600 kg (paper: +-0.25 / +-0.5 deg),
+    beside the pin geometry's error and the geometry plus the leak-equalised loop pressure."""
+    fig, axes = plt.subplots(2, 1, figsize=(9, 7), sharex=True)
     out = {}
-    for m in (0.0, 1600.0):
+    for ax, m in zip(axes, (0.0, 1600.0)):
         r, _ = run_cycle(model, extension=0.0, load_mass=m)
         err = np.degrees(r["fork_angle"] - r["fork_angle"][0])
+        kin, full = levelling_prediction(model, r, m)
         moving = r.time > 1.0
-        out[m] = (err[moving].min(), err[moving].max(), np.degrees(r["boom_angle"].max() - r["boom_angle"][0]))
-        ax.plot(r.time, err, label=f"{m:.0f} kg")
-    print("self-levelling, position A, lift cycle: fork pitch error (deg) min / max, boom travel (deg)")
-    for m, (lo, hi, travel) in out.items():
-        print(f"  {m:6.0f} kg: {lo:+.3f} / {hi:+.3f}   over {travel:.1f} deg of boom travel")
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel("fork pitch error (deg)")
-    ax.set_title("self-levelling over a lift cycle (raise 0.4-10.2 s, lower 12.4-18.2 s), position A")
-    ax.legend()
-    ax.grid(True, alpha=0.3)
+        out[m] = (err[moving].min(), err[moving].max(), kin[moving].min(), kin[moving].max(),
+                  full[moving].min(), full[moving].max(), np.degrees(r["boom_angle"].max() - r["boom_angle"][0]))
+        ax.plot(r.time, err, label="bgc")
+        ax.plot(r.time, kin, "--", label="pin geometry (+ platform pitch)")
+        ax.plot(r.time, full, ":", label="geometry + leak-equalised loop pressure")
+        lim = 0.25 if m == 0 else 0.5
+        ax.axhspan(-lim, lim, color="grey", alpha=0.15, label=f"measured +-{lim} deg (paper)")
+        ax.set_ylabel("fork pitch error (deg)")
+        ax.set_title(f"{m:.0f} kg, position A: raise 0.4-10.2 s, lower 12.4-18.2 s")
+        ax.legend(fontsize=8, loc="upper left")
+        ax.grid(True, alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    print("self-levelling, position A, lift cycle: fork pitch error (deg) min / max: bgc | geometry | geometry + leak")
+    for m, (lo, hi, klo, khi, flo, fhi, travel) in out.items():
+        print(f"  {m:6.0f} kg: {lo:+.3f} / {hi:+.3f} | {klo:+.3f} / {khi:+.3f} | {flo:+.3f} / {fhi:+.3f}"
+              f"   over {travel:.1f} deg of boom travel")
     save(fig, "telehandler_levelling.png")
     return out
+
+
+def paper_checks(model):
+    """What the paper states in its text (its measured curves are figures only), run on the model:
+    1020 kg lifted and lowered at E (its Fig. 23), the tyres' vertical travel (<= 5 mm in its tests,
+    Sec. 4), the overcentre flow of a slow descent (about 20 L/min, retracted, Fig. 22; idle 1000 rpm)."""
+    r, _ = run_cycle(model, extension=1.0, load_mass=1020.0)
+    rear = np.minimum(r["wheel_RL"], r["wheel_RR"])
+    print(f"1020 kg at E, lift cycle: smallest rear wheel load {rear.min():.0f} N (steady {rear[STEADY(r.time)].min():.0f} N)")
+    k = model.parameters["k_tyre"]
+    for ext in (0.0, 1.0):
+        r, _ = run_cycle(model, extension=ext)
+        travel = max(np.ptp(r["wheel_" + w][STEADY(r.time)]) for w in WHEELS) / k
+        peak = max(np.ptp(r["wheel_" + w]) for w in WHEELS) / k
+        print(f"640 kg at {ext:.0f} m: tyre deflection travel {travel * 1e3:.1f} mm while moving steadily, {peak * 1e3:.1f} mm with the stops")
+    params, _ = start_params(model)
+    params["hyd.engine_rpm"] = 1000.0
+    x0 = settled_state(model, params)
+    raise_then_lower = (np.array([0, 0.2, 0.4, 8.0, 8.2, 9.0, 9.2, 14.0, 14.2, 30.0]),
+                        np.array([0, 0, 1, 1, 0, 0, -1, -1, 0, 0.0]))
+    r = model.simulate(t_end=15.0, dt=0.02, params=params, x0=x0, inputs={"u_lift": raise_then_lower})
+    q = r["hyd.Q_overcentre"][(r.time > 10.5) & (r.time < 13.5)] * 6e4
+    print(f"slow descent at 1000 rpm, 640 kg, retracted: overcentre flow {q.mean():.1f} L/min (paper: about 20, Fig. 22),"
+          f" pump {r['hyd.Q_pump'][-1] * 6e4:.1f} L/min")
 
 
 def realtime(model):
@@ -335,15 +526,26 @@ def main(argv=None):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     PLOTS.mkdir(exist_ok=True)
-    only = set(filter(None, args.only.split(","))) or {"raise_lower", "load_chart", "levelling", "realtime"}
+    every = ("realtime", "raise_lower", "stop", "levelling", "extension", "tilt", "load_chart", "paper")
+    only = set(filter(None, args.only.split(","))) or set(every)
+    t0 = time.process_time()
     if "realtime" in only:
         realtime(model)
     if "raise_lower" in only:
         raise_lower(model, plt)
+    if "stop" in only:
+        stop_study(model)
     if "levelling" in only:
         levelling(model, plt)
+    if "extension" in only:
+        extension_cycle(model, plt)
+    if "tilt" in only:
+        tilt_cycle(model, plt)
     if "load_chart" in only:
         load_chart(model, plt)
+    if "paper" in only:
+        paper_checks(model)
+    print(f"experiments: {time.process_time() - t0:.0f} s CPU")
     return 0
 
 

@@ -67,21 +67,46 @@ def boom_axis():
     return d / np.linalg.norm(d)
 
 
-def bodies(load_mass=640.0, extension=0.0):
-    """(names, masses, centres of mass) with the fork load set to load_mass and the mobile group
-    slid out by `extension` metres along the boom axis."""
+# the boom group (rotates with the boom about its pivot; the cylinder pistons lumped with it, as the
+# model lumps them) and the attachment group (carried by the head pin, kept level by the loop)
+BOOM_GROUP = ("boom", "lift_cylinder_piston", "compensation_cylinder_piston", "mobile_boom",
+              "flip_cylinder_housing")
+LEVEL_GROUP = ("attachment", "load", "flip_cylinder_piston")
+
+
+def rotate_xz(v, angle):
+    """The (x, z) part of v turned counter-clockwise by angle (rad) in the x-z plane (boom up)."""
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([c * v[0] - s * v[2], v[1], s * v[0] + c * v[2]])
+
+
+def bodies(load_mass=640.0, extension=0.0, boom_rotation=0.0, hinge=None, head=None):
+    """(names, masses, centres of mass) with the fork load set to load_mass, the mobile group
+    slid out by `extension` metres along the boom axis and then the boom turned up by
+    `boom_rotation` (rad, from the Table 2 pose) about the pivot `hinge` (x, z): the boom group turns
+    with it, the attachment group moves with the head pin `head` (x, z) and stays level.  Pivot and
+    head pin are the model's estimates (machines/README.md); the paper gives neither."""
     names = list(TABLE2)
     m = np.array([TABLE2[n][0] for n in names])
     m[names.index("load")] = load_mass
     r = np.array([TABLE2[n][1:4] for n in names])
     for n in MOBILE_GROUP:
         r[names.index(n)] += extension * boom_axis()
+    if boom_rotation:
+        O = np.array([hinge[0], 0.0, hinge[1]])
+        H = np.array([head[0], 0.0, head[1]]) + extension * boom_axis()
+        moved = rotate_xz(H - O, boom_rotation) + O - H
+        for n in BOOM_GROUP:
+            i = names.index(n)
+            r[i] = rotate_xz(r[i] - O, boom_rotation) + O
+        for n in LEVEL_GROUP:
+            r[names.index(n)] += moved
     return names, m, r
 
 
-def wheel_loads(load_mass=640.0, pivot_y=0.0, extension=0.0):
-    """The four vertical contact forces in N, as a dict FL, FR, RL, RR."""
-    names, m, r = bodies(load_mass, extension)
+def wheel_loads(load_mass=640.0, pivot_y=0.0, extension=0.0, boom_rotation=0.0, hinge=None, head=None):
+    """The four vertical contact forces in N, as a dict FL, FR, RL, RR (pose: see bodies)."""
+    names, m, r = bodies(load_mass, extension, boom_rotation, hinge, head)
     w = m * G
     rear = np.array([n in REAR_GROUP for n in names])
     order = ("FL", "FR", "RL", "RR")
@@ -90,3 +115,12 @@ def wheel_loads(load_mass=640.0, pivot_y=0.0, extension=0.0):
     A = np.array([np.ones(4), xs, ys, [0, 0, ys[2] - pivot_y, ys[3] - pivot_y]])
     b = np.array([w.sum(), w @ r[:, 0], w @ r[:, 1], w[rear] @ (r[rear, 1] - pivot_y)])
     return dict(zip(order, np.linalg.solve(A, b)))
+
+
+def tipping_load(extension=0.0, boom_rotation=0.0, hinge=None, head=None):
+    """kg on the forks at which the smaller rear wheel load reaches zero (longitudinal tipping
+    about the front axle): the wheel loads are linear in the load mass at a fixed pose."""
+    rear = lambda mass: min(wheel_loads(mass, extension=extension, boom_rotation=boom_rotation,
+                                        hinge=hinge, head=head)[w] for w in ("RL", "RR"))
+    r0, r1 = rear(0.0), rear(1000.0)
+    return -r0 * 1000.0 / (r1 - r0)
