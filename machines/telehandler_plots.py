@@ -285,7 +285,7 @@ def full_raise():
     return np.array([0.0, 0.2, 0.4, 30.0]), np.array([0.0, 0.0, 1.0, 1.0])
 
 
-CHART_ANGLES = np.array([-10.0, 0.0, 10.0, 20.0, 30.0, 40.0, 48.0])   # deg, boom angles of the chart
+CHART_ANGLES = np.array([-5.0, 5.0, 15.0, 25.0, 35.0, 45.0])   # deg, boom angles of the chart
 CHART_LOADS = (0.0, 400.0)          # kg: two loads every position carries; the rear load is linear in it
 
 
@@ -298,7 +298,7 @@ def rear_during_raise(model, extension, load_mass):
     r = model.simulate(t_end=15.0, dt=0.05, params=params, x0=x0, inputs={"u_lift": full_raise()})
     rear = np.minimum(r["wheel_RL"], r["wheel_RR"])
     angle = np.degrees(r["boom_angle"])
-    steady = (r.time > 1.5) & (np.gradient(angle, r.time) > 1.0)     # moving, past the start transient
+    steady = (r.time > 2.5) & (np.gradient(angle, r.time) > 1.0)     # moving, past the start transient
     return np.concatenate([[angle[0]], angle[steady]]), np.concatenate([[rear[0]], rear[steady]])
 
 
