@@ -477,6 +477,30 @@ def levelling(model, plt):
     return out
 
 
+def repeated_cycles(t, u, n, period=25.0):
+    """The command (t, u) of one cycle repeated n times, one every `period` seconds."""
+    keep = t < period
+    return (np.concatenate([t[keep] + k * period for k in range(n)] + [[n * period]]),
+            np.concatenate([u[keep]] * n + [[0.0]]))
+
+
+def levelling_cycles(model, n=5):
+    """The fork error over n lift cycles in a row at position A (the paper: +-0.25 deg at 0 kg and
+    +-2 deg at 1600 kg after five cycles)."""
+    out = {}
+    for m in (0.0, 1600.0):
+        params, _ = start_params(model, load_mass=m)
+        x0 = settled_state(model, params)
+        r = model.simulate(t_end=25.0 * n, dt=0.05, params=params, x0=x0,
+                           inputs={"u_lift": repeated_cycles(*lift_cycle(), n)})
+        err = np.degrees(r["fork_angle"] - r["fork_angle"][0])[r.time > 1.0]
+        last = np.degrees(r["fork_angle"] - r["fork_angle"][0])[r.time > 25.0 * (n - 1)]
+        out[m] = (err.min(), err.max(), last.min(), last.max())
+        print(f"self-levelling over {n} lift cycles, {m:6.0f} kg: {err.min():+.2f} .. {err.max():+.2f} deg"
+              f" (the last cycle {last.min():+.2f} .. {last.max():+.2f})")
+    return out
+
+
 def paper_checks(model):
     """What the paper states in its text (its measured curves are figures only), run on the model:
     1020 kg lifted and lowered at E (its Fig. 23), the tyres' vertical travel (<= 5 mm in its tests,
@@ -537,6 +561,7 @@ def main(argv=None):
         stop_study(model)
     if "levelling" in only:
         levelling(model, plt)
+        levelling_cycles(model)
     if "extension" in only:
         extension_cycle(model, plt)
     if "tilt" in only:
