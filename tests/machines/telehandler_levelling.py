@@ -99,6 +99,12 @@ def loop_compliances(p):
     return Va / beta, Vb / beta
 
 
+def equalisation_volume(dp, Ca, Cb, rho):
+    """m^3: the cap volume the loop ends up off the kinematic relation when the leak has
+    re-equalised it from one common pressure to one dp higher (module doc)."""
+    return -dp * ((rho * Ca + Cb) / (1 - rho) + Ca)
+
+
 def levelling(p, deltas):
     """dict of arrays over the boom rotations `deltas` (rad): kinematic error, the equalised loop
     pressure p_eq (Pa), the leak-equalisation error (rad, see the module doc) and their sum."""
@@ -111,9 +117,9 @@ def levelling(p, deltas):
     p_eq = attachment_moment(p) / (np.abs(arm) * (Aa - Ab))
     Ca, Cb = loop_compliances(p)
     rho = Ab / Aa
-    vol = -(p_eq - p_eq[0]) * ((rho * Ca + Cb) / (1 - rho) + Ca) if deltas[0] == 0 else None
-    if vol is None:
+    if deltas[0] != 0:
         raise ValueError("deltas must start at 0 (the Table 2 pose, where the loop is equalised)")
+    vol = equalisation_volume(p_eq - p_eq[0], Ca, Cb, rho)
     leak = vol / (Aa * arm)
     kin = deltas + psi
     return {"delta": deltas, "kinematic": kin, "p_eq": p_eq, "arm": arm, "leak": leak, "total": kin + leak}
