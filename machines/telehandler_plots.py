@@ -128,7 +128,7 @@ def levelling_cost(p, heavy=1600.0):
     the slave's base on the platform ahead of its rear end (x >= -2.40 m: the rear axle at -1.75 m
     plus a 0.65 m overhang, an estimate), and the tilt's levelling travel within its 268 mm with
     30 mm left to crowd."""
-    from tests.machines.telehandler_levelling import levelling, pins, slave_length
+    from tests.machines.telehandler_levelling import levelling, pins, slave_length, tilt_length
     try:
         lev = levelling({**p, "load_mass": heavy, "m_load": heavy}, np.linspace(0.0, BOOM_TRAVEL, 15))
     except ValueError:                        # no attachment angle follows the slave: not a loop
@@ -137,7 +137,6 @@ def levelling_cost(p, heavy=1600.0):
     d_slave = slave_length(g, BOOM_TRAVEL) - slave_length(g, 0.0)
     d_tilt = 0.5625 * d_slave
     tilt_x0 = d_tilt + 0.02
-    from tests.machines.telehandler_levelling import tilt_length
     slave_closed, tilt_closed = slave_length(g, 0.0) - 0.01, tilt_length(g, 0.0) - tilt_x0
     penalty = 1e6 * (max(0.0, d_slave - 0.329) ** 2 + max(0.0, 0.464 - slave_closed) ** 2
                      + max(0.0, slave_closed - 0.694) ** 2 + max(0.0, -2.40 - p["slave_base_x"]) ** 2

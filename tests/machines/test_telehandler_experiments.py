@@ -19,7 +19,7 @@ from tests.machines.telehandler_statics import boom_axis, wheel_loads
 
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT / "machines"))
-from telehandler_plots import levelling_prediction, run_cycle, settled_state, start_params  # noqa: E402
+from telehandler_plots import levelling_prediction, lift_cycle, settled_state, start_params  # noqa: E402
 
 # the pins of the first model (before the levelling fit): 0.5625 x the slave's stroke per degree
 # does not match the tilt's, the geometry leaves +0.23 .. -1.46 deg over the boom's travel
@@ -36,7 +36,6 @@ def cycle_with(machine, load_mass, **overrides):
     """One lift cycle at position A from rest, with parameter overrides (pins, leakage)."""
     params, _ = start_params(machine, load_mass=load_mass, **overrides)
     x0 = settled_state(machine, params)
-    from telehandler_plots import lift_cycle
     return machine.simulate(t_end=25.0, dt=0.05, params=params, x0=x0, inputs={"u_lift": lift_cycle()})
 
 
@@ -48,7 +47,7 @@ def test_fitted_pins_level_the_fork_as_the_geometry_says(machine):
     assert np.degrees(np.abs(kinematic_error(p, travel))).max() < 0.2        # the fit: -0.16 .. +0.10 deg
     r = cycle_with(machine, 0.0)
     err = np.degrees(r["fork_angle"] - r["fork_angle"][0])
-    kin, full = levelling_prediction(machine, r, 0.0)
+    _, full = levelling_prediction(machine, r, 0.0)
     steady = ((r.time > 1.6) & (r.time < 10.2)) | ((r.time > 13.6) & (r.time < 18.2)) | (r.time > 21.0)
     assert np.degrees(r["boom_angle"].max() - r["boom_angle"][0]) > 50.0        # it did lift
     assert np.abs(err - full)[steady].max() < 0.1
@@ -64,12 +63,12 @@ def test_mismatched_pins_tilt_the_fork_as_the_geometry_says(machine):
     top = np.argmax(r["boom_angle"])
     geo = np.degrees(kinematic_error(p, [r["boom_angle"][top] - r["boom_angle"][0]]))[0]
     assert geo < -0.9                                                          # far from level
-    kin, full = levelling_prediction(machine, r, 0.0, **FORMER_PINS)
+    _, full = levelling_prediction(machine, r, 0.0, **FORMER_PINS)
     steady = ((r.time > 1.6) & (r.time < 10.2)) | ((r.time > 13.6) & (r.time < 18.2))
     assert np.abs(err - full)[steady].max() < 0.1
     assert err[top] == pytest.approx(full[top], abs=0.1)
     assert err[top] < -0.6
-    kin_fit, full_fit = levelling_prediction(machine, r, 0.0)    # the fitted pins' prediction
+    _, full_fit = levelling_prediction(machine, r, 0.0)    # the fitted pins' prediction
     assert abs(err[top] - full_fit[top]) > 0.6                                 # so the pins matter
 
 
