@@ -54,10 +54,10 @@ def euler_rhs(J):
 FREE_BODY = """model FreeBody
   import mechanics3d.*;
   RigidBody b(m = 2.0, Jx = 1.0, Jy = 2.0, Jz = 3.0, wx0 = 0.01, wy0 = 3.0, wz0 = 0.01, z0 = 10);
-  Se fx(e = 0); Se fy(e = 0); Se fz(e = 2.0*g);
-  Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
-  bond fx -> b.vx; bond fy -> b.vy; bond fz -> b.vz;
-  bond tx -> b.wx; bond ty -> b.wy; bond tz -> b.wz;
+  Se f[3](e = [0, 0, 2.0*g]);
+  Se tau[3](e = 0);
+  bond f -> b.v;
+  bond tau -> b.w;
   experiment(t_end = 20, dt = 0.01);
 end FreeBody;
 """
@@ -96,18 +96,18 @@ PENDULUM = """model SphericalPendulum
   import mechanics3d.*;
   RigidBody b(m = 2.0, Jx = 0.02, Jy = 0.03, Jz = 0.04, x0 = 0.6, z0 = -0.8, vy0 = 1.5,
               wx0 = 1.2, wz0 = 0.9);
-  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
-  bond hvx -> b.vx; bond hvy -> b.vy; bond hvz -> b.vz;
-  bond hwx -> b.wx; bond hwy -> b.wy; bond hwz -> b.wz;
+  1 hv[3]; 1 hw[3];
+  bond hv -> b.v;
+  bond hw -> b.w;
   LinkPoint p(rx = -0.6, rz = 0.8, qw = b.qw, qx = b.qx, qy = b.qy, qz = b.qz, x = b.x, y = b.y, z = b.z);
-  bond p.vx -> hvx; bond p.vy -> hvy; bond p.vz -> hvz;
-  bond p.wx -> hwx; bond p.wy -> hwy; bond p.wz -> hwz;
+  bond p.v -> hv;
+  bond p.w -> hw;
   SphericalJoint j;
   Ground w;
-  bond j.ax -> w.px; bond j.ay -> w.py; bond j.az -> w.pz;
-  bond j.awx -> w.pwx; bond j.awy -> w.pwy; bond j.awz -> w.pwz;
-  bond j.bx -> p.px; bond j.by -> p.py; bond j.bz -> p.pz;
-  bond j.bwx -> p.pwx; bond j.bwy -> p.pwy; bond j.bwz -> p.pwz;
+  bond j.a -> w.p;
+  bond j.aw -> w.pw;
+  bond j.b -> p.p;
+  bond j.bw -> p.pw;
   output E = b.KE + b.PE "J";
   experiment(t_end = 3, dt = 0.01);
 end SphericalPendulum;
@@ -419,15 +419,16 @@ def test_lumped_body_in_a_model_keeps_its_world_geometry():
     src = f"""model Lumped
   import mechanics3d.*;
   {text.splitlines()[0]}
-  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
-  bond hvx -> body.vx; bond hvy -> body.vy; bond hvz -> body.vz;
-  bond hwx -> body.wx; bond hwy -> body.wy; bond hwz -> body.wz;
+  1 hv[3]; 1 hw[3];
+  bond hv -> body.v;
+  bond hw -> body.w;
   {text.splitlines()[1]}
-  bond tip.vx -> hvx; bond tip.vy -> hvy; bond tip.vz -> hvz;
-  bond tip.wx -> hwx; bond tip.wy -> hwy; bond tip.wz -> hwz;
-  Se fx(e = 0); Se fy(e = 0); Se fz(e = 5.0*g); Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
-  bond fx -> tip.px; bond fy -> tip.py; bond fz -> tip.pz;
-  bond tx -> tip.pwx; bond ty -> tip.pwy; bond tz -> tip.pwz;
+  bond tip.v -> hv;
+  bond tip.w -> hw;
+  Se f[3](e = [0, 0, 5.0*g]);
+  Se tau[3](e = 0);
+  bond f -> tip.p;
+  bond tau -> tip.pw;
   experiment(t_end = 0.001, dt = 0.001);
 end Lumped;
 """
@@ -495,17 +496,19 @@ def test_unbound_link_point_inputs_are_located_errors():
   import mechanics3d.*;
   Body1 b(r1x = 1.0);
   LinkPoint p(rx = 1, qw = b.qw, qx = b.qx, qy = b.qy, qz = b.qz);
-  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
-  bond p.vx -> hvx; bond p.vy -> hvy; bond p.vz -> hvz;
-  bond p.wx -> hwx; bond p.wy -> hwy; bond p.wz -> hwz;
-  Se fx(e = 0); Se fy(e = 0); Se fz(e = 0); Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
-  bond hvx -> fx; bond hvy -> fy; bond hvz -> fz; bond hwx -> tx; bond hwy -> ty; bond hwz -> tz;
+  1 hv[3]; 1 hw[3];
+  bond p.v -> hv;
+  bond p.w -> hw;
+  Se f[3](e = 0);
+  Se tau[3](e = 0);
+  bond hv -> f;
+  bond hw -> tau;
   FreeFrame f1;
   FreeFrame f2;
-  bond f1.px -> p.px; bond f1.py -> p.py; bond f1.pz -> p.pz;
-  bond f1.pwx -> p.pwx; bond f1.pwy -> p.pwy; bond f1.pwz -> p.pwz;
-  bond f2.px -> b.p1x; bond f2.py -> b.p1y; bond f2.pz -> b.p1z;
-  bond f2.pwx -> b.p1wx; bond f2.pwy -> b.p1wy; bond f2.pwz -> b.p1wz;
+  bond f1.p -> p.p;
+  bond f1.pw -> p.pw;
+  bond f2.p -> b.p1;
+  bond f2.pw -> b.p1w;
 end Unbound;
 """
     with pytest.raises((bgc.BgcError, BgcErrors)) as err:
