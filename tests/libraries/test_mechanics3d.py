@@ -610,3 +610,41 @@ def test_slid_prismatic_joint_carries_the_couple_to_the_support():
     assert_support_loads(moving, s_ref, settled=0.2)
     late = moving.time >= 0.2
     assert np.ptp(moving["My"][late]) > 0.85 * M_SLIDER * G * 0.8   # the moment does follow the slide (0.9 m)
+
+
+# --- 14. the library's frames are vector ports (multibonds of 3) ---------------------------------
+
+def _pendulum_wiring(bonds: str) -> str:
+    """The spherical pendulum above with its joint's two frames wired by `bonds`."""
+    start, end = PENDULUM.index("  bond j.a -> w.p;"), PENDULUM.index("  output E")
+    return PENDULUM[:start] + bonds + PENDULUM[end:]
+
+
+def test_one_multibond_per_vector_is_three_component_bonds():
+    """`bond j.a -> w.p;` (one bond of 3) flattens to exactly the graph of the three component bonds
+    `bond j.a[k] -> w.p[k];`: the same elements and the same scalar bonds between them, the
+    multibond's components marked as one group."""
+    per_component = "".join(f"  bond j.{p}[{k}] -> {q}[{k}];\n" for p, q in
+                            (("a", "w.p"), ("aw", "w.pw"), ("b", "p.p"), ("bw", "p.pw")) for k in range(3))
+    vector = run(source=PENDULUM, until="flatten")["flatten"]
+    scalar = run(source=_pendulum_wiring(per_component), until="flatten")["flatten"]
+    assert set(vector.elements) == set(scalar.elements)
+    assert sorted((b.src, b.dst) for b in vector.bonds) == sorted((b.src, b.dst) for b in scalar.bonds)
+    groups = {b.group for b in vector.bonds if b.group}
+    assert groups == {"hv -> b.v", "hw -> b.w", "p.v -> hv", "p.w -> hw",
+                      "j.a -> w.p", "j.aw -> w.pw", "j.b -> p.p", "j.bw -> p.pw"}
+    assert {"j.a -> w.p", "j.b -> p.p"}.isdisjoint({b.group for b in scalar.bonds})
+    for g in groups:        # components 0, 1, 2 along world X, Y, Z
+        assert sorted(b.component for b in vector.bonds if b.group == g) == [0, 1, 2], g
+
+
+def test_a_scalar_bonded_to_a_frame_is_a_located_error_naming_both_ends():
+    text = _pendulum_wiring("  bond j.a -> w.p;\n  bond j.aw -> w.pw;\n  bond j.b -> p.p;\n"
+                            "  Se push(e = 1);\n  bond push -> p.pw;\n")
+    with pytest.raises((bgc.BgcError, BgcErrors)) as err:
+        run(source=text, until="flatten")
+    message = str(err.value)
+    assert "bond `push -> p.pw` joins ends of different sizes" in message
+    assert "`push` is a scalar" in message and "`p.pw` is a multibond of 3" in message
+    line = text.splitlines().index("  bond push -> p.pw;") + 1
+    assert f":{line}:" in message
