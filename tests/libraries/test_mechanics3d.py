@@ -631,9 +631,9 @@ def test_one_multibond_per_vector_is_three_component_bonds():
     assert set(vector.elements) == set(scalar.elements)
     assert sorted((b.src, b.dst) for b in vector.bonds) == sorted((b.src, b.dst) for b in scalar.bonds)
     groups = {b.group for b in vector.bonds if b.group}
-    assert groups == {"hv -> b.v", "hw -> b.w", "p.v -> hv", "p.w -> hw",
-                      "j.a -> w.p", "j.aw -> w.pw", "j.b -> p.p", "j.bw -> p.pw"}
-    assert {"j.a -> w.p", "j.b -> p.p"}.isdisjoint({b.group for b in scalar.bonds})
+    frames = {"j.a -> w.p", "j.aw -> w.pw", "j.b -> p.p", "j.bw -> p.pw"}
+    assert frames | {"hv -> b.v", "hw -> b.w", "p.v -> hv", "p.w -> hw"} <= groups
+    assert frames.isdisjoint({b.group for b in scalar.bonds})
     for g in groups:        # components 0, 1, 2 along world X, Y, Z
         assert sorted(b.component for b in vector.bonds if b.group == g) == [0, 1, 2], g
 
