@@ -100,6 +100,7 @@ class _Flattener:
         self._failed: set[str] = set()       # full names of outputs and tables whose error is reported
         self._skipped = 0                    # declarations skipped for an error already reported
         self.vector_nodes: dict[str, tuple[list[str], list[str]]] = {}   # vector element -> (in, out) components
+        self.expansion_junctions: list[str] = []   # junctions a matrix two-port's expansion added
         self._failed_elements: set[str] = set()
 
     # ---- checks
@@ -666,6 +667,7 @@ class _Flattener:
         for src, dst in plan.bonds:
             self.bonds.append(_RawBond(src, dst, el.loc, inst.prefix, group=label))
         self.vector_nodes[full] = (plan.ins, plan.outs)
+        self.expansion_junctions += multibond.junctions_of(kind, plan)
 
     def is_parameter(self, s: sp.Symbol) -> bool:
         """Is `s` a parameter of the model (of any instance, declared before or after this point)?"""
@@ -809,6 +811,8 @@ class _Flattener:
     def finish(self) -> FlatGraph:
         self.join_ports()
         g = self.g
+        self.bonds = multibond.merge_into_neighbours(self.expansion_junctions, g.elements, self.bonds,
+                                                     {id(b) for b in self.port_bond.values()})
         for n, rb in enumerate(self.bonds):
             g.bonds.append(FlatBond(n, rb.src, rb.dst, rb.loc, group=rb.group, component=rb.component))
         ids = {id(rb): n for n, rb in enumerate(self.bonds)}

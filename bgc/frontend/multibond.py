@@ -197,3 +197,52 @@ def _two_port(full: str, kind: str, r, size: int | None, loc: Loc) -> Expansion:
         out.bonds += [(name[ij], junction) for ij in row]
         out.outs.append(junction)
     return out
+
+
+def junctions_of(kind: str, plan: Expansion) -> list[str]:
+    """The junctions the expansion of a matrix two-port added (`NAME.in[j]`, `NAME.out[i]`); none
+    for any other vector element (a vector junction's components are the user's own)."""
+    if elements.kind(kind).ports != elements.TWO_PORT:
+        return []
+    return [name for name, k, _ in plan.elements if k in ("0", "1")]
+
+
+def merge_into_neighbours(added: list[str], elements: dict, bonds: list, keep: set[int]) -> list:
+    """Merge each junction a two-port's expansion added into a junction of the same kind that one
+    bond joins it to (`rot.in[j]` into the 1-junction `w[j]` of `bond w -> rot -> ...`): two
+    junctions of one kind joined by a bond are one junction (1: one common flow, the efforts of
+    both sides in one sum; 0: likewise with effort and flows), so the bond and the added junction
+    go and the added junction's other bonds move to the neighbour with their directions.  A matrix
+    modulus then compiles to exactly the scalar two-ports and junctions one would write by hand,
+    with no extra bond variables in the equations.
+
+    `elements`: name -> flat element (kind in `.kind`), changed in place; `bonds`: objects with
+    `src`/`dst`; `keep`: ids of bonds that must stay (the bonds of joined ports).  Returns the
+    bonds that remain, in their order."""
+    at: dict[str, list] = {}
+    for b in bonds:
+        at.setdefault(b.src, []).append(b)
+        at.setdefault(b.dst, []).append(b)
+    dropped: set[int] = set()
+    for name in added:
+        kind = elements[name].kind
+        mine = [b for b in at.get(name, []) if id(b) not in dropped]
+        link = next((b for b in mine if id(b) not in keep and b.src != b.dst
+                     and (b.dst if b.src == name else b.src) in elements
+                     and elements[b.dst if b.src == name else b.src].kind == kind), None)
+        if link is None:
+            continue
+        other = link.dst if link.src == name else link.src
+        dropped.add(id(link))
+        at[other] = [b for b in at[other] if b is not link]
+        for b in mine:
+            if b is link:
+                continue
+            if b.src == name:
+                b.src = other
+            if b.dst == name:
+                b.dst = other
+            at[other].append(b)
+        del elements[name]
+        at.pop(name, None)
+    return [b for b in bonds if id(b) not in dropped]

@@ -153,8 +153,12 @@ def test_a_full_matrix_mtf_has_an_entry_per_component_and_junctions():
     kinds = {n: e.kind for n, e in g.elements.items() if n.startswith("tp")}
     assert sorted(n for n, k in kinds.items() if k == "MTF") == [f"tp[{i}][{j}]" for i in range(3) for j in range(3)
                                                                    if (i, j) != (2, 0)]   # rotz*rotx has R[2][0] = 0
-    assert sorted(n for n, k in kinds.items() if k == "1") == ["tp.in[0]", "tp.in[1]", "tp.in[2]"]
+    # the 1-junction of each input column is merged into the 1-junction u[j] it is bonded to; the
+    # 0-junction of each output row stays (v is a 1-junction)
+    assert not [n for n, k in kinds.items() if k == "1"]
     assert sorted(n for n, k in kinds.items() if k == "0") == ["tp.out[0]", "tp.out[1]", "tp.out[2]"]
+    assert {b.dst for b in g.bonds if b.src == "u[0]"} == {"m[0]", "tp[0][0]", "tp[1][0]"}
+    assert {b.dst for b in g.bonds if b.src == "u[1]"} == {"m[1]", "tp[0][1]", "tp[1][1]", "tp[2][1]"}
     T = sp.Symbol("t")
     R = sp.Matrix([[sp.cos(T), -sp.sin(T), 0], [sp.sin(T), sp.cos(T), 0], [0, 0, 1]]) * \
         sp.Matrix([[1, 0, 0], [0, sp.cos(2 * T), -sp.sin(2 * T)], [0, sp.sin(2 * T), sp.cos(2 * T)]])
@@ -399,3 +403,55 @@ end A;""")
     q = [sym(f"s[{k}].q") for k in range(3)]
     assert [g.elements[f"s[{k}]"].attrs["e"] for k in range(3)] == [q[0] ** 3, q[1], 4 * q[2]]
     assert all(g.elements[f"d[{k}]"].law() == "f" for k in range(3))
+
+
+MERGE_BY_HAND = """model A
+  Se F[3](e = [1, 2, 3]);
+  1 w[3];
+  I m[3](m = 1);
+  0 s[3];
+  C c[3](c = 1);
+  bond F -> w -> m;
+  bond s -> c;
+%s
+end A;"""
+
+
+def test_a_matrix_two_port_compiles_to_the_scalar_two_ports_written_by_hand():
+    """`bond w -> rot -> s;` with `1 w[3]`, `0 s[3]`: the junctions the expansion adds per shared
+    column (1) and row (0) merge into w[j] and s[i], so the graph is exactly the nine scalar MTFs
+    `r<i><j>` one would write between the same junctions, with the same bonds and no others."""
+    matrix = flat(MERGE_BY_HAND % "  MTF rot(r = [1, 2, 3; 4, 5, 6; 7, 8, 9]);\n  bond w -> rot -> s;")
+    by_hand = flat(MERGE_BY_HAND % "".join(f"  MTF r{i}{j}(r = {3 * i + j + 1});\n  bond w[{j}] -> r{i}{j} -> s[{i}];\n"
+                                           for i in range(3) for j in range(3)))
+
+    def named(node):           # rot[i][j] -> r<i><j>
+        return "r" + node[4] + node[7] if node.startswith("rot[") else node
+    assert not [n for n in matrix.elements if ".in[" in n or ".out[" in n]
+    assert sorted((named(b.src), named(b.dst)) for b in matrix.bonds) == sorted((b.src, b.dst) for b in by_hand.bonds)
+    assert {named(n): e.attrs["r"] for n, e in matrix.elements.items() if e.kind == "MTF"} == \
+        {n: e.attrs["r"] for n, e in by_hand.elements.items() if e.kind == "MTF"}
+
+
+def test_a_port_bond_is_not_merged_away():
+    """A column junction whose neighbour is reached through a port keeps its bond: the port's
+    variables (`a.f`) live on it."""
+    g = flat("""model Inner
+  port a[2];
+  MTF rot(r = [1, 2; 3, 4; 5, 6]);
+  0 s[3];
+  C c[3](c = 1);
+  bond a -> rot -> s -> c;
+  output fa = a.f[0];
+end Inner;
+model Top
+  Se F[2](e = [1, 2]);
+  1 w[2];
+  I m[2](m = 1);
+  bond F -> w -> m;
+  Inner x;
+  bond w -> x.a;
+end Top;""")
+    assert "x.rot.in[0]" in g.elements and "x.rot.in[1]" in g.elements
+    assert "x.rot.out[0]" not in g.elements                   # merged into the 0-junction x.s[0]
+    assert {b.dst for b in g.bonds if b.src == "x.rot.in[0]"} == {"x.rot[0][0]", "x.rot[1][0]", "x.rot[2][0]"}

@@ -632,9 +632,10 @@ def test_one_multibond_per_vector_is_three_component_bonds():
     assert sorted((b.src, b.dst) for b in vector.bonds) == sorted((b.src, b.dst) for b in scalar.bonds)
     groups = {b.group for b in vector.bonds if b.group}
     frames = {"j.a -> w.p", "j.aw -> w.pw", "j.b -> p.p", "j.bw -> p.pw"}
-    assert frames | {"hv -> b.v", "hw -> b.w", "p.v -> hv", "p.w -> hw"} <= groups
+    hubs = {"hv -> b.v", "hw -> b.w", "p.v -> hv", "p.w -> hw"}
+    assert frames | hubs <= groups
     assert frames.isdisjoint({b.group for b in scalar.bonds})
-    for g in groups:        # components 0, 1, 2 along world X, Y, Z
+    for g in frames | hubs:        # components 0, 1, 2 along world X, Y, Z
         assert sorted(b.component for b in vector.bonds if b.group == g) == [0, 1, 2], g
 
 
