@@ -5,7 +5,8 @@ hinged bar (statics), two welded bodies (one body of the parallel-axis inertia) 
 tyres (static deflection, bounce frequency, lever-rule wheel loads, no pull when a wheel lifts).
 
 The joints are stiff spring-dampers (penalty method, README of the library): every test that closes
-a joint asserts the joint's constraint error (`gap`, `tilt`) over the whole run."""
+a joint asserts the joint's constraint error (`gap`, `tilt`) over the whole run.  The frames are
+vector ports of 3, wired with one bond per vector; the last tests check that wiring."""
 from pathlib import Path
 
 import numpy as np
