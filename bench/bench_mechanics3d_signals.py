@@ -10,7 +10,7 @@ CPU time, the steps, and the ratios variant / library.  No thresholds.
     python bench/bench_mechanics3d_signals.py [--only telehandler,four_bar,free_body]
 
 Measured on the shared 2-core machine (docs/mechanics3d.md, *The signal bonds*): the telehandler's
-model.c 2.09x and its compile 2.7-2.9x as large without the signals.
+model.c 2.09x, its compile 3.6x and its simulation 1.4x as large without the signals.
 """
 from __future__ import annotations
 
