@@ -5,7 +5,8 @@ hinged bar (statics), two welded bodies (one body of the parallel-axis inertia) 
 tyres (static deflection, bounce frequency, lever-rule wheel loads, no pull when a wheel lifts).
 
 The joints are stiff spring-dampers (penalty method, README of the library): every test that closes
-a joint asserts the joint's constraint error (`gap`, `tilt`) over the whole run."""
+a joint asserts the joint's constraint error (`gap`, `tilt`) over the whole run.  The frames are
+vector ports of 3, wired with one bond per vector; the last tests check that wiring."""
 from pathlib import Path
 
 import numpy as np
@@ -54,10 +55,10 @@ def euler_rhs(J):
 FREE_BODY = """model FreeBody
   import mechanics3d.*;
   RigidBody b(m = 2.0, Jx = 1.0, Jy = 2.0, Jz = 3.0, wx0 = 0.01, wy0 = 3.0, wz0 = 0.01, z0 = 10);
-  Se fx(e = 0); Se fy(e = 0); Se fz(e = 2.0*g);
-  Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
-  bond fx -> b.vx; bond fy -> b.vy; bond fz -> b.vz;
-  bond tx -> b.wx; bond ty -> b.wy; bond tz -> b.wz;
+  Se f[3](e = [0, 0, 2.0*g]);
+  Se tau[3](e = 0);
+  bond f -> b.v;
+  bond tau -> b.w;
   experiment(t_end = 20, dt = 0.01);
 end FreeBody;
 """
@@ -96,18 +97,18 @@ PENDULUM = """model SphericalPendulum
   import mechanics3d.*;
   RigidBody b(m = 2.0, Jx = 0.02, Jy = 0.03, Jz = 0.04, x0 = 0.6, z0 = -0.8, vy0 = 1.5,
               wx0 = 1.2, wz0 = 0.9);
-  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
-  bond hvx -> b.vx; bond hvy -> b.vy; bond hvz -> b.vz;
-  bond hwx -> b.wx; bond hwy -> b.wy; bond hwz -> b.wz;
+  1 hv[3]; 1 hw[3];
+  bond hv -> b.v;
+  bond hw -> b.w;
   LinkPoint p(rx = -0.6, rz = 0.8, qw = b.qw, qx = b.qx, qy = b.qy, qz = b.qz, x = b.x, y = b.y, z = b.z);
-  bond p.vx -> hvx; bond p.vy -> hvy; bond p.vz -> hvz;
-  bond p.wx -> hwx; bond p.wy -> hwy; bond p.wz -> hwz;
+  bond p.v -> hv;
+  bond p.w -> hw;
   SphericalJoint j;
   Ground w;
-  bond j.ax -> w.px; bond j.ay -> w.py; bond j.az -> w.pz;
-  bond j.awx -> w.pwx; bond j.awy -> w.pwy; bond j.awz -> w.pwz;
-  bond j.bx -> p.px; bond j.by -> p.py; bond j.bz -> p.pz;
-  bond j.bwx -> p.pwx; bond j.bwy -> p.pwy; bond j.bwz -> p.pwz;
+  bond j.a -> w.p;
+  bond j.aw -> w.pw;
+  bond j.b -> p.p;
+  bond j.bw -> p.pw;
   output E = b.KE + b.PE "J";
   experiment(t_end = 3, dt = 0.01);
 end SphericalPendulum;
@@ -419,15 +420,16 @@ def test_lumped_body_in_a_model_keeps_its_world_geometry():
     src = f"""model Lumped
   import mechanics3d.*;
   {text.splitlines()[0]}
-  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
-  bond hvx -> body.vx; bond hvy -> body.vy; bond hvz -> body.vz;
-  bond hwx -> body.wx; bond hwy -> body.wy; bond hwz -> body.wz;
+  1 hv[3]; 1 hw[3];
+  bond hv -> body.v;
+  bond hw -> body.w;
   {text.splitlines()[1]}
-  bond tip.vx -> hvx; bond tip.vy -> hvy; bond tip.vz -> hvz;
-  bond tip.wx -> hwx; bond tip.wy -> hwy; bond tip.wz -> hwz;
-  Se fx(e = 0); Se fy(e = 0); Se fz(e = 5.0*g); Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
-  bond fx -> tip.px; bond fy -> tip.py; bond fz -> tip.pz;
-  bond tx -> tip.pwx; bond ty -> tip.pwy; bond tz -> tip.pwz;
+  bond tip.v -> hv;
+  bond tip.w -> hw;
+  Se f[3](e = [0, 0, 5.0*g]);
+  Se tau[3](e = 0);
+  bond f -> tip.p;
+  bond tau -> tip.pw;
   experiment(t_end = 0.001, dt = 0.001);
 end Lumped;
 """
@@ -495,17 +497,19 @@ def test_unbound_link_point_inputs_are_located_errors():
   import mechanics3d.*;
   Body1 b(r1x = 1.0);
   LinkPoint p(rx = 1, qw = b.qw, qx = b.qx, qy = b.qy, qz = b.qz);
-  1 hvx; 1 hvy; 1 hvz; 1 hwx; 1 hwy; 1 hwz;
-  bond p.vx -> hvx; bond p.vy -> hvy; bond p.vz -> hvz;
-  bond p.wx -> hwx; bond p.wy -> hwy; bond p.wz -> hwz;
-  Se fx(e = 0); Se fy(e = 0); Se fz(e = 0); Se tx(e = 0); Se ty(e = 0); Se tz(e = 0);
-  bond hvx -> fx; bond hvy -> fy; bond hvz -> fz; bond hwx -> tx; bond hwy -> ty; bond hwz -> tz;
+  1 hv[3]; 1 hw[3];
+  bond p.v -> hv;
+  bond p.w -> hw;
+  Se f[3](e = 0);
+  Se tau[3](e = 0);
+  bond hv -> f;
+  bond hw -> tau;
   FreeFrame f1;
   FreeFrame f2;
-  bond f1.px -> p.px; bond f1.py -> p.py; bond f1.pz -> p.pz;
-  bond f1.pwx -> p.pwx; bond f1.pwy -> p.pwy; bond f1.pwz -> p.pwz;
-  bond f2.px -> b.p1x; bond f2.py -> b.p1y; bond f2.pz -> b.p1z;
-  bond f2.pwx -> b.p1wx; bond f2.pwy -> b.p1wy; bond f2.pwz -> b.p1wz;
+  bond f1.p -> p.p;
+  bond f1.pw -> p.pw;
+  bond f2.p -> b.p1;
+  bond f2.pw -> b.p1w;
 end Unbound;
 """
     with pytest.raises((bgc.BgcError, BgcErrors)) as err:
@@ -607,3 +611,42 @@ def test_slid_prismatic_joint_carries_the_couple_to_the_support():
     assert_support_loads(moving, s_ref, settled=0.2)
     late = moving.time >= 0.2
     assert np.ptp(moving["My"][late]) > 0.85 * M_SLIDER * G * 0.8   # the moment does follow the slide (0.9 m)
+
+
+# --- 14. the library's frames are vector ports (multibonds of 3) ---------------------------------
+
+def _pendulum_wiring(bonds: str) -> str:
+    """The spherical pendulum above with its joint's two frames wired by `bonds`."""
+    start, end = PENDULUM.index("  bond j.a -> w.p;"), PENDULUM.index("  output E")
+    return PENDULUM[:start] + bonds + PENDULUM[end:]
+
+
+def test_one_multibond_per_vector_is_three_component_bonds():
+    """`bond j.a -> w.p;` (one bond of 3) flattens to exactly the graph of the three component bonds
+    `bond j.a[k] -> w.p[k];`: the same elements and the same scalar bonds between them, the
+    multibond's components marked as one group."""
+    per_component = "".join(f"  bond j.{p}[{k}] -> {q}[{k}];\n" for p, q in
+                            (("a", "w.p"), ("aw", "w.pw"), ("b", "p.p"), ("bw", "p.pw")) for k in range(3))
+    vector = run(source=PENDULUM, until="flatten")["flatten"]
+    scalar = run(source=_pendulum_wiring(per_component), until="flatten")["flatten"]
+    assert set(vector.elements) == set(scalar.elements)
+    assert sorted((b.src, b.dst) for b in vector.bonds) == sorted((b.src, b.dst) for b in scalar.bonds)
+    groups = {b.group for b in vector.bonds if b.group}
+    frames = {"j.a -> w.p", "j.aw -> w.pw", "j.b -> p.p", "j.bw -> p.pw"}
+    hubs = {"hv -> b.v", "hw -> b.w", "p.v -> hv", "p.w -> hw"}
+    assert frames | hubs <= groups
+    assert frames.isdisjoint({b.group for b in scalar.bonds})
+    for g in frames | hubs:        # components 0, 1, 2 along world X, Y, Z
+        assert sorted(b.component for b in vector.bonds if b.group == g) == [0, 1, 2], g
+
+
+def test_a_scalar_bonded_to_a_frame_is_a_located_error_naming_both_ends():
+    text = _pendulum_wiring("  bond j.a -> w.p;\n  bond j.aw -> w.pw;\n  bond j.b -> p.p;\n"
+                            "  Se push(e = 1);\n  bond push -> p.pw;\n")
+    with pytest.raises((bgc.BgcError, BgcErrors)) as err:
+        run(source=text, until="flatten")
+    message = str(err.value)
+    assert "bond `push -> p.pw` joins ends of different sizes" in message
+    assert "`push` is a scalar" in message and "`p.pw` is a multibond of 3" in message
+    line = text.splitlines().index("  bond push -> p.pw;") + 1
+    assert f":{line}:" in message
