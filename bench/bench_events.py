@@ -4,8 +4,12 @@ A 10 s working cycle (boom up, arm in, bucket curl, then back; the cylinders rea
 is run with events off (the integrator crosses the valve and stop kinks by cutting its steps) and
 "restart" (root finding: a step ends on each switch, and CVODE restarts there), at the model's
 tolerances; each against a reference at rtol = 1e-10 (events restart, agreeing with the
-reference of events off).  Prints steps, error-test and convergence failures, the events, the
-real-time factor and the largest error of the outputs, all measured in this run.
+reference of events off).  "restart" runs twice: with the root function of before (the whole
+right-hand side, then the switching functions: `emit.SLICED_ROOTS = False`, built into a cache of
+its own) and with the one of now (only the blocks the switching functions depend on).  Prints
+steps, error-test and convergence failures, the events, the switching-function evaluations, the
+real-time factor and the largest error of the outputs, all measured in this run; the times are the
+best of --repeat (the machine is shared: the minimum is the least disturbed).
 
     python bench/bench_events.py [--t-end 10] [--repeat 3]
 """
@@ -23,6 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import bgc  # noqa: E402
+from bgc.backend_c import emit  # noqa: E402
 
 MODES = ("off", "restart")
 
@@ -58,30 +63,45 @@ def error(result, ref) -> float:
     return worst
 
 
+def compile_both(path: str):
+    """The model with the root function of before (whole right-hand side) and of now (its slice), each
+    compiled into a cache folder of its own (the cache key does not see `emit.SLICED_ROOTS`)."""
+    base = os.environ.get("BGC_CACHE_DIR") or tempfile.mkdtemp(prefix="bgc-bench-events-")
+    models = {}
+    for label, sliced in (("before", False), ("now", True)):
+        os.environ["BGC_CACHE_DIR"] = os.path.join(base, label)
+        emit.SLICED_ROOTS = sliced
+        models[label] = bgc.compile(path)
+    emit.SLICED_ROOTS = True
+    return models
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--t-end", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--model", default=str(ROOT / "machines" / "excavator_hx60w.bg"))
     args = ap.parse_args(argv)
-    os.environ.setdefault("BGC_CACHE_DIR", tempfile.mkdtemp(prefix="bgc-bench-events-"))
-    model = bgc.compile(args.model)
+    models = compile_both(args.model)
+    model = models["now"]
     print(f"{model.name}: {len(model.states)} states, {model._lib.bgc_n_roots()} switching functions")
     _, ref = run(model, args.t_end, "restart", rtol=1e-10)
     _, ref_off = run(model, args.t_end, "off", rtol=1e-10)
     print(f"reference (rtol 1e-10): restart vs off differ by {error(ref, ref_off):.2e} of the outputs' ranges")
-    print(f"{'events':<9}{'steps':>8}{'err fails':>11}{'conv fails':>12}{'rhs evals':>11}{'events':>8}"
-          f"{'wall s':>9}{'x real time':>13}{'max error':>11}")
+    print(f"{'events':<17}{'steps':>8}{'err fails':>11}{'conv fails':>12}{'rhs evals':>11}{'events':>8}"
+          f"{'g evals':>9}{'wall s':>9}{'x real time':>13}{'max error':>11}")
     rows = {}
-    for mode in MODES:
-        wall, r = run(model, args.t_end, mode, repeat=args.repeat)
+    cases = (("off", "now", "off"), ("restart/before", "before", "restart"), ("restart/now", "now", "restart"))
+    for label, which, mode in cases:
+        wall, r = run(models[which], args.t_end, mode, repeat=args.repeat)
         s = r.stats
-        rows[mode] = (wall, s)
-        print(f"{mode:<9}{s['steps']:>8}{s['err_test_fails']:>11}{s['conv_fails']:>12}{s['rhs_evals']:>11}"
-              f"{s['root_stops']:>8}{wall:>9.4f}{args.t_end / wall:>13.0f}{error(r, ref):>11.2e}")
-    off = rows["off"][0]
-    for mode in MODES[1:]:
-        print(f"  {mode}: {off / rows[mode][0]:.2f}x the speed of events off (same run)")
+        rows[label] = wall
+        print(f"{label:<17}{s['steps']:>8}{s['err_test_fails']:>11}{s['conv_fails']:>12}{s['rhs_evals']:>11}"
+              f"{s['root_stops']:>8}{s['root_evals']:>9}{wall:>9.4f}{args.t_end / wall:>13.0f}{error(r, ref):>11.2e}")
+    for label, _, _ in cases[1:]:
+        print(f"  {label}: {rows['off'] / rows[label]:.2f}x the speed of events off (same run)")
+    print(f"  the sliced root function: restart {rows['restart/before'] / rows['restart/now']:.2f}x faster than "
+          "with the whole right-hand side (same run)")
     print("target of issue 13: >= 1000x real time at the same accuracy against the reference")
 
 

@@ -546,13 +546,12 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     ev.begin("y")
     ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co",
                [n for n, _ in eq.outputs])
-    roots = switching_functions(eq)
-    ev.begin("J")                 # bgc_roots passes its g array in the J slot of the body
-    ev.targets([f"J[{i}]" for i in range(len(roots))], roots, "cg", ["a switching function"] * len(roots))
     src += ev.functions()
-    src.append(f"int bgc_n_roots(void) {{ return {len(roots)}; }}\n"
+    rb = _roots_body(eq, pr, base, big, newton, slots)
+    src += rb.functions()
+    src.append(f"int bgc_n_roots(void) {{ return {rb.n_roots}; }}\n"
                "int bgc_roots(double t, const double *x, const double *p, const double *u, double *g, double *work, "
-               "double *dx) {\n    return bgc_eval_body(t, x, p, u, work, dx, 0, g);\n}")
+               "double *dx) {\n    return bgc_roots_body(t, x, p, u, work, dx, 0, g);\n}")
     src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, "
                "double *work) {\n    return bgc_eval_body(t, x, p, u, work, dx, y, 0);\n}")
     # jacobian: only the blocks its entries need
@@ -571,7 +570,7 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     src.append("int bgc_jac_values(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
     src += _tangent_source(eq, jac.tangent, pr, base, big, newton, slots, rates)
-    n_work = newton + (max(ev.count, jb.count) if big else 0)
+    n_work = newton + (max(ev.count, jb.count, rb.count) if big else 0)
     for k, v in counts.items():
         src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")
     src.append(f"int bgc_n_work(void) {{ return {n_work}; }}")
@@ -712,7 +711,27 @@ def _joined(units: list[str]) -> str:
 
 # --- events: the switching functions of the model ----------------------------------------------------
 
+def _roots_body(eq: Equations, pr: _Printer, base: dict, big: bool, newton: int, slots: dict) -> _Body:
+    """The body of `bgc_roots`: the switching functions into its `J` argument (the g array), from only
+    the blocks they depend on (the dependency slice of the right-hand side, as the Jacobian's), not
+    the whole right-hand side: CVODE evaluates them about once per step, and again for each root it
+    locates.  `n_roots` on the body says how many there are."""
+    roots = switching_functions(eq)
+    rb = _Body(pr, dict(base), big, newton, "bgc_roots")
+    pr.names = rb.names
+    needed = set().union(set(), *[g.free_symbols for g in roots])
+    rb.blocks(_needed_blocks(eq.blocks, needed) if SLICED_ROOTS else eq.blocks, slots)
+    if not SLICED_ROOTS:     # the old root function also computed the derivatives, into its scratch dx
+        rb.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd",
+                   [f"der({s.name})" for s in eq.states])
+    rb.targets([f"J[{i}]" for i in range(len(roots))], roots, "cg", ["a switching function"] * len(roots))
+    rb.n_roots = len(roots)
+    return rb
+
+
 MAX_ROOTS = 400   # switching functions handed to CVODE's root finding (a model with more gets the first)
+SLICED_ROOTS = True   # bgc_roots from the blocks the switching functions need; False: the whole right-hand
+                      # side first (the old root function: bench/bench_events.py's baseline)
 
 
 def switching_functions(eq: Equations) -> list[sp.Expr]:
