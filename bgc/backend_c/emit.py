@@ -124,6 +124,12 @@ class _Printer(C99CodePrinter):
         except KeyError:
             raise KeyError(f"internal: no C name for {s}") from None
 
+    def _print_sin(self, e):
+        # a sin or cos `_Body.hoist` computed once at the top of the function is read from there
+        return self.names.get(e) or self._print_Function(e)
+
+    _print_cos = _print_sin
+
     def _print_Interp(self, e):
         return f"bgc_interp(&bgc_tables[{int(e.args[0])}], {self._print(e.args[1])})"
 
@@ -211,6 +217,23 @@ class _Body:
         self.names[var] = name
         self.seen[text] = (segment, name)
 
+    def hoist(self, exprs) -> None:
+        """sin and cos of the function's arguments (states, parameters, inputs, the time), computed
+        once at the top of the function and read by name after: a machine's geometry repeats the
+        same few hundreds of times per evaluation (the excavator's right-hand side and Newton block
+        ~1 200, its Jacobian ~12 000: half its simulation time), and gcc does not merge the calls
+        (sin may set errno, and stores to `work` or `r` lie between them).  Call before `blocks`."""
+        base = {v for v in self.names if isinstance(v, sp.Symbol)}
+        found: dict = {}
+        for e in exprs:
+            for a in e.atoms(sp.sin, sp.cos):
+                if a not in self.names and a.args[0].free_symbols <= base:
+                    found[a] = None
+        for k, a in enumerate(sorted(found, key=sp.default_sort_key)):
+            var = sp.Symbol(f"{type(a).__name__}#{k}", real=True)
+            self.define(var, a)
+            self.names[a] = self.names[var]
+
     def blocks(self, blocks: list, slots: dict) -> None:
         """Statements for the blocks; `slots` maps each Newton block (by id) to its `_Slot`."""
         for b in blocks:
@@ -281,6 +304,13 @@ class _Body:
             elif name is not None:    # an unknown symbol stays unnamed: the printer reports it
                 names[s] = name
         names.update({u: f"z[{i}]" for i, u in enumerate(b.unknowns)})
+        for a in sorted(set().union(*[e.atoms(sp.sin, sp.cos) for e in entries]), key=sp.default_sort_key):
+            name = self.names.get(a)      # hoisted (`hoist`): a local goes through `in`, work directly
+            if name in self.locals:
+                names[a] = f"in[{len(inputs)}]"
+                inputs.append(name)
+            elif name is not None:
+                names[a] = name
         saved, self.pr.names = self.pr.names, names
         try:
             self.pr.subject = b.unknowns[0]
@@ -389,6 +419,20 @@ def _free(block) -> set:
         return block.expr.free_symbols
     exprs = [e for row in block.matrix for e in row] + [e for col in block.rhs.values() for e in col]
     return set().union(*[e.free_symbols for e in exprs])
+
+
+def _block_exprs(blocks: list) -> list:
+    """Every expression the blocks print (assignments, residuals and their Jacobians, the matrices
+    and right-hand sides of the Jacobian's solves): what `_Body.hoist` looks through."""
+    out = []
+    for b in blocks:
+        if isinstance(b, Assign):
+            out.append(b.expr)
+        elif isinstance(b, NewtonBlock):
+            out += list(b.residuals) + [e for row in b.jacobian for e in row]
+        else:
+            out += [e for row in b.matrix for e in row] + [e for col in b.rhs.values() for e in col]
+    return out
 
 
 def _needed_blocks(blocks: list, roots: set) -> list:
@@ -540,6 +584,7 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     slots, block_info = _newton_slots(eq)
     ev = _Body(pr, dict(base), big, newton, "bgc_eval")
     pr.names = ev.names
+    ev.hoist(_block_exprs(eq.blocks) + list(eq.derivatives))
     ev.blocks(eq.blocks, slots)
     rates = [f"der({s.name})" for s in eq.states]
     ev.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd", rates)
@@ -562,7 +607,9 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[_free(b) for b in jac.blocks])
     jb = _Body(pr, dict(base), big, newton, "bgc_jac")
     pr.names = jb.names
-    jb.blocks(_needed_blocks(eq.blocks, roots), slots)
+    jac_blocks = _needed_blocks(eq.blocks, roots)
+    jb.hoist(_block_exprs(jac_blocks + jac.blocks) + list(jac.entries.values()))
+    jb.blocks(jac_blocks, slots)
     jb.blocks(jac.blocks, slots)
     jb.targets([f"J[{slot[k]}]" for k in keys], [jac.entries[k] for k in keys], "cj",
                [rates[i] for i, _ in keys])
@@ -720,7 +767,9 @@ def _roots_body(eq: Equations, pr: _Printer, base: dict, big: bool, newton: int,
     rb = _Body(pr, dict(base), big, newton, "bgc_roots")
     pr.names = rb.names
     needed = set().union(set(), *[g.free_symbols for g in roots])
-    rb.blocks(_needed_blocks(eq.blocks, needed) if SLICED_ROOTS else eq.blocks, slots)
+    root_blocks = _needed_blocks(eq.blocks, needed) if SLICED_ROOTS else eq.blocks
+    rb.hoist(_block_exprs(root_blocks) + roots)
+    rb.blocks(root_blocks, slots)
     if not SLICED_ROOTS:     # the old root function also computed the derivatives, into its scratch dx
         rb.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd",
                    [f"der({s.name})" for s in eq.states])
