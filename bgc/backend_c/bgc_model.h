@@ -77,4 +77,13 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
  * NULL: no calls.  For a progress bar only: the integration is the same with and without it. */
 typedef void (*bgc_progress_fn)(int rows, double t);
 void bgc_set_progress(bgc_progress_fn fn, int every);
+
+/* CVODE's settings of the runs on this thread, each 0 for CVODE's default: the BDF's largest order
+ * (CVodeSetMaxOrd, 1..5), its stability limit detection (CVodeSetStabLimDet: lowers the order of a
+ * step that the error test keeps failing on a lightly damped oscillation), the Newton iteration's
+ * convergence coefficient (CVodeSetNonlinConvCoef, CVODE's 0.1) and most iterations (CVodeSetMaxNonlinIters,
+ * 3), the steps between Newton matrix updates (CVodeSetLSetupFrequency, 20) and between Jacobian
+ * evaluations (CVodeSetJacEvalFrequency, 51).  The runtime sets them before every run. */
+void bgc_set_solver(int max_order, int stab_lim_det, double nonlin_conv_coef, int max_nonlin_iters,
+                    long lsetup_frequency, long jac_eval_frequency);
 #endif

@@ -384,6 +384,35 @@ static int worst_state(void *mem, N_Vector y) {
     return worst;
 }
 
+/* CVODE's settings of the runs on this thread (bgc_set_solver; 0: CVODE's default). */
+static _Thread_local struct {
+    int max_order, stab_lim_det, max_nonlin_iters;
+    double nonlin_conv_coef;
+    long lsetup_frequency, jac_eval_frequency;
+} bgc_settings;
+
+void bgc_set_solver(int max_order, int stab_lim_det, double nonlin_conv_coef, int max_nonlin_iters,
+                    long lsetup_frequency, long jac_eval_frequency) {
+    bgc_settings.max_order = max_order;
+    bgc_settings.stab_lim_det = stab_lim_det;
+    bgc_settings.nonlin_conv_coef = nonlin_conv_coef;
+    bgc_settings.max_nonlin_iters = max_nonlin_iters;
+    bgc_settings.lsetup_frequency = lsetup_frequency;
+    bgc_settings.jac_eval_frequency = jac_eval_frequency;
+}
+
+/* The settings of bgc_set_solver on CVODE (after its linear solver is attached). */
+static int apply_settings(void *mem) {
+    int rc = 0;
+    if (bgc_settings.max_order > 0) rc |= CVodeSetMaxOrd(mem, bgc_settings.max_order);
+    if (bgc_settings.stab_lim_det) rc |= CVodeSetStabLimDet(mem, SUNTRUE);
+    if (bgc_settings.nonlin_conv_coef > 0) rc |= CVodeSetNonlinConvCoef(mem, bgc_settings.nonlin_conv_coef);
+    if (bgc_settings.max_nonlin_iters > 0) rc |= CVodeSetMaxNonlinIters(mem, bgc_settings.max_nonlin_iters);
+    if (bgc_settings.lsetup_frequency > 0) rc |= CVodeSetLSetupFrequency(mem, bgc_settings.lsetup_frequency);
+    if (bgc_settings.jac_eval_frequency > 0) rc |= CVodeSetJacEvalFrequency(mem, bgc_settings.jac_eval_frequency);
+    return rc;
+}
+
 static _Thread_local bgc_progress_fn bgc_progress;
 static _Thread_local int bgc_progress_every = 1;
 
@@ -482,6 +511,7 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
     if ((*flag = CVodeSetLinearSolver(mem, LS, A)) < 0) goto done;
     if (bgc_has_jacobian()) CVodeSetJacFn(mem, jac);
     CVodeSetMaxNumSteps(mem, max_steps);
+    if (apply_settings(mem) != 0) { *flag = -101; goto done; }
     if (max_step > 0) CVodeSetMaxStep(mem, max_step);
     if (n_sens > 0) {
         /* the sensitivities take part in the error test, with CVODES' estimated tolerances: rtol, and

@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import math
 import re
+from collections.abc import MutableMapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -78,6 +79,64 @@ class SolverError(RuntimeError):
 class SensitivitiesUnavailable(ValueError):
     """The model has no sensitivity code (a law could not be differentiated, or the model is too
     large): differentiate by finite differences instead."""
+
+
+class _Columns(MutableMapping):
+    """`Result.columns` of a run: name -> values, as a dict, but each column is made only when it is
+    first read, as a view into the run's output buffer (the (rows, columns) array the C driver
+    wrote), not copied out: a run of a 2 000-state model then costs no 2 000 copies and dict
+    entries that a caller reading three columns never looks at.  `index` (name -> (buffer number,
+    column)) is the model's, shared by its runs, in the columns' order.  Columns set, replaced or
+    deleted afterwards behave as in a dict."""
+
+    def __init__(self, buffers: tuple, index: dict):
+        self._buffers, self._index = buffers, index
+        self._made: dict = {}       # the columns made or set so far
+        self._extra: dict = {}      # the names set that are not the run's, in the order set (values None)
+        self._deleted: set = set()  # the run's columns deleted
+
+    def __getitem__(self, name):
+        try:
+            return self._made[name]
+        except KeyError:
+            pass
+        if name in self._deleted or name not in self._index:
+            raise KeyError(name)
+        k, j = self._index[name]
+        column = self._made[name] = self._buffers[k][:, j]
+        return column
+
+    def __setitem__(self, name, value) -> None:
+        self._made[name] = value
+        if name in self._index:
+            self._deleted.discard(name)
+        else:
+            self._extra[name] = None
+
+    def __delitem__(self, name) -> None:
+        if name not in self:
+            raise KeyError(name)
+        self._made.pop(name, None)
+        if name in self._index:
+            self._deleted.add(name)
+        else:
+            del self._extra[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self._extra or (name in self._index and name not in self._deleted)
+
+    def __iter__(self):
+        if self._deleted:
+            yield from (n for n in self._index if n not in self._deleted)
+        else:
+            yield from self._index
+        yield from list(self._extra)
+
+    def __len__(self) -> int:
+        return len(self._index) - len(self._deleted) + len(self._extra)
+
+    def __repr__(self) -> str:
+        return repr(dict(self))
 
 
 @dataclass
@@ -169,6 +228,11 @@ class Model:
         self._state_names = list(self.record.states)
         self._state_starts = list(self.record.state_starts)
         self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
+        # made once, read by every run (simulate's own cost is most of a small model's run)
+        self._param_index = {n: i for i, n in enumerate(self._param_names)}
+        self._start_of = dict(zip(self._state_names, self._state_starts))
+        self._column_index = {s: (0, j) for j, s in enumerate(self._state_names)}
+        self._column_index.update({o: (1, j) for j, o in enumerate(self.outputs)})   # as a dict: an output wins
         self.experiment = dict(self.record.experiment if experiment is None else experiment)
         self.linear_solver = self.record.linear_solver   # CVODE's linear solver: dense, band or klu
         self.events = DEFAULT_EVENTS                      # at the switching functions: off, stop, restart
@@ -228,7 +292,7 @@ class Model:
     def _directions(self, names: list[str], p: np.ndarray, fixed: np.ndarray):
         """Per parameter in `names`: its direction in the parameter array (derived parameters follow it,
         bgc_param_tangent) and its magnitude for CVODES' error weights."""
-        index = {n: i for i, n in enumerate(self._param_names)}
+        index = self._param_index
         directions = np.zeros((max(len(names), 1), max(len(p), 1)))
         pbar = np.ones(max(len(names), 1))
         for k, name in enumerate(names):
@@ -251,8 +315,7 @@ class Model:
         those that were given (fixed)."""
         p = np.zeros(len(self._param_names))
         fixed = np.zeros(len(self._param_names), dtype=np.intc)
-        index = {n: i for i, n in enumerate(self._param_names)}
-        starts = dict(zip(self._state_names, self._state_starts))
+        index, starts = self._param_index, self._start_of
         overrides = dict(params or {})
         for name, value in (params or {}).items():
             if not math.isfinite(float(value)):
@@ -354,9 +417,12 @@ class Model:
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
         stats = self._ffi.new("long[12]")
-        directions, pbar = self._directions(sens, p, fixed)
-        sxs = np.zeros((times.size, max(len(sens), 1), max(ns, 1)))
-        sys_ = np.zeros((times.size, max(len(sens), 1), max(ny, 1)))
+        if sens:
+            directions, pbar = self._directions(sens, p, fixed)
+            sxs = np.zeros((times.size, len(sens), max(ns, 1)))
+            sys_ = np.zeros((times.size, len(sens), max(ny, 1)))
+        else:                           # the driver writes no sensitivities: placeholders
+            directions, pbar, sxs, sys_ = np.zeros(1), np.ones(1), np.zeros(1), np.zeros(1)
         with present.progress(self._ffi, self._lib, progress, times):
             rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                           self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
@@ -377,10 +443,7 @@ class Model:
         result.stats["root_evals"] = int(stats[10])
         result.stats["newton_iters"] = int(stats[11])
         result.stats["event_times"] = event_t[:min(int(stats[9]), EVENT_TIMES_KEPT)].tolist()
-        for j, name in enumerate(self._state_names):
-            result.columns[name] = xs[:rows, j].copy()
-        for j, name in enumerate(self.outputs):
-            result.columns[name] = ys[:rows, j].copy()
+        result.columns = _Columns((xs[:rows], ys[:rows]), self._column_index)
         if flag[0] < 0:
             detail = self._describe(self._ffi.string(msg).decode(errors="replace"))
             raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result, detail)
