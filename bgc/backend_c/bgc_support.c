@@ -116,7 +116,38 @@ int bgc_band_factor(int n, int ml, int mu, int smu, double *const *cols, int *pi
     return 0;
 }
 
+/* The solve of a factorisation without row exchanges, by rows, the newest unknown kept in a register:
+ * each row waits for one multiply-add (L) or a multiply-add and a multiply (U) on the row before, not
+ * for a store and a reload of it as the column-wise solve does (a chain's band solve is latency-bound:
+ * a quarter of a small chain's run time).  The other terms of a row read unknowns stored two or more
+ * rows before, off that critical path. */
+static void band_backsolve_rows(int n, int ml, int smu, double *const *cols, double *b) {
+    if (ml > 0) {                                    /* L y = b: L's entries kept negated, so + */
+        double prev = b[0];
+        for (int i = 1; i < n; i++) {
+            double s = b[i];
+            for (int k = i - ml > 0 ? i - ml : 0; k < i - 1; k++) s += cols[k][i - k + smu] * b[k];
+            s += cols[i - 1][1 + smu] * prev;
+            b[i] = prev = s;
+        }
+    }
+    double next = 0.0;                               /* U x = y: x[k + 1] */
+    for (int k = n - 1; k >= 0; k--) {
+        int last = k + smu < n - 1 ? k + smu : n - 1;
+        double s = b[k];
+        for (int j = k + 2; j <= last; j++) s -= cols[j][k - j + smu] * b[j];
+        if (k + 1 <= last) s -= cols[k + 1][smu - 1] * next;
+        b[k] = next = s * cols[k][smu];              /* the diagonal kept as its reciprocal */
+    }
+}
+
 void bgc_band_backsolve(int n, int ml, int smu, double *const *cols, const int *piv, double *b) {
+    int exchanged = 0;
+    for (int k = 0; k < n; k++) exchanged |= piv[k] != k;
+    if (!exchanged) {
+        band_backsolve_rows(n, ml, smu, cols, b);
+        return;
+    }
     for (int k = 0; k < n - 1; k++) {               /* L y = P b */
         int l = piv[k];
         double mult = b[l];

@@ -135,6 +135,63 @@ static void bgc_fast_vector(N_Vector v) {
     v->ops->nvscaleaddmulti = bgc_scaleaddmulti;
 }
 
+/* ---- matrix kernels.  The same for the dense and band matrices CVODE's Newton matrix uses (Debian's
+ * are built without optimisation; each Newton matrix update runs zero or copy, and scale-add-identity,
+ * over the whole matrix): one pass over the contiguous data, then the diagonal.  A matrix with another
+ * shape (a copy between bandwidths) goes to SUNDIALS' own. */
+static void bgc_fast_matrix(SUNMatrix A);
+
+static double *bgc_mat_data(SUNMatrix A, sunindextype *len) {
+    if (SUNMatGetID(A) == SUNMATRIX_BAND) { *len = SM_LDATA_B(A); return SM_DATA_B(A); }
+    *len = SM_LDATA_D(A);
+    return SM_DATA_D(A);
+}
+static int bgc_same_shape(SUNMatrix A, SUNMatrix B) {
+    if (SUNMatGetID(A) != SUNMatGetID(B)) return 0;
+    if (SUNMatGetID(A) == SUNMATRIX_BAND)
+        return SM_COLUMNS_B(A) == SM_COLUMNS_B(B) && SM_LDIM_B(A) == SM_LDIM_B(B) && SM_UBAND_B(A) == SM_UBAND_B(B)
+               && SM_LBAND_B(A) == SM_LBAND_B(B) && SM_SUBAND_B(A) == SM_SUBAND_B(B);
+    return SM_ROWS_D(A) == SM_ROWS_D(B) && SM_COLUMNS_D(A) == SM_COLUMNS_D(B);
+}
+static int bgc_mat_zero(SUNMatrix A) {
+    sunindextype len;
+    double *a = bgc_mat_data(A, &len);
+    memset(a, 0, sizeof(double) * (size_t)len);
+    return 0;
+}
+static int bgc_mat_copy(SUNMatrix A, SUNMatrix B) {       /* B = A */
+    if (!bgc_same_shape(A, B))
+        return SUNMatGetID(A) == SUNMATRIX_BAND ? SUNMatCopy_Band(A, B) : SUNMatCopy_Dense(A, B);
+    sunindextype len;
+    const double *a = bgc_mat_data(A, &len);
+    memcpy(bgc_mat_data(B, &len), a, sizeof(double) * (size_t)len);
+    return 0;
+}
+static int bgc_mat_scaleaddi(sunrealtype c, SUNMatrix A) {   /* A = c A + I */
+    sunindextype len;
+    double *a = bgc_mat_data(A, &len);
+    for (sunindextype k = 0; k < len; k++) a[k] *= c;       /* outside the band: zeros stay zero */
+    if (SUNMatGetID(A) == SUNMATRIX_BAND) {
+        sunindextype n = SM_COLUMNS_B(A), ld = SM_LDIM_B(A), smu = SM_SUBAND_B(A);
+        for (sunindextype j = 0; j < n; j++) a[j * ld + smu] += 1.0;
+    } else {
+        sunindextype n = SM_COLUMNS_D(A), m = SM_ROWS_D(A);
+        for (sunindextype j = 0; j < n && j < m; j++) a[j * m + j] += 1.0;
+    }
+    return 0;
+}
+static SUNMatrix bgc_mat_clone(SUNMatrix A) {              /* CVODE's saved Jacobian: fast too */
+    SUNMatrix B = SUNMatGetID(A) == SUNMATRIX_BAND ? SUNMatClone_Band(A) : SUNMatClone_Dense(A);
+    if (B) bgc_fast_matrix(B);
+    return B;
+}
+static void bgc_fast_matrix(SUNMatrix A) {
+    A->ops->clone = bgc_mat_clone;
+    A->ops->zero = bgc_mat_zero;
+    A->ops->copy = bgc_mat_copy;
+    A->ops->scaleaddi = bgc_mat_scaleaddi;
+}
+
 /* ---- the band and dense LU of bgc_support.c (shared with the model's algebraic loops) as a
  * matrix-based direct SUNLinearSolver: Debian's SUNDIALS kernels are built without optimisation. */
 typedef struct { int *pivots; sunindextype n; } bgc_direct_ls;
@@ -508,6 +565,7 @@ int bgc_simulate(const double *p, const double *x0, int n_times, const double *t
         LS = bgc_direct_solver(n, ctx);
     }
     if (!A || !LS) { *flag = -101; goto done; }
+    if (ud.solver != BGC_LS_KLU) bgc_fast_matrix(A);
     if ((*flag = CVodeSetLinearSolver(mem, LS, A)) < 0) goto done;
     if (bgc_has_jacobian()) CVodeSetJacFn(mem, jac);
     CVodeSetMaxNumSteps(mem, max_steps);

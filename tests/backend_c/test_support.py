@@ -63,15 +63,19 @@ def test_dense_lu_solves_and_refuses_a_singular_or_nan_matrix(support):
     assert lib.bgc_dense_factor(2, ffi.new("double[]", [math.nan, 1.0, 1.0, 1.0]), piv) == 1
 
 
-def test_band_lu_matches_a_dense_solve(support):
+# (n, ml, mu, added to the diagonal, whether the LU exchanges rows): the solve without exchanges
+# goes by rows (band_backsolve_rows), the one with them by columns
+@pytest.mark.parametrize("n, ml, mu, dominance, exchanges", [
+    (6, 1, 2, 4.0, None), (9, 1, 1, 40.0, False), (9, 3, 2, 40.0, False), (9, 0, 2, 40.0, False),
+    (9, 2, 0, 40.0, False), (9, 2, 3, 0.0, True), (1, 0, 0, 3.0, False)])
+def test_band_lu_matches_a_dense_solve(support, n, ml, mu, dominance, exchanges):
     ffi, lib = support
-    n, ml, mu = 6, 1, 2
     smu = min(n - 1, mu + ml)                       # SUNDIALS' storage upper bandwidth
     rng = np.random.default_rng(3)
     A = np.zeros((n, n))
     for i in range(n):
         for j in range(max(0, i - ml), min(n, i + mu + 1)):
-            A[i, j] = rng.normal() + (4.0 if i == j else 0.0)
+            A[i, j] = rng.normal() + (dominance if i == j else 0.0)
     ldim = smu + ml + 1
     columns = [ffi.new("double[]", ldim) for _ in range(n)]
     for j in range(n):
@@ -82,6 +86,8 @@ def test_band_lu_matches_a_dense_solve(support):
     b = rng.normal(size=n)
     x = ffi.new("double[]", list(b))
     assert lib.bgc_band_factor(n, ml, mu, smu, cols, piv) == 0
+    if exchanges is not None:
+        assert any(piv[k] != k for k in range(n)) == exchanges
     lib.bgc_band_backsolve(n, ml, smu, cols, piv, x)
     assert np.allclose(list(x), np.linalg.solve(A, b), rtol=1e-12, atol=1e-12)
 
