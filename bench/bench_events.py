@@ -11,7 +11,7 @@ steps, error-test and convergence failures, the events, the switching-function e
 real-time factor and the largest error of the outputs, all measured in this run; the times are the
 best of --repeat (the machine is shared: the minimum is the least disturbed).
 
-    python bench/bench_events.py [--t-end 10] [--repeat 3]
+    python bench/bench_events.py [--t-end 10] [--repeat 3] [--settings]
 """
 from __future__ import annotations
 
@@ -44,11 +44,28 @@ def cycle(t_end: float) -> dict:
     }
 
 
-def run(model, t_end, events, rtol=None, repeat=1, atol=None):
+# CVODE's settings tried with --settings (Model.simulate's solver_settings), against its defaults
+SETTINGS = {
+    "CVODE's defaults": {},
+    "max order 4": {"max_order": 4},
+    "max order 3": {"max_order": 3},
+    "stability limit detection": {"stability_limit_detection": True},
+    "Newton conv. coef. 0.05": {"nonlin_conv_coef": 0.05},
+    "Newton conv. coef. 0.3": {"nonlin_conv_coef": 0.3},
+    "Newton iterations 5": {"max_nonlin_iters": 5},
+    "LU every 5 steps": {"lsetup_frequency": 5},
+    "LU every 50 steps": {"lsetup_frequency": 50},
+    "Jacobian every 20 steps": {"jac_eval_frequency": 20},
+    "Jacobian every 200 steps": {"jac_eval_frequency": 200},
+}
+
+
+def run(model, t_end, events, rtol=None, repeat=1, atol=None, settings=None):
     best, result = float("inf"), None
     for _ in range(repeat):
         t0 = time.perf_counter()
-        result = model.simulate(t_end=t_end, dt=0.01, inputs=cycle(t_end), events=events, rtol=rtol, atol=atol)
+        result = model.simulate(t_end=t_end, dt=0.01, inputs=cycle(t_end), events=events, rtol=rtol, atol=atol,
+                                solver_settings=settings)
         best = min(best, time.perf_counter() - t0)
     return best, result
 
@@ -81,6 +98,7 @@ def main(argv=None):
     ap.add_argument("--t-end", type=float, default=10.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--model", default=str(ROOT / "machines" / "excavator_hx60w.bg"))
+    ap.add_argument("--settings", action="store_true", help="also CVODE's settings (SETTINGS), events off")
     args = ap.parse_args(argv)
     models = compile_both(args.model)
     model = models["now"]
@@ -102,6 +120,14 @@ def main(argv=None):
         print(f"  {label}: {rows['off'] / rows[label]:.2f}x the speed of events off (same run)")
     print(f"  the sliced root function: restart {rows['restart/before'] / rows['restart/now']:.2f}x faster than "
           "with the whole right-hand side (same run)")
+    if args.settings:
+        print(f"\nCVODE's settings, events off{'':<22}{'steps':>8}{'err fails':>11}{'conv fails':>12}"
+              f"{'jac evals':>11}{'LU setups':>11}{'wall s':>9}{'x real time':>13}{'max error':>11}")
+        for label, settings in SETTINGS.items():
+            wall, r = run(model, args.t_end, "off", repeat=args.repeat, settings=settings)
+            s = r.stats
+            print(f"{label:<50}{s['steps']:>8}{s['err_test_fails']:>11}{s['conv_fails']:>12}{s['jac_evals']:>11}"
+                  f"{s['lin_setups']:>11}{wall:>9.4f}{args.t_end / wall:>13.0f}{error(r, ref):>11.2e}")
     print("target of issue 13: >= 1000x real time at the same accuracy against the reference")
 
 

@@ -22,6 +22,17 @@ _SOLVER_NAMES = {1: "dense", 2: "band", 3: "klu"}   # BGC_LS_* of bgc_model.h
 _EVENT_MODES = ("off", "restart")                   # BGC_EV_OFF, BGC_EV_RESTART of bgc_model.h
 DEFAULT_EVENTS = "off"        # measured on the excavator (bench/bench_events.py): restarts cost more than they save
 EVENT_TIMES_KEPT = 10_000
+# CVODE's settings that Model.solver_settings may change (bgc_set_solver of bgc_model.h), each with its
+# check; absent: CVODE's default.  None beat the defaults on the excavator at the same accuracy
+# (bench/bench_events.py --settings), so no model class gets other defaults.
+SOLVER_SETTINGS = {
+    "max_order": (lambda v: isinstance(v, int) and 1 <= v <= 5, "a whole number from 1 to 5 (BDF order; CVODE's 5)"),
+    "stability_limit_detection": (lambda v: isinstance(v, bool), "True or False (CVODE's False)"),
+    "nonlin_conv_coef": (lambda v: isinstance(v, (int, float)) and 0 < v < 1, "a number in (0, 1) (CVODE's 0.1)"),
+    "max_nonlin_iters": (lambda v: isinstance(v, int) and v >= 1, "a whole number >= 1 (CVODE's 3)"),
+    "lsetup_frequency": (lambda v: isinstance(v, int) and v >= 1, "a whole number >= 1 of steps (CVODE's 20)"),
+    "jac_eval_frequency": (lambda v: isinstance(v, int) and v >= 1, "a whole number >= 1 of steps (CVODE's 51)"),
+}
 MAX_RESULT_BYTES = 1 << 30      # the default cap on a run's results: time, states and outputs as doubles
 
 
@@ -236,6 +247,7 @@ class Model:
         self.experiment = dict(self.record.experiment if experiment is None else experiment)
         self.linear_solver = self.record.linear_solver   # CVODE's linear solver: dense, band or klu
         self.events = DEFAULT_EVENTS                      # at the switching functions: off, stop, restart
+        self.solver_settings: dict = {}                   # CVODE's settings (SOLVER_SETTINGS); empty: its defaults
         self.report = self.record.report
         self._present(presentation)
 
@@ -364,7 +376,7 @@ class Model:
                  t_start: float | None = None, times=None, max_step: float = 0.0,
                  max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES,
                  sensitivities: list[str] | None = None, linear_solver: str | None = None,
-                 events: str | None = None, progress=False) -> Result:
+                 events: str | None = None, progress=False, solver_settings: dict | None = None) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
 
         `sensitivities`: parameter names; the Result then also carries d(column)/d(param) for every
@@ -392,7 +404,12 @@ class Model:
 
         `progress`: True draws a tqdm bar on stderr while the run takes longer than half a second; a
         callable is called as progress(rows, t) with the output rows done (about 200 times a run).
-        The results are the same with and without it (the C driver calls back between rows)."""
+        The results are the same with and without it (the C driver calls back between rows).
+
+        `solver_settings`: CVODE's settings for this run over `self.solver_settings` (SOLVER_SETTINGS:
+        max_order, stability_limit_detection, nonlin_conv_coef, max_nonlin_iters, lsetup_frequency,
+        jac_eval_frequency); a setting not given keeps CVODE's default."""
+        settings = self._solver_settings(solver_settings)
         rtol, atol = self._tolerances(rtol, atol)
         solver = self._solver_code(self.linear_solver if linear_solver is None else linear_solver)
         events = self.events if events is None else events
@@ -423,6 +440,7 @@ class Model:
             sys_ = np.zeros((times.size, len(sens), max(ny, 1)))
         else:                           # the driver writes no sensitivities: placeholders
             directions, pbar, sxs, sys_ = np.zeros(1), np.ones(1), np.zeros(1), np.zeros(1)
+        self._lib.bgc_set_solver(*settings)    # per thread, like the run itself: set before every run
         with present.progress(self._ffi, self._lib, progress, times):
             rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                           self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
@@ -448,6 +466,20 @@ class Model:
             detail = self._describe(self._ffi.string(msg).decode(errors="replace"))
             raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result, detail)
         return result
+
+    def _solver_settings(self, overrides: dict | None) -> tuple:
+        """The arguments of bgc_set_solver from `self.solver_settings` and `overrides`, checked (a
+        ValueError names a bad setting); 0 where CVODE keeps its default."""
+        settings = {**self.solver_settings, **(overrides or {})}
+        for name, value in settings.items():
+            if name not in SOLVER_SETTINGS:
+                raise ValueError(f"no solver setting {name!r}; settings: {', '.join(SOLVER_SETTINGS)}")
+            ok, what = SOLVER_SETTINGS[name]
+            if isinstance(value, bool) and name != "stability_limit_detection" or not ok(value):
+                raise ValueError(f"solver setting {name} must be {what}, got {value!r}")
+        get = settings.get
+        return (get("max_order", 0), int(get("stability_limit_detection", False)), float(get("nonlin_conv_coef", 0.0)),
+                get("max_nonlin_iters", 0), get("lsetup_frequency", 0), get("jac_eval_frequency", 0))
 
     def _describe(self, msg: str) -> str:
         """The driver's message in model terms: `state N` becomes the state's name and

@@ -92,3 +92,39 @@ def test_the_cli_simulates_with_events(tmp_path):
     assert r.returncode == 0, r.stderr
     rows = [line.split(",") for line in out.read_text().splitlines()[1:]]
     assert [float(row[1]) for row in rows] == pytest.approx([0.0, 0.5, 1.0, 1.0, 1.0], abs=1e-6)
+
+
+# two tanks: the first one's float switch is the only switching function; the second one's law
+# (an exp) is no part of it
+TWO = """model Two
+  Sf s(f = if c.q < 1 then 1 else 0);
+  0 n;
+  C c(c = 1);
+  Sf s2(f = exp(-d.q));
+  0 n2;
+  C d(c = 1);
+  bond s -> n -> c;
+  bond s2 -> n2 -> d;
+end Two;
+"""
+
+
+def test_the_root_function_computes_only_what_the_switching_functions_read():
+    model = bgc.compile(source=TWO)
+    code = (model.folder / "model.c").read_text()
+    roots = code[code.index("int bgc_roots_body("):]
+    roots = roots[:roots.index("\n}\n")]
+    assert "exp(" not in roots and "exp(" in code          # the other tank's law is not computed
+    ffi, lib = model._ffi, model._lib
+    assert lib.bgc_n_roots() == 1
+    x = np.array([0.25 if s == "c.q" else 3.0 for s in model._state_names])
+    p = model.parameter_values()
+    g, work, dx = np.zeros(1), np.zeros(max(lib.bgc_n_work(), 1)), np.zeros(2)
+    u = np.zeros(1)
+    assert lib.bgc_roots(0.0, model._ptr(x), model._ptr(p), model._ptr(u), model._ptr(g), model._ptr(work),
+                         model._ptr(dx)) == 0
+    assert abs(g[0]) == pytest.approx(0.75, rel=1e-15)      # c.q - 1 (or 1 - c.q)
+    r = model.simulate(t_end=2.0, dt=0.5, events="restart", rtol=1e-10, atol=1e-12)
+    assert r.stats["event_times"] == pytest.approx([1.0], abs=1e-8)
+    # the other tank: dq/dt = exp(-q) from 0, q = log(1 + t)
+    assert np.allclose(r["d.q"], np.log1p(r.time), atol=1e-8)

@@ -619,3 +619,80 @@ end Top;
 """
     r = bgc.compile(source=text).simulate(t_end=0.1, dt=0.1)
     assert r["q"][-1] == pytest.approx(2.5, rel=1e-12)
+
+
+# --- the run's own cost (issue 13.4): columns as views, CVODE's settings, sin/cos computed once ---------
+
+def test_result_columns_are_the_buffers_and_behave_as_a_dict():
+    import pickle
+
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    r = model.simulate(t_end=1, dt=0.01, inputs={"F": 1.0}, rtol=1e-9, atol=1e-13)
+    names = list(model.states) + [o for o in model.outputs if o not in model.states]
+    assert r.names == names and list(r.columns) == names and len(r.columns) == len(names)
+    # each column is its values at the output times, the same as the driver's rows
+    assert np.array_equal(r["x"], r.columns["x"]) and r["x"].shape == r.time.shape
+    plain = dict(r.columns)
+    assert all(np.array_equal(plain[n], r[n]) for n in names)
+    # another run leaves this one's numbers alone (each run has buffers of its own)
+    again = model.simulate(t_end=1, dt=0.01, inputs={"F": 2.0}, rtol=1e-9, atol=1e-13)
+    assert np.array_equal(r["x"], plain["x"])
+    assert np.max(np.abs(again["x"] - 2 * r["x"])) < 1e-6 * np.max(np.abs(r["x"]))  # linear in F
+    # set, replace, delete, as in a dict; the order is that of a dict
+    r.columns["twice"] = 2 * r["x"]
+    r.columns["x"] = r["x"] + 1.0
+    del r.columns["vel"]
+    assert "vel" not in r and "twice" in r and r.names == [n for n in names if n != "vel"] + ["twice"]
+    assert np.array_equal(r["x"], plain["x"] + 1.0)
+    with pytest.raises(KeyError, match="no result column 'vel'"):
+        r["vel"]
+    back = pickle.loads(pickle.dumps(r))
+    assert back.names == r.names and np.array_equal(back["twice"], r["twice"])
+
+
+def test_solver_settings_reach_cvode_and_are_checked():
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    run = lambda **kw: model.simulate(t_end=5, dt=0.01, inputs={"F": 1.0}, rtol=1e-8, atol=1e-13, **kw)
+    default = run()
+    first = run(solver_settings={"max_order": 1})
+    assert default.stats["last_order"] > 1 and first.stats["last_order"] == 1
+    assert first.stats["steps"] > 3 * default.stats["steps"]        # backward Euler needs many more steps
+    assert np.max(np.abs(first["x"] - default["x"])) < 1e-3 * np.ptp(default["x"])   # first order: looser
+    # a setting lasts for its run only: the next run has CVODE's defaults again
+    assert run().stats == default.stats
+    model.solver_settings = {"lsetup_frequency": 1}
+    assert run().stats["lin_setups"] >= run(solver_settings={"lsetup_frequency": 50}).stats["lin_setups"]
+    model.solver_settings = {}
+    for bad, message in (({"max_order": 6}, "max_order must be a whole number from 1 to 5"),
+                         ({"max_order": True}, "max_order must be"),
+                         ({"nonlin_conv_coef": 0.0}, "nonlin_conv_coef must be a number in"),
+                         ({"fast": 1}, "no solver setting 'fast'")):
+        with pytest.raises(ValueError, match=message):
+            run(solver_settings=bad)
+
+
+# dq/dt = sin(q) + 2 sin(q): two laws read sin(c.q); tan(q/2) = tan(q0/2) exp(3 t)
+TRIG = """model Trig
+  Sf a(f = sin(c.q));
+  Sf b(f = 2*sin(c.q));
+  0 n;
+  C c(c = 1, q0 = 0.5);
+  bond a -> n;
+  bond b -> n;
+  bond n -> c;
+end Trig;
+"""
+
+
+def test_sin_of_a_state_is_computed_once_per_function():
+    model = bgc.compile(source=TRIG)
+    r = model.simulate(t_end=1.0, dt=0.05, rtol=1e-10, atol=1e-12)
+    exact = 2 * np.arctan(np.tan(0.25) * np.exp(3 * r.time))
+    assert np.max(np.abs(r["c.q"] - exact)) < 1e-8
+    code = (model.folder / "model.c").read_text()
+    # each law's block reads sin(c.q), each Jacobian entry cos(c.q): one call per function
+    for fn, call in (("bgc_eval_body", "sin(x[0])"), ("bgc_jac_body", "cos(x[0])")):
+        body = code[code.index(f"int {fn}("):]
+        body = body[:body.index("\n}\n")]
+        assert body.count(call) == 1, fn
+    assert np.allclose(model.jacobian(0.0, [0.5]), [[3 * math.cos(0.5)]], rtol=1e-12)
