@@ -44,12 +44,19 @@ def casadi_chain(n: int, grid: np.ndarray, jit: bool):
     return ca.integrator("F", "cvodes", {"x": x, "ode": ca.vertcat(*rhs)}, float(grid[0]), list(grid[1:]), opts)
 
 
-def best_of(fn, repeat: int):
-    best, out = float("inf"), None
+CPU = {}   # label -> the least CPU time of a repeat (time.process_time): on a shared machine the wall
+           # time also holds the waits for a core; both run on one thread
+
+
+def best_of(fn, repeat: int, label: str | None = None):
+    best, cpu, out = float("inf"), float("inf"), None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = fn()
         best = min(best, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    if label:
+        CPU[label] = cpu
     return best, out
 
 
@@ -58,7 +65,8 @@ def bench(n: int, t_end: float, jit: bool, repeat: int) -> dict:
     t0 = time.perf_counter()
     model = bgc.compile(source=chain_source(n))
     row = {"n": n, "bgc_build": time.perf_counter() - t0}
-    row["bgc"], res = best_of(lambda: model.simulate(times=grid, rtol=RTOL, atol=ATOL), repeat)
+    row["bgc"], res = best_of(lambda: model.simulate(times=grid, rtol=RTOL, atol=ATOL), repeat, (n, "bgc"))
+    row["bgc_cpu"] = CPU[(n, "bgc")]
     row["bgc_steps"] = res.stats["steps"]
     row["bgc_solver"] = res.stats["linear_solver"]
     bgc_x = np.column_stack([res[s] for s in model.states])[1:]
@@ -66,7 +74,8 @@ def bench(n: int, t_end: float, jit: bool, repeat: int) -> dict:
         t0 = time.perf_counter()
         F = casadi_chain(n, grid, use_jit)
         row[f"{label}_build"] = time.perf_counter() - t0
-        row[label], out = best_of(lambda: F(x0=np.zeros(2 * n)), repeat)
+        row[label], out = best_of(lambda: F(x0=np.zeros(2 * n)), repeat, (n, label))
+        row[f"{label}_cpu"] = CPU[(n, label)]
         stats = F.stats()
         row[f"{label}_steps"] = int(np.sum(stats.get("nsteps", 0)) if np.ndim(stats.get("nsteps", 0))
                                     else stats.get("nsteps", 0))
@@ -100,6 +109,10 @@ def main(argv=None):
               + "".join(f"{r[p]:>14.5f}{r[p + '_steps']:>7}{r[p] / r['bgc']:>7.2f}{r[p + '_diff']:>10.1e}"
                         for p in peers)
               + f"{r['bgc_build']:>13.2f}" + "".join(f"{r[p + '_build']:>18.2f}" for p in peers))
+    print("CPU time (the least of the repeats, time.process_time), and its ratio CasADi / bgc:")
+    for r in rows:
+        print(f"{r['n']:>6}  bgc {r['bgc_cpu']:.5f} s" + "".join(
+            f"   {p} {r[p + '_cpu']:.5f} s, ratio {r[p + '_cpu'] / r['bgc_cpu']:.2f}" for p in peers))
     print("ratio = CasADi time / bgc time in this run (> 1: bgc is faster); diff = largest state difference "
           "relative to the largest state; build: bgc's whole compile (cached after the first) vs CasADi's "
           "integrator construction")
