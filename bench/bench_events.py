@@ -60,13 +60,20 @@ SETTINGS = {
 }
 
 
+CPU = {"last": float("inf")}   # the least CPU time (time.process_time) of the last `run`'s repeats
+
+
 def run(model, t_end, events, rtol=None, repeat=1, atol=None, settings=None):
-    best, result = float("inf"), None
+    """The least wall time of `repeat` runs and the last result; CPU["last"] their least CPU time (on a
+    shared machine the wall time also holds the waits for a core)."""
+    best, cpu, result = float("inf"), float("inf"), None
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         result = model.simulate(t_end=t_end, dt=0.01, inputs=cycle(t_end), events=events, rtol=rtol, atol=atol,
                                 solver_settings=settings)
         best = min(best, time.perf_counter() - t0)
+        cpu = min(cpu, time.process_time() - c0)
+    CPU["last"] = cpu
     return best, result
 
 
@@ -107,27 +114,30 @@ def main(argv=None):
     _, ref_off = run(model, args.t_end, "off", rtol=1e-10)
     print(f"reference (rtol 1e-10): restart vs off differ by {error(ref, ref_off):.2e} of the outputs' ranges")
     print(f"{'events':<17}{'steps':>8}{'err fails':>11}{'conv fails':>12}{'rhs evals':>11}{'events':>8}"
-          f"{'g evals':>9}{'wall s':>9}{'x real time':>13}{'max error':>11}")
+          f"{'g evals':>9}{'wall s':>9}{'cpu s':>8}{'x real time':>13}{'max error':>11}")
     rows = {}
     cases = (("off", "now", "off"), ("restart/before", "before", "restart"), ("restart/now", "now", "restart"))
     for label, which, mode in cases:
         wall, r = run(models[which], args.t_end, mode, repeat=args.repeat)
         s = r.stats
-        rows[label] = wall
+        rows[label] = cpu = CPU["last"]
         print(f"{label:<17}{s['steps']:>8}{s['err_test_fails']:>11}{s['conv_fails']:>12}{s['rhs_evals']:>11}"
-              f"{s['root_stops']:>8}{s['root_evals']:>9}{wall:>9.4f}{args.t_end / wall:>13.0f}{error(r, ref):>11.2e}")
+              f"{s['root_stops']:>8}{s['root_evals']:>9}{wall:>9.4f}{cpu:>8.4f}{args.t_end / cpu:>13.0f}"
+              f"{error(r, ref):>11.2e}")
+    print("  x real time: t_end over the CPU time")
     for label, _, _ in cases[1:]:
-        print(f"  {label}: {rows['off'] / rows[label]:.2f}x the speed of events off (same run)")
+        print(f"  {label}: {rows['off'] / rows[label]:.2f}x the speed of events off (CPU time, same run)")
     print(f"  the sliced root function: restart {rows['restart/before'] / rows['restart/now']:.2f}x faster than "
-          "with the whole right-hand side (same run)")
+          "with the whole right-hand side (CPU time, same run)")
     if args.settings:
         print(f"\nCVODE's settings, events off{'':<22}{'steps':>8}{'err fails':>11}{'conv fails':>12}"
-              f"{'jac evals':>11}{'LU setups':>11}{'wall s':>9}{'x real time':>13}{'max error':>11}")
+              f"{'jac evals':>11}{'LU setups':>11}{'wall s':>9}{'cpu s':>8}{'x real time':>13}{'max error':>11}")
         for label, settings in SETTINGS.items():
             wall, r = run(model, args.t_end, "off", repeat=args.repeat, settings=settings)
             s = r.stats
             print(f"{label:<50}{s['steps']:>8}{s['err_test_fails']:>11}{s['conv_fails']:>12}{s['jac_evals']:>11}"
-                  f"{s['lin_setups']:>11}{wall:>9.4f}{args.t_end / wall:>13.0f}{error(r, ref):>11.2e}")
+                  f"{s['lin_setups']:>11}{wall:>9.4f}{CPU['last']:>8.4f}{args.t_end / CPU['last']:>13.0f}"
+                  f"{error(r, ref):>11.2e}")
     print("target of issue 13: >= 1000x real time at the same accuracy against the reference")
 
 
