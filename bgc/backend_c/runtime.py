@@ -105,6 +105,7 @@ class _Columns(MutableMapping):
         self._made: dict = {}       # the columns made or set so far
         self._extra: dict = {}      # the names set that are not the run's, in the order set (values None)
         self._deleted: set = set()  # the run's columns deleted
+        self._replaced: set = set()  # the run's columns set to other values
 
     def __getitem__(self, name):
         try:
@@ -121,6 +122,7 @@ class _Columns(MutableMapping):
         self._made[name] = value
         if name in self._index:
             self._deleted.discard(name)
+            self._replaced.add(name)
         else:
             self._extra[name] = None
 
@@ -130,6 +132,7 @@ class _Columns(MutableMapping):
         self._made.pop(name, None)
         if name in self._index:
             self._deleted.add(name)
+            self._replaced.discard(name)
         else:
             del self._extra[name]
 
@@ -148,6 +151,13 @@ class _Columns(MutableMapping):
 
     def __repr__(self) -> str:
         return repr(dict(self))
+
+    def __getstate__(self) -> dict:
+        """Pickled without the views made so far (they are remade from the buffers): a result sent to
+        another process carries each number once."""
+        state = dict(self.__dict__)
+        state["_made"] = {k: v for k, v in self._made.items() if k in self._extra or k in self._replaced}
+        return state
 
 
 @dataclass

@@ -648,6 +648,13 @@ def test_result_columns_are_the_buffers_and_behave_as_a_dict():
         r["vel"]
     back = pickle.loads(pickle.dumps(r))
     assert back.names == r.names and np.array_equal(back["twice"], r["twice"])
+    assert np.array_equal(back["x"], r["x"]) and np.array_equal(back["pos"], r["pos"])
+    # the columns read so far travel once, in the buffers, not again as views
+    fresh = model.simulate(t_end=1, dt=0.01, inputs={"F": 1.0}, rtol=1e-9, atol=1e-13)
+    size = len(pickle.dumps(fresh))
+    for n in fresh.names:
+        fresh[n]
+    assert len(pickle.dumps(fresh)) < size + 2000
 
 
 def test_solver_settings_reach_cvode_and_are_checked():
