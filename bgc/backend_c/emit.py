@@ -696,7 +696,8 @@ def solver_choice(n: int, jac: Jacobian) -> SolverChoice:
     return SolverChoice(choose_linear_solver(n, nnz, lower, upper, jac.analytic), n, nnz, lower, upper,
                         jac.analytic)
 _SPARSE_MIN_STATES = 100      # below this, a dense LU is cheaper than any bookkeeping
-_BAND_MAX_STATES = 5000       # above this, KLU beats the band LU even on a tridiagonal matrix
+_BAND_MAX_STATES = 20_000     # above this, KLU is taken even for a band (measured up to 20 000 states:
+                             # band 1.3-1.6x faster than KLU there since its solve goes by rows)
 
 
 def choose_linear_solver(n: int, nnz: int, lower: int, upper: int, analytic: bool) -> str:
@@ -705,8 +706,9 @@ def choose_linear_solver(n: int, nnz: int, lower: int, upper: int, analytic: boo
     LU) when the matrix is large and sparse but not banded (grids, networks), or banded and very large;
     else `dense`.  Without an analytic Jacobian only dense works here (CVODE's difference quotients).
     Measured by bench/bench_sparse.py: the chain of 2 000 states runs 1.1x faster with band than with
-    KLU, that of 20 000 states 1.5x faster with KLU; the 50 x 50 grid of tanks 1.6x faster with KLU
-    than with band (71x than dense)."""
+    KLU, that of 20 000 states 1.5x faster with band (1.3x in CPU time; it was 1.5x slower before the
+    band solve went by rows); the 50 x 50 grid of tanks 1.9x faster with KLU than with band (35x than
+    dense)."""
     if not analytic or n < 16:
         return "dense"
     band = n * (lower + upper + 1)

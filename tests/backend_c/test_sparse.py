@@ -109,3 +109,12 @@ def test_a_chosen_solver_is_in_the_build_and_its_key(tmp_path):
     assert "linear solver used: klu (chosen by the user)" in forced.report
     comp = run(source=chain_source(10), until="jacobian")
     assert "linear solver: band (20 states, 58 non-zeros" in comp.report()
+
+
+def test_a_tridiagonal_matrix_of_20_000_states_takes_the_band_lu_and_a_larger_one_klu():
+    from bgc.backend_c.emit import choose_linear_solver
+
+    # a chain's Newton matrix: 3 non-zeros a row, half-bandwidths 1/1
+    assert choose_linear_solver(20_000, 3 * 20_000 - 2, 1, 1, True) == "band"
+    assert choose_linear_solver(40_000, 3 * 40_000 - 2, 1, 1, True) == "klu"
+    assert choose_linear_solver(20_000, 3 * 20_000 - 2, 1, 1, False) == "dense"   # no analytic Jacobian
