@@ -152,6 +152,10 @@ class _Columns(MutableMapping):
     def __repr__(self) -> str:
         return repr(dict(self))
 
+    def copy(self) -> dict:
+        """A plain dict of the columns (as `dict.copy`: the arrays themselves are not copied)."""
+        return dict(self)
+
     def __getstate__(self) -> dict:
         """Pickled without the views made so far (they are remade from the buffers): a result sent to
         another process carries each number once."""

@@ -633,6 +633,7 @@ def test_result_columns_are_the_buffers_and_behave_as_a_dict():
     # each column is its values at the output times, the same as the driver's rows
     assert np.array_equal(r["x"], r.columns["x"]) and r["x"].shape == r.time.shape
     plain = dict(r.columns)
+    assert list(r.columns.copy()) == names and isinstance(r.columns.copy(), dict)
     assert all(np.array_equal(plain[n], r[n]) for n in names)
     # another run leaves this one's numbers alone (each run has buffers of its own)
     again = model.simulate(t_end=1, dt=0.01, inputs={"F": 2.0}, rtol=1e-9, atol=1e-13)
