@@ -124,6 +124,12 @@ class _Printer(C99CodePrinter):
         except KeyError:
             raise KeyError(f"internal: no C name for {s}") from None
 
+    def _print_sin(self, e):
+        # a sin or cos `_Body.hoist` computed once at the top of the function is read from there
+        return self.names.get(e) or self._print_Function(e)
+
+    _print_cos = _print_sin
+
     def _print_Interp(self, e):
         return f"bgc_interp(&bgc_tables[{int(e.args[0])}], {self._print(e.args[1])})"
 
@@ -211,6 +217,23 @@ class _Body:
         self.names[var] = name
         self.seen[text] = (segment, name)
 
+    def hoist(self, exprs) -> None:
+        """sin and cos of the function's arguments (states, parameters, inputs, the time), computed
+        once at the top of the function and read by name after: a machine's geometry repeats the
+        same few hundreds of times per evaluation (the excavator's right-hand side and Newton block
+        ~1 200, its Jacobian ~12 000: half its simulation time), and gcc does not merge the calls
+        (sin may set errno, and stores to `work` or `r` lie between them).  Call before `blocks`."""
+        base = {v for v in self.names if isinstance(v, sp.Symbol)}
+        found: dict = {}
+        for e in exprs:
+            for a in e.atoms(sp.sin, sp.cos):
+                if a not in self.names and a.args[0].free_symbols <= base:
+                    found[a] = None
+        for k, a in enumerate(sorted(found, key=sp.default_sort_key)):
+            var = sp.Symbol(f"{type(a).__name__}#{k}", real=True)
+            self.define(var, a)
+            self.names[a] = self.names[var]
+
     def blocks(self, blocks: list, slots: dict) -> None:
         """Statements for the blocks; `slots` maps each Newton block (by id) to its `_Slot`."""
         for b in blocks:
@@ -281,6 +304,13 @@ class _Body:
             elif name is not None:    # an unknown symbol stays unnamed: the printer reports it
                 names[s] = name
         names.update({u: f"z[{i}]" for i, u in enumerate(b.unknowns)})
+        for a in sorted(set().union(*[e.atoms(sp.sin, sp.cos) for e in entries]), key=sp.default_sort_key):
+            name = self.names.get(a)      # hoisted (`hoist`): a local goes through `in`, work directly
+            if name in self.locals:
+                names[a] = f"in[{len(inputs)}]"
+                inputs.append(name)
+            elif name is not None:
+                names[a] = name
         saved, self.pr.names = self.pr.names, names
         try:
             self.pr.subject = b.unknowns[0]
@@ -389,6 +419,20 @@ def _free(block) -> set:
         return block.expr.free_symbols
     exprs = [e for row in block.matrix for e in row] + [e for col in block.rhs.values() for e in col]
     return set().union(*[e.free_symbols for e in exprs])
+
+
+def _block_exprs(blocks: list) -> list:
+    """Every expression the blocks print (assignments, residuals and their Jacobians, the matrices
+    and right-hand sides of the Jacobian's solves): what `_Body.hoist` looks through."""
+    out = []
+    for b in blocks:
+        if isinstance(b, Assign):
+            out.append(b.expr)
+        elif isinstance(b, NewtonBlock):
+            out += list(b.residuals) + [e for row in b.jacobian for e in row]
+        else:
+            out += [e for row in b.matrix for e in row] + [e for col in b.rhs.values() for e in col]
+    return out
 
 
 def _needed_blocks(blocks: list, roots: set) -> list:
@@ -540,19 +584,19 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     slots, block_info = _newton_slots(eq)
     ev = _Body(pr, dict(base), big, newton, "bgc_eval")
     pr.names = ev.names
+    ev.hoist(_block_exprs(eq.blocks) + list(eq.derivatives))
     ev.blocks(eq.blocks, slots)
     rates = [f"der({s.name})" for s in eq.states]
     ev.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd", rates)
     ev.begin("y")
     ev.targets([f"y[{i}]" for i in range(len(eq.outputs))], [e for _, e in eq.outputs], "co",
                [n for n, _ in eq.outputs])
-    roots = switching_functions(eq)
-    ev.begin("J")                 # bgc_roots passes its g array in the J slot of the body
-    ev.targets([f"J[{i}]" for i in range(len(roots))], roots, "cg", ["a switching function"] * len(roots))
     src += ev.functions()
-    src.append(f"int bgc_n_roots(void) {{ return {len(roots)}; }}\n"
+    rb = _roots_body(eq, pr, base, big, newton, slots)
+    src += rb.functions()
+    src.append(f"int bgc_n_roots(void) {{ return {rb.n_roots}; }}\n"
                "int bgc_roots(double t, const double *x, const double *p, const double *u, double *g, double *work, "
-               "double *dx) {\n    return bgc_eval_body(t, x, p, u, work, dx, 0, g);\n}")
+               "double *dx) {\n    return bgc_roots_body(t, x, p, u, work, dx, 0, g);\n}")
     src.append("int bgc_eval(double t, const double *x, const double *p, const double *u, double *dx, double *y, "
                "double *work) {\n    return bgc_eval_body(t, x, p, u, work, dx, y, 0);\n}")
     # jacobian: only the blocks its entries need
@@ -563,7 +607,9 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     roots = set().union(*[e.free_symbols for e in jac.entries.values()], *[_free(b) for b in jac.blocks])
     jb = _Body(pr, dict(base), big, newton, "bgc_jac")
     pr.names = jb.names
-    jb.blocks(_needed_blocks(eq.blocks, roots), slots)
+    jac_blocks = _needed_blocks(eq.blocks, roots)
+    jb.hoist(_block_exprs(jac_blocks + jac.blocks) + list(jac.entries.values()))
+    jb.blocks(jac_blocks, slots)
     jb.blocks(jac.blocks, slots)
     jb.targets([f"J[{slot[k]}]" for k in keys], [jac.entries[k] for k in keys], "cj",
                [rates[i] for i, _ in keys])
@@ -571,7 +617,7 @@ def emit_c(eq: Equations, jac: Jacobian, version: str) -> CModel:
     src.append("int bgc_jac_values(double t, const double *x, const double *p, const double *u, double *J, "
                "double *work) {\n    return bgc_jac_body(t, x, p, u, work, 0, 0, J);\n}")
     src += _tangent_source(eq, jac.tangent, pr, base, big, newton, slots, rates)
-    n_work = newton + (max(ev.count, jb.count) if big else 0)
+    n_work = newton + (max(ev.count, jb.count, rb.count) if big else 0)
     for k, v in counts.items():
         src.append(f"int bgc_n_{k}(void) {{ return {v}; }}")
     src.append(f"int bgc_n_work(void) {{ return {n_work}; }}")
@@ -650,7 +696,8 @@ def solver_choice(n: int, jac: Jacobian) -> SolverChoice:
     return SolverChoice(choose_linear_solver(n, nnz, lower, upper, jac.analytic), n, nnz, lower, upper,
                         jac.analytic)
 _SPARSE_MIN_STATES = 100      # below this, a dense LU is cheaper than any bookkeeping
-_BAND_MAX_STATES = 5000       # above this, KLU beats the band LU even on a tridiagonal matrix
+_BAND_MAX_STATES = 20_000     # above this, KLU is taken even for a band (measured up to 20 000 states:
+                             # band 1.3-1.6x faster than KLU there since its solve goes by rows)
 
 
 def choose_linear_solver(n: int, nnz: int, lower: int, upper: int, analytic: bool) -> str:
@@ -659,8 +706,9 @@ def choose_linear_solver(n: int, nnz: int, lower: int, upper: int, analytic: boo
     LU) when the matrix is large and sparse but not banded (grids, networks), or banded and very large;
     else `dense`.  Without an analytic Jacobian only dense works here (CVODE's difference quotients).
     Measured by bench/bench_sparse.py: the chain of 2 000 states runs 1.1x faster with band than with
-    KLU, that of 20 000 states 1.5x faster with KLU; the 50 x 50 grid of tanks 1.6x faster with KLU
-    than with band (71x than dense)."""
+    KLU, that of 20 000 states 1.5x faster with band (1.3x in CPU time; it was 1.5x slower before the
+    band solve went by rows); the 50 x 50 grid of tanks 1.9x faster with KLU than with band (35x than
+    dense)."""
     if not analytic or n < 16:
         return "dense"
     band = n * (lower + upper + 1)
@@ -712,7 +760,29 @@ def _joined(units: list[str]) -> str:
 
 # --- events: the switching functions of the model ----------------------------------------------------
 
+def _roots_body(eq: Equations, pr: _Printer, base: dict, big: bool, newton: int, slots: dict) -> _Body:
+    """The body of `bgc_roots`: the switching functions into its `J` argument (the g array), from only
+    the blocks they depend on (the dependency slice of the right-hand side, as the Jacobian's), not
+    the whole right-hand side: CVODE evaluates them about once per step, and again for each root it
+    locates.  `n_roots` on the body says how many there are."""
+    roots = switching_functions(eq)
+    rb = _Body(pr, dict(base), big, newton, "bgc_roots")
+    pr.names = rb.names
+    needed = set().union(set(), *[g.free_symbols for g in roots])
+    root_blocks = _needed_blocks(eq.blocks, needed) if SLICED_ROOTS else eq.blocks
+    rb.hoist(_block_exprs(root_blocks) + roots)
+    rb.blocks(root_blocks, slots)
+    if not SLICED_ROOTS:     # the old root function also computed the derivatives, into its scratch dx
+        rb.targets([f"dx[{i}]" for i in range(len(eq.states))], list(eq.derivatives), "cd",
+                   [f"der({s.name})" for s in eq.states])
+    rb.targets([f"J[{i}]" for i in range(len(roots))], roots, "cg", ["a switching function"] * len(roots))
+    rb.n_roots = len(roots)
+    return rb
+
+
 MAX_ROOTS = 400   # switching functions handed to CVODE's root finding (a model with more gets the first)
+SLICED_ROOTS = True   # bgc_roots from the blocks the switching functions need; False: the whole right-hand
+                      # side first (the old root function: bench/bench_events.py's baseline)
 
 
 def switching_functions(eq: Equations) -> list[sp.Expr]:

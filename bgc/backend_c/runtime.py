@@ -8,6 +8,7 @@ from __future__ import annotations
 import csv
 import math
 import re
+from collections.abc import MutableMapping
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -21,6 +22,17 @@ _SOLVER_NAMES = {1: "dense", 2: "band", 3: "klu"}   # BGC_LS_* of bgc_model.h
 _EVENT_MODES = ("off", "restart")                   # BGC_EV_OFF, BGC_EV_RESTART of bgc_model.h
 DEFAULT_EVENTS = "off"        # measured on the excavator (bench/bench_events.py): restarts cost more than they save
 EVENT_TIMES_KEPT = 10_000
+# CVODE's settings that Model.solver_settings may change (bgc_set_solver of bgc_model.h), each with its
+# check; absent: CVODE's default.  None beat the defaults on the excavator at the same accuracy
+# (bench/bench_events.py --settings), so no model class gets other defaults.
+SOLVER_SETTINGS = {
+    "max_order": (lambda v: isinstance(v, int) and 1 <= v <= 5, "a whole number from 1 to 5 (BDF order; CVODE's 5)"),
+    "stability_limit_detection": (lambda v: isinstance(v, bool), "True or False (CVODE's False)"),
+    "nonlin_conv_coef": (lambda v: isinstance(v, (int, float)) and 0 < v < 1, "a number in (0, 1) (CVODE's 0.1)"),
+    "max_nonlin_iters": (lambda v: isinstance(v, int) and v >= 1, "a whole number >= 1 (CVODE's 3)"),
+    "lsetup_frequency": (lambda v: isinstance(v, int) and v >= 1, "a whole number >= 1 of steps (CVODE's 20)"),
+    "jac_eval_frequency": (lambda v: isinstance(v, int) and v >= 1, "a whole number >= 1 of steps (CVODE's 51)"),
+}
 MAX_RESULT_BYTES = 1 << 30      # the default cap on a run's results: time, states and outputs as doubles
 
 
@@ -78,6 +90,78 @@ class SolverError(RuntimeError):
 class SensitivitiesUnavailable(ValueError):
     """The model has no sensitivity code (a law could not be differentiated, or the model is too
     large): differentiate by finite differences instead."""
+
+
+class _Columns(MutableMapping):
+    """`Result.columns` of a run: name -> values, as a dict, but each column is made only when it is
+    first read, as a view into the run's output buffer (the (rows, columns) array the C driver
+    wrote), not copied out: a run of a 2 000-state model then costs no 2 000 copies and dict
+    entries that a caller reading three columns never looks at.  `index` (name -> (buffer number,
+    column)) is the model's, shared by its runs, in the columns' order.  Columns set, replaced or
+    deleted afterwards behave as in a dict."""
+
+    def __init__(self, buffers: tuple, index: dict):
+        self._buffers, self._index = buffers, index
+        self._made: dict = {}       # the columns made or set so far
+        self._extra: dict = {}      # the names set that are not the run's, in the order set (values None)
+        self._deleted: set = set()  # the run's columns deleted
+        self._replaced: set = set()  # the run's columns set to other values
+
+    def __getitem__(self, name):
+        try:
+            return self._made[name]
+        except KeyError:
+            pass
+        if name in self._deleted or name not in self._index:
+            raise KeyError(name)
+        k, j = self._index[name]
+        column = self._made[name] = self._buffers[k][:, j]
+        return column
+
+    def __setitem__(self, name, value) -> None:
+        self._made[name] = value
+        if name in self._index:
+            self._deleted.discard(name)
+            self._replaced.add(name)
+        else:
+            self._extra[name] = None
+
+    def __delitem__(self, name) -> None:
+        if name not in self:
+            raise KeyError(name)
+        self._made.pop(name, None)
+        if name in self._index:
+            self._deleted.add(name)
+            self._replaced.discard(name)
+        else:
+            del self._extra[name]
+
+    def __contains__(self, name) -> bool:
+        return name in self._extra or (name in self._index and name not in self._deleted)
+
+    def __iter__(self):
+        if self._deleted:
+            yield from (n for n in self._index if n not in self._deleted)
+        else:
+            yield from self._index
+        yield from list(self._extra)
+
+    def __len__(self) -> int:
+        return len(self._index) - len(self._deleted) + len(self._extra)
+
+    def __repr__(self) -> str:
+        return repr(dict(self))
+
+    def copy(self) -> dict:
+        """A plain dict of the columns (as `dict.copy`: the arrays themselves are not copied)."""
+        return dict(self)
+
+    def __getstate__(self) -> dict:
+        """Pickled without the views made so far (they are remade from the buffers): a result sent to
+        another process carries each number once."""
+        state = dict(self.__dict__)
+        state["_made"] = {k: v for k, v in self._made.items() if k in self._extra or k in self._replaced}
+        return state
 
 
 @dataclass
@@ -169,9 +253,15 @@ class Model:
         self._state_names = list(self.record.states)
         self._state_starts = list(self.record.state_starts)
         self.states = {s: self.parameters[p] for s, p in zip(self._state_names, self._state_starts)}
+        # made once, read by every run (simulate's own cost is most of a small model's run)
+        self._param_index = {n: i for i, n in enumerate(self._param_names)}
+        self._start_of = dict(zip(self._state_names, self._state_starts))
+        self._column_index = {s: (0, j) for j, s in enumerate(self._state_names)}
+        self._column_index.update({o: (1, j) for j, o in enumerate(self.outputs)})   # as a dict: an output wins
         self.experiment = dict(self.record.experiment if experiment is None else experiment)
         self.linear_solver = self.record.linear_solver   # CVODE's linear solver: dense, band or klu
         self.events = DEFAULT_EVENTS                      # at the switching functions: off, stop, restart
+        self.solver_settings: dict = {}                   # CVODE's settings (SOLVER_SETTINGS); empty: its defaults
         self.report = self.record.report
         self._present(presentation)
 
@@ -228,7 +318,7 @@ class Model:
     def _directions(self, names: list[str], p: np.ndarray, fixed: np.ndarray):
         """Per parameter in `names`: its direction in the parameter array (derived parameters follow it,
         bgc_param_tangent) and its magnitude for CVODES' error weights."""
-        index = {n: i for i, n in enumerate(self._param_names)}
+        index = self._param_index
         directions = np.zeros((max(len(names), 1), max(len(p), 1)))
         pbar = np.ones(max(len(names), 1))
         for k, name in enumerate(names):
@@ -251,8 +341,7 @@ class Model:
         those that were given (fixed)."""
         p = np.zeros(len(self._param_names))
         fixed = np.zeros(len(self._param_names), dtype=np.intc)
-        index = {n: i for i, n in enumerate(self._param_names)}
-        starts = dict(zip(self._state_names, self._state_starts))
+        index, starts = self._param_index, self._start_of
         overrides = dict(params or {})
         for name, value in (params or {}).items():
             if not math.isfinite(float(value)):
@@ -301,7 +390,7 @@ class Model:
                  t_start: float | None = None, times=None, max_step: float = 0.0,
                  max_steps: int = 1_000_000, max_result_bytes: float = MAX_RESULT_BYTES,
                  sensitivities: list[str] | None = None, linear_solver: str | None = None,
-                 events: str | None = None, progress=False) -> Result:
+                 events: str | None = None, progress=False, solver_settings: dict | None = None) -> Result:
         """Integrate from t_start to t_end, sampling every dt (or at `times`).
 
         `sensitivities`: parameter names; the Result then also carries d(column)/d(param) for every
@@ -329,7 +418,12 @@ class Model:
 
         `progress`: True draws a tqdm bar on stderr while the run takes longer than half a second; a
         callable is called as progress(rows, t) with the output rows done (about 200 times a run).
-        The results are the same with and without it (the C driver calls back between rows)."""
+        The results are the same with and without it (the C driver calls back between rows).
+
+        `solver_settings`: CVODE's settings for this run over `self.solver_settings` (SOLVER_SETTINGS:
+        max_order, stability_limit_detection, nonlin_conv_coef, max_nonlin_iters, lsetup_frequency,
+        jac_eval_frequency); a setting not given keeps CVODE's default."""
+        settings = self._solver_settings(solver_settings)
         rtol, atol = self._tolerances(rtol, atol)
         solver = self._solver_code(self.linear_solver if linear_solver is None else linear_solver)
         events = self.events if events is None else events
@@ -354,9 +448,13 @@ class Model:
         t_reached = self._ffi.new("double *")
         msg = self._ffi.new(f"char[{_MSG_LEN}]")
         stats = self._ffi.new("long[12]")
-        directions, pbar = self._directions(sens, p, fixed)
-        sxs = np.zeros((times.size, max(len(sens), 1), max(ns, 1)))
-        sys_ = np.zeros((times.size, max(len(sens), 1), max(ny, 1)))
+        if sens:
+            directions, pbar = self._directions(sens, p, fixed)
+            sxs = np.zeros((times.size, len(sens), max(ns, 1)))
+            sys_ = np.zeros((times.size, len(sens), max(ny, 1)))
+        else:                           # the driver writes no sensitivities: placeholders
+            directions, pbar, sxs, sys_ = np.zeros(1), np.ones(1), np.zeros(1), np.zeros(1)
+        self._lib.bgc_set_solver(*settings)    # per thread, like the run itself: set before every run
         with present.progress(self._ffi, self._lib, progress, times):
             rows = self._lib.bgc_simulate(self._ptr(p), self._ptr(x0_arr), times.size, self._ptr(times),
                                           self._ptr(xs), self._ptr(ys), self._iptr(in_len), self._ptr(in_t),
@@ -377,14 +475,25 @@ class Model:
         result.stats["root_evals"] = int(stats[10])
         result.stats["newton_iters"] = int(stats[11])
         result.stats["event_times"] = event_t[:min(int(stats[9]), EVENT_TIMES_KEPT)].tolist()
-        for j, name in enumerate(self._state_names):
-            result.columns[name] = xs[:rows, j].copy()
-        for j, name in enumerate(self.outputs):
-            result.columns[name] = ys[:rows, j].copy()
+        result.columns = _Columns((xs[:rows], ys[:rows]), self._column_index)
         if flag[0] < 0:
             detail = self._describe(self._ffi.string(msg).decode(errors="replace"))
             raise SolverError(self._flag_name(flag[0]), float(t_reached[0]), result, detail)
         return result
+
+    def _solver_settings(self, overrides: dict | None) -> tuple:
+        """The arguments of bgc_set_solver from `self.solver_settings` and `overrides`, checked (a
+        ValueError names a bad setting); 0 where CVODE keeps its default."""
+        settings = {**self.solver_settings, **(overrides or {})}
+        for name, value in settings.items():
+            if name not in SOLVER_SETTINGS:
+                raise ValueError(f"no solver setting {name!r}; settings: {', '.join(SOLVER_SETTINGS)}")
+            ok, what = SOLVER_SETTINGS[name]
+            if isinstance(value, bool) and name != "stability_limit_detection" or not ok(value):
+                raise ValueError(f"solver setting {name} must be {what}, got {value!r}")
+        get = settings.get
+        return (get("max_order", 0), int(get("stability_limit_detection", False)), float(get("nonlin_conv_coef", 0.0)),
+                get("max_nonlin_iters", 0), get("lsetup_frequency", 0), get("jac_eval_frequency", 0))
 
     def _describe(self, msg: str) -> str:
         """The driver's message in model terms: `state N` becomes the state's name and
