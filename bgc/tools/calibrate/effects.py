@@ -30,6 +30,7 @@ class EffectParam:
     hi: float
     scale: float
     physical: bool = False   # lo..hi is the physical range (a fraction), not a search box: a value on it is a result
+    grid: tuple[float, ...] = ()   # a nonsmooth parameter's coarse scan: the values scan.py tries (see there)
 
 
 @dataclass
@@ -403,21 +404,33 @@ def _transmissions(g: FlatGraph) -> list[tuple[str, str, str]]:
 
 def _backlash_candidates(g: FlatGraph, probe: dict) -> list[Candidate]:
     """A gap in each transmission: the bond is replaced by effects.Backlash.  The contact is stiff
-    (its deflection under the probed RMS effort is 1e-3 of the probed displacement span); the gap
-    starts at 0.3 of the span, its scale 0.5 span, so that the threshold grid (from the start down by
-    up to 0.6 scales) covers the gaps from 0 to 0.3 span."""
+    (its deflection under the probed RMS effort F is 1e-3 of the probed displacement span) and
+    damped: d = F/v (v the probed RMS velocity), an engineering estimate that makes the damping
+    force at the typical speed the size of the typical transmitted effort (a mesh that loses a good
+    part of its impact energy; the contact's damping ratio is then of order 0.1-1 for the inertias
+    that give those F and v).  The gap is the nonsmooth parameter: from its "no effect" 0 the cost is
+    flat (a gap below the deflections does nothing) and kinked, and the base fit has absorbed part of
+    it (a softer spring), so its start comes from a coarse scan (`grid`, 0 to 0.3 of the span) with
+    the model's parameters refitted at each value (scan.py)."""
     out = []
     for src, dst, body in _transmissions(g):
         near = [b.other(body) for b in g.bonds_of(body) if b.other(body) in g.elements]
         F = max([_rms(probe.get(f"_probe_{n}_e", [])) for n in near] + [0.0]) or 1.0
+        v = _rms(probe.get(f"_probe_{body}_f", [])) or 1.0
         x = np.asarray(probe.get(f"_probe_{body}_x", [0.0, 1.0]), float)
         span = float(np.ptp(x)) or 1.0
         name = f"cal_{_tag(src)}_{_tag(dst)}_gap"
-        fields = _instance("effects.Backlash", name, {"k": F / (1e-3 * span), "w": 1e-4 * span}, src, dst)
+        fields = _instance("effects.Backlash", name, {"k": F / (1e-3 * span), "d": F / v, "w": 1e-4 * span},
+                           src, dst)
         fields["fragment"].removed_bonds.append((src, dst))
-        out.append(Candidate("backlash", f"{src}->{dst}", [EffectParam("gap", 0.3 * span, 0.0, 0.6 * span, 0.5 * span)],
-                             **fields))
+        grid = tuple(f * span for f in BACKLASH_GRID)
+        out.append(Candidate("backlash", f"{src}->{dst}",
+                             [EffectParam("gap", 0.3 * span, 0.0, 0.6 * span, 0.5 * span, grid=grid)], **fields))
     return out
+
+
+BACKLASH_GRID = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
+"""The gaps the scan tries, as fractions of the probed displacement span of the driven side."""
 
 
 def _power_law_outlet(name: str, e: np.ndarray, f: np.ndarray) -> Candidate:

@@ -22,7 +22,7 @@ from ..executor import Executor, ModelRef, SerialExecutor, make_executor
 from .fit import _DEFAULT_GRADIENTS, EVALUATION_HOOK, FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
 from .report import bias_test, stage_warnings, verdict
 from .residuals import analyse
-from . import selection
+from . import scan, selection
 
 
 @dataclass
@@ -556,9 +556,16 @@ def _fit_candidate_now(task: _CandidateTask) -> dict | None:
     names = c.param_names()
     alone = Problem(m, data, inputs, outputs, fixed=task.fixed_values, shooting=shooting)
     starts = [[p.initial for p in c.params]]
-    if c.effect in THRESHOLD_FAMILIES:
-        starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
     own = task.own
+    if scan.scanned_index(c.params) is not None:   # a nonsmooth parameter: a scan, the rest refitted (scan.py)
+        own_values, start, _ = scan.scan_start(
+            lambda fixed: Problem(m, data, inputs, outputs, fixed=fixed, shooting=shooting), task.own,
+            task.fixed_values, c.params, names)
+        own = [replace(fp, initial=own_values[fp.name]) for fp in task.own]
+        alone = Problem(m, data, inputs, outputs, fixed={**task.fixed_values, **own_values}, shooting=shooting)
+        starts = [start]
+    elif c.effect in THRESHOLD_FAMILIES:
+        starts = [_grid_start(alone, c, names)]  # thresholds: the cost is far from convex in them
     # first the effect alone (the model's parameters fixed: cheap), then everything from there
     first = None
     for s0 in starts:

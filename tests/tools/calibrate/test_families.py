@@ -239,8 +239,14 @@ CASES = {
     "power_law_outlet": (TANK.replace("R outlet(r = R_out);", "R outlet(f = 8e-6*sign(e)*abs(e)^0.55);"), "outlet",
                          {"cal_outlet_alpha": 0.55}, ["power_law_outlet", "constant_flow", "output_offset", "input_lag"],
                          TANK_FIT),
-    "backlash": (GEARED.replace("bond gear -> load;", "0 gap;\n  C play(e = 5e4*(if q > 0.02 then q - 0.02 else if q < "
-                                "-0.02 then q + 0.02 else 0));\n  bond gear -> gap;\n  bond gap -> load;\n  bond gap -> play;"),
+    # the truth's gear mesh: a dead zone of 0.04 m in a contact of 5e4 N/m damped by 60 N s/m while
+    # in contact (an undamped contact rattles in the gap: its response changes with the solver's
+    # tolerance by more than the noise); the candidate's contact has its own, not fitted, stiffness
+    # and damping (5.4e4 N/m and 47 N s/m here, from the probes)
+    "backlash": (GEARED.replace("bond gear -> load;", "0 gap;\n  1 mesh;\n  C play(e = 5e4*(if q > 0.02 then q - 0.02 "
+                                "else if q < -0.02 then q + 0.02 else 0));\n  R impact(e = 60*(if abs(play.q) > 0.02 "
+                                "then 1 else 0)*f);\n  bond gear -> gap;\n  bond gap -> load;\n  bond gap -> mesh;\n"
+                                "  bond mesh -> play;\n  bond mesh -> impact;"),
                  "gear->load", {"cal_gear_load_gap.gap": 0.04},
                  ["backlash", "coulomb_friction", "hardening_spring", "output_gain"], ["M=0.2:20", "k=20:2000", "b=0.8:80"]),
     "input_delay": (OSC.replace("Se force(e = u);", "Se force(e = delay(u, 0.12));"), "u", {"cal_u_delay": 0.12},
@@ -249,10 +255,8 @@ CASES = {
 SLOW = {"power_law_outlet", "coulomb_asymmetric", "backlash"}
 
 
-KNOWN = {"backlash": pytest.mark.xfail(strict=True, reason=(
-             "the base fit absorbs the gap (a softer spring, a heavier load); from the base fit's values no gap of "
-             "the threshold grid lowers the error, although at the truth's the gap is clearly best: the candidate "
-             "fit needs a joint refit per grid point (loop.py, another branch)"))}
+KNOWN = {}
+"""family -> an xfail mark for a family whose recovery does not pass yet (none today)"""
 
 
 def _marks(family):
