@@ -274,9 +274,18 @@ def copy_model(sf: ast.SourceFile, name: str, new_name: str, doc: str, before: s
     original = find_model(sf, name)
     new = copy.deepcopy(original)
     new.name, new.doc = new_name, doc
+    return add_model(sf, new, before)
+
+
+def add_model(sf: ast.SourceFile, model: ast.ModelDef, before: str | None = None) -> ast.ModelDef:
+    """Add the model definition `model` (e.g. a copy of a model of another file) to `sf`, just before
+    model `before` (at the end without one); its name must be free in `sf`."""
+    if any(m.name == model.name for m in sf.models):
+        raise BgcError(f"a model named `{model.name}` is already in {sf.path}", None,
+                       hint="choose another name for the model (edit.free_model_name gives one)")
     index = next((i for i, m in enumerate(sf.models) if m.name == before), len(sf.models))
-    sf.models.insert(index, new)
-    return new
+    sf.models.insert(index, model)
+    return model
 
 
 def set_type(m: ast.ModelDef, element: str, type_name: str) -> ast.Element:

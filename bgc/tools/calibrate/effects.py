@@ -101,7 +101,7 @@ step is relative to the parameter's value, and at exactly 0 it falls to 1e-8 of 
 the simulation's own error (the fit then never moves)."""
 OLD = "OLD"
 """The name that stands for the present expression in an output or law replacement."""
-CALIBRATE_PREFIX = "cal_"
+CALIBRATE_PREFIX = scope.ADDED_PREFIX
 """Every name calibrate adds (instances, elements, parameters, outputs) starts with this prefix."""
 
 
@@ -252,36 +252,49 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
     junctions = {n: el for n, el in g.elements.items()
                  if scope.is_place(g, n) and not added_by_calibrate(n) and _is_junction(elements.kind(el.kind))}
 
-    def attached(j):
-        return [b.other(j) for b in g.bonds_of(j) if b.other(j) in g.elements]
+    places = scope.same_places(g, junctions)     # junctions joined directly are one place: offered once
 
-    for j, el in junctions.items():
+    def attached(j):
+        """The elements on the place of junction j (on any of its junctions; not those junctions)."""
+        members = places.get(j, [j])
+        return [b.other(m) for m in members for b in g.bonds_of(m)
+                if b.other(m) in g.elements and b.other(m) not in members]
+
+    def pair(a, b):
+        """The junctions of places a and b that one fragment can join: in one instance (the outermost)."""
+        options = [(x, y) for x in places[a] for y in places[b] if scope.split(x)[0] == scope.split(y)[0]]
+        return min(options, key=lambda xy: xy[0].count(".")) if options else (a, b)
+
+    for j in places:
+        el = junctions[j]
         near = attached(j)
-        present = present_families(g, j)
+        present = set().union(*(present_families(g, m) for m in places[j]))
         offer = families - present
         if _is_junction(elements.kind(el.kind), FLOW):
             out += _one_junction_candidates(j, near, probe, offer)
         else:
             out += _zero_junction_candidates(g, j, near, probe, offer, t_span)
-    zeros = [j for j, el in junctions.items() if _is_junction(elements.kind(el.kind), EFFORT)]
+    zeros = [j for j in places if _is_junction(elements.kind(junctions[j].kind), EFFORT)]
     if "internal_leakage" in families:
-        for i, a in enumerate(zeros):
-            for b in zeros[i + 1:]:
+        for i, a0 in enumerate(zeros):
+            for b0 in zeros[i + 1:]:
+                a, b = pair(a0, b0)
                 p = max(_rms(probe.get(f"_probe_{a}_e", [])), _rms(probe.get(f"_probe_{b}_e", []))) or 1.0
-                Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a) + attached(b)] + [0.0]) or 1.0
+                Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a0) + attached(b0)] + [0.0]) or 1.0
                 tag = f"cal_{_tag(a)}_{_tag(b)}"
                 out.append(Candidate("internal_leakage", f"{a}->{b}", [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
                                      **_instance("effects.InternalLeakage", f"{tag}_leak", {}, a, b)))
     if "overflow_split" in families:
-        for a in zeros:
-            e = np.asarray(probe.get(f"_probe_{a}_e", [0.0]), float)
+        for a0 in zeros:
+            e = np.asarray(probe.get(f"_probe_{a0}_e", [0.0]), float)
             if e.size < 2 or np.ptp(e) <= 0:
                 continue
             span = float(np.ptp(e))
-            Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a)] + [0.0]) or 1.0
-            for b in zeros:
-                if b == a:
+            Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a0)] + [0.0]) or 1.0
+            for b0 in zeros:
+                if b0 == a0:
                     continue
+                a, b = pair(a0, b0)
                 tag = f"cal_{_tag(a)}_{_tag(b)}_split"
                 out.append(Candidate("overflow_split", f"{a}->{b}",
                                      [EffectParam("e_max", float(e.max()), float(e.min()), float(e.max()) + span, span),

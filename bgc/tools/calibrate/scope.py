@@ -8,22 +8,38 @@ the copies, and the edit is made in the innermost copy.  Each copy's doc string 
 was made for; a later edit of the same path finds it there and reuses it, so every effect and value
 of one path shares one set of copies.
 
+A model of another file (a library model such as `hydraulics.Cylinder`, or one imported from the
+model's folder) is copied INTO the calibrated file the same way: the copy's doc string names the
+model it copies and the instance it was made for, its instances of models of its own file are
+qualified with their package (`hydraulics.PinnedCylinder`) and its imports kept, so that the copy
+compiles in the calibrated file and `<Model>_calibrated.bg` stands alone with the fitted effect.
+
 A fitted value of a deep name `a.b.x` (a parameter `x` of the model of `b`, or `a.b.el.attr`, a
 modifier of element `el`) is written as a modifier of the declaration that holds it: `x` on the
 declaration of `b` in the model of `a` (`Boom b(x = 3.0)`), which needs only the path `a` localised;
 the model of `b` is copied only when an element inside it carries the value.
 
-Only models of the file being calibrated can be copied: an instance of a library model
-(`hydraulics.Cylinder cyl`) is left alone, and its junctions are not places.
+Junctions that one bond joins directly to a junction of the same kind (`cap -> cyl.core.cha`, two
+0-junctions: one pressure; `cyl.piston -> load`, two 1-junctions: one velocity) are one place for an
+effect on one junction: `same_places` groups them, and a candidate is offered once, at the outermost
+(a name of the user's model rather than the inside of a library model).
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
+from pathlib import Path
 
 from ...diagnostics import BgcError
 from ...frontend import ast, edit
+from ...frontend.loader import Loader, ModelRef, environment_search_path
 from ...middle import elements
 from ...middle.graph import FlatGraph
+
+ADDED_PREFIX = "cal_"
+"""Every name calibrate adds starts with this prefix (effects.CALIBRATE_PREFIX)."""
+ADDED_LOC = "<added by bgc calibrate"
+"""How the locations of the declarations calibrate adds begin (effects.attach)."""
 
 
 def split(name: str) -> tuple[str, str]:
@@ -34,12 +50,43 @@ def split(name: str) -> tuple[str, str]:
 
 def is_place(g: FlatGraph, name: str) -> bool:
     """May a candidate attach at element `name` of the flat graph?  A top-level element may (the effects
-    library decides which ones it takes), one inside an instance only when it was written in the file
-    being calibrated (so that the models on its path can be copied): not inside a library model, not in
-    a fragment that calibrate added (those are located at `<added by bgc calibrate ...>`)."""
+    library decides which ones it takes), and one inside an instance of a model of the file or of a
+    library (the models on its path are copied, `localise`), but never one in a fragment that calibrate
+    added (a name with a `cal_` part, or a declaration located at `<added by bgc calibrate ...>`)."""
     if "." not in name:
         return True
-    return g.elements[name].loc.file == g.source_file
+    if any(part.startswith(ADDED_PREFIX) for part in name.split(".")):
+        return False
+    return not str(g.elements[name].loc.file).startswith(ADDED_LOC)
+
+
+def same_places(g: FlatGraph, junctions) -> dict[str, list[str]]:
+    """The junctions `junctions` (names of g) grouped into places: a junction bonded directly to a
+    junction of the same kind (0-0: one effort, 1-1: one flow) is the same place for an effect on one
+    junction.  Returns {representative: members (the representative first)} in the order of
+    `junctions`; the representative is the member least deep in instances (the first of those)."""
+    names = list(junctions)
+    member = set(names)
+    parent = {n: n for n in names}
+
+    def root(n):
+        while parent[n] != n:
+            parent[n] = parent[parent[n]]
+            n = parent[n]
+        return n
+
+    for b in g.bonds:
+        if b.src in member and b.dst in member and g.elements[b.src].kind == g.elements[b.dst].kind:
+            parent[root(b.src)] = root(b.dst)
+    groups: dict[str, list[str]] = {}
+    for n in names:
+        groups.setdefault(root(n), []).append(n)
+    order = {n: i for i, n in enumerate(names)}
+    reps = {}
+    for members in groups.values():
+        rep = min(members, key=lambda m: (m.count("."), order[m]))
+        reps[rep] = [rep] + [m for m in members if m != rep]
+    return dict(sorted(reps.items(), key=lambda kv: order[kv[0]]))
 
 
 def marker(top: str, path: str) -> str:
@@ -49,36 +96,87 @@ def marker(top: str, path: str) -> str:
 
 def localise(sf: ast.SourceFile, top: str, path: str) -> ast.ModelDef:
     """The model of instance `path` of `top` in `sf`, made private to that instance: each model along the
-    path is copied once (reused when a copy for that instance is there already) and the instance
-    retargeted to its copy.  `path` "" is the top model itself.  Edits `sf` in place."""
+    path is copied once (reused when a copy for that instance is there already; a model of another
+    file is copied into `sf`) and the instance retargeted to its copy.  `path` "" is the top model
+    itself.  Edits `sf` in place."""
     m = edit.find_model(sf, top)
     done: list[str] = []
+    loader = None
     for part in path.split(".") if path else []:
         done.append(part)
         here = ".".join(done)
-        target = _model_of(sf, m, part, here)
-        if marker(top, here) not in target.doc:
+        el = _instance(m, part, here)
+        loader = loader or Loader(environment_search_path())
+        ref = _resolve(loader, sf, m, el, here)
+        if ref.file is sf and marker(top, here) in ref.model.doc:
+            m = ref.model
+            continue
+        if ref.file is sf:
+            target = ref.model
             name = edit.free_model_name(sf, f"{target.name}_cal")
             doc = f"a copy of {target.name} {marker(top, here)}" + (f"; {target.doc}" if target.doc else "")
             target = edit.copy_model(sf, target.name, name, doc, before=top)
-            edit.set_type(m, part, name)
+        else:
+            target = _copy_into(sf, loader, ref, _package(loader, sf, m, el), top, here)
+        edit.set_type(m, part, target.name)
         m = target
     return m
 
 
-def _model_of(sf: ast.SourceFile, parent: ast.ModelDef, name: str, path: str) -> ast.ModelDef:
-    """The model definition (in `sf`) that the element `name` of `parent` is an instance of."""
+def _instance(parent: ast.ModelDef, name: str, path: str) -> ast.Element:
+    """The declaration of the instance `name` in `parent` (an error for a primitive element)."""
     el = next((e for e in parent.elements if e.name == name), None)
     if el is None:
         raise BgcError(f"model `{parent.name}` has no instance `{name}` (on the path `{path}`)", parent.loc)
     if elements.is_primitive(el.type_name):
         raise BgcError(f"`{path}` is a {el.type_name} element, not an instance of a model", el.loc)
-    model = next((m for m in sf.models if m.name == el.type_name), None)
-    if model is None or "." in el.type_name:
-        raise BgcError(f"instance `{path}` is an instance of `{el.type_name}`, a model of another file", el.loc,
-                       hint="calibrate copies only models of the file it calibrates; copy the model into "
-                            "that file to calibrate inside its instances")
-    return model
+    return el
+
+
+def _resolve(loader: Loader, sf: ast.SourceFile, parent: ast.ModelDef, el: ast.Element, path: str) -> ModelRef:
+    """The model that instance `el` of `parent` (a model of `sf`) is an instance of, found as the
+    compiler finds it (the file's models, then the imports, which win): in `sf` or in another file."""
+    try:
+        return loader.resolve_type(ModelRef(parent, sf), el.type_name, el.loc)
+    except BgcError as err:
+        raise BgcError(f"instance `{path}` is an instance of `{el.type_name}`, which cannot be found", el.loc,
+                       hint=err.hint or err.message) from None
+
+
+def _package(loader: Loader, sf: ast.SourceFile, parent: ast.ModelDef, el: ast.Element) -> tuple[str, ...]:
+    """The package through which `parent` reaches the model of `el` (`hydraulics` for a `Cylinder`
+    that `import hydraulics.*;` provides, or for `hydraulics.Cylinder`)."""
+    parts = tuple(el.type_name.split("."))
+    if len(parts) > 1:
+        return parts[:-1]
+    found: tuple[str, ...] = ()
+    for imp in parent.imports:           # the last import that provides it wins, as in visible_models
+        if imp.wildcard and parts[0] in loader.package_models(sf, imp.path, imp):
+            found = imp.path
+        elif not imp.wildcard and imp.path[-1] == parts[0]:
+            found = imp.path[:-1]
+    return found
+
+
+def _copy_into(sf: ast.SourceFile, loader: Loader, ref: ModelRef, package: tuple[str, ...], top: str,
+               path: str) -> ast.ModelDef:
+    """A copy of the model `ref` (of another file) added to `sf` before `top`, for instance `path`: its
+    instances of models of its own file are qualified with `package` (their bare names mean nothing
+    in `sf`); its imports are kept (searched from `sf`'s folder, then the libraries)."""
+    new = copy.deepcopy(ref.model)
+    for el in new.elements:
+        if elements.is_primitive(el.type_name) or "." in el.type_name:
+            continue
+        if loader.resolve_type(ref, el.type_name, el.loc).file is ref.file:
+            if not package:
+                raise BgcError(f"instance `{path}` is an instance of `{ref.model.name}` of {ref.file.path}, "
+                               f"whose model `{el.type_name}` cannot be named from {sf.path}", el.loc,
+                               hint="import the model's package (`import pkg.*;`) in the model that uses it")
+            el.type_name = ".".join(package + (el.type_name,))
+    new.name = edit.free_model_name(sf, f"{ref.model.name}_cal")
+    origin = ".".join(package + (ref.model.name,)) if package else f"{ref.model.name} of {Path(ref.file.path).name}"
+    new.doc = f"a copy of {origin} {marker(top, path)}" + (f"; {ref.model.doc}" if ref.model.doc else "")
+    return edit.add_model(sf, new, before=top)
 
 
 def set_deep_value(sf: ast.SourceFile, top: str, name: str, value: float) -> None:
