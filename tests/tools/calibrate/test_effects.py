@@ -19,7 +19,8 @@ def test_candidate_places_follow_the_structure():
     t = np.linspace(0, 6, 50)
     cands = candidates(flat, {}, {"u": np.sin(t)}, 6.0)
     places = {(c.effect, c.location) for c in cands}
-    assert {("coulomb_friction", "load"), ("viscous_friction", "load"), ("stribeck_friction", "load")} <= places
+    assert {("coulomb_friction", "load"), ("stribeck_friction", "load")} <= places
+    assert ("viscous_friction", "load") not in places         # the cylinder's seal friction acts there
     assert {("external_leakage", "cap"), ("internal_leakage", "cap->rod_side"), ("dead_band", "u"),
             ("input_lag", "u")} <= places
     assert ("coulomb_friction", "cap") not in places          # friction only on 1-junctions

@@ -12,7 +12,9 @@ from bgc.tools.calibrate.effects import (Candidate, EffectParam, Fragment, augme
                                          with_probes, with_values)
 from bgc.tools.calibrate.scope import scoped
 
-from .synthetic import FIXTURES, Case, make_data
+from bgc.tools.calibrate.data import Dataset
+
+from .synthetic import FIXTURES, NOISE, QUANTUM, Case, make_data
 
 RIG = FIXTURES / "two_stage_rig.bg"
 FAMILIES = ["coulomb_friction", "viscous_friction"]
@@ -126,17 +128,165 @@ def test_deep_values_are_modifiers_of_the_declaration_that_holds_them():
     assert in_memory["x1"][0] == pytest.approx(0.02) and in_memory["x2"][0] == 0.0
 
 
-def test_a_value_inside_a_library_model_cannot_be_written_and_its_junctions_are_no_places():
+GAUGE = FIXTURES / "gauge_volume.bg"
+GAUGE_LEAK = 1e-12
+"""m^3/(s Pa): the truth's leak of the gauge volume (10 % of the pump's flow at 100 bar)."""
+
+
+def gauge_truth() -> str:
+    """The gauge volume with a leak to tank, written by hand: a 0-junction put between the snubber
+    and the volume's port, with a linear R to tank (not calibrate's fragment)."""
+    return GAUGE.read_text().replace("bond snubber.b -> gauge.a;", f"0 gj;\n  R seep(f = {GAUGE_LEAK}*e);\n"
+                                     "  bond snubber.b -> gj;\n  bond gj -> gauge.a;\n  bond gj -> seep;")
+
+
+def gauge_input(t):
+    """The pump command: from rest, a slow wave and a square wave (0.1 .. 1)."""
+    return np.minimum(t, 1.0) * (0.55 + 0.3 * np.sin(2 * np.pi * t / 8) + 0.15 * np.sign(np.sin(2 * np.pi * t / 3)))
+
+
+def test_junctions_inside_library_instances_are_places_once():
+    """The cylinder's cap chamber is the place `cap` (one bond joins the two 0-junctions: one pressure), its
+    pistons the place `load` (one velocity); a junction only the library model has (the piston leak's path)
+    is a place of its own.  The cylinder's seal friction acts on the load's velocity: viscous friction is
+    present there and not offered again.  Values inside the cylinder are written into copies."""
     path = FIXTURES / "valve_cylinder.bg"
     tree = parse_source(path.read_text(), str(path))
     flat = run(tree=tree, model="ValveCylinder", until="flatten")["flatten"]
-    assert any(n.startswith("cyl.") for n in flat.elements)
-    locations = {c.location for c in candidates(flat, {}, {"u": np.ones(3)}, 6.0)}
-    assert "load" in locations and not any(loc.startswith("cyl.") for loc in locations)
-    assert not any(e.startswith("cyl.") for e in probe_outputs(flat).values())
+    cands = candidates(flat, {}, {"u": np.ones(3)}, 6.0)
+    locations = {c.location for c in cands}
+    assert {"cap", "load", "rod_side", "cyl.core.leak_path"} <= locations
+    assert not {"cyl.core.cha", "cyl.core.chb", "cyl.piston", "cyl.core.piston"} & locations
+    effects_at_load = {c.effect for c in cands if c.location == "load"}
+    assert "coulomb_friction" in effects_at_load and "viscous_friction" not in effects_at_load
+    leak_path = next(c for c in cands if c.location == "cyl.core.leak_path" and c.effect == "coulomb_friction")
+    assert leak_path.scope == "cyl.core" and leak_path.param_names() == ["cyl.core.cal_leak_path_coul.Fc"]
+    assert probe_outputs(flat)["_probe_cyl__core__cha_e"] == "cyl.core.cha.e"
+    written = with_values(tree, "ValveCylinder", {"cyl.core.oil_a.q0": 1e-6, "cyl.x_start": 0.2})
+    models = models_of(written)
+    assert {"Cylinder_cal", "PinnedCylinder_cal"} <= set(models)
+    assert models["Cylinder_cal"].doc.startswith("a copy of hydraulics.Cylinder made by bgc calibrate for instance "
+                                                 "`cyl` of model `ValveCylinder`")
+    assert next(e for e in models["Cylinder_cal"].elements if e.name == "core").type_name == "PinnedCylinder_cal"
+    model = bgc.compile(source=format_source(written))     # the printed file alone, imports from the libraries
+    assert model.simulate(t_end=0.01, dt=0.01)["cyl.core.oil_a.q"][0] == pytest.approx(1e-6, rel=1e-12)
     with pytest.raises(bgc.BgcError) as err:
         with_values(tree, "ValveCylinder", {"cyl.chamber.q0": 1.0})
-    assert "a model of another file" in err.value.hint
+    assert "has no element `chamber`" in err.value.hint
+
+
+def test_an_effect_inside_a_library_instance_is_written_into_a_copy_of_its_model():
+    """A leak at `gauge.node` (inside hydraulics.Volume gauge): the file gets `Volume_cal`, a copy made for
+    that instance, the other Volume (`hose`) stays the library's; the printed file compiles alone and
+    simulates exactly like the truth written by hand with the same leak."""
+    tree = parse_source(GAUGE.read_text(), str(GAUGE))
+    flat = run(tree=tree, until="flatten")["flatten"]
+    cands = candidates(flat, {}, {"u": np.ones(3)}, 20.0, ["external_leakage"])
+    assert {c.location for c in cands} == {"supply", "drain", "gauge.node"}     # hose.node is `supply`
+    c = next(c for c in cands if c.location == "gauge.node")
+    assert c.scope == "gauge" and c.param_names() == ["gauge.cal_node_leak.G"]
+    augmented = augment(tree, "GaugeVolume", [c])
+    models = models_of(augmented)
+    assert [m.name for m in augmented.models] == ["Volume_cal", "GaugeVolume"]
+    assert models["Volume_cal"].doc.startswith("a copy of hydraulics.Volume made by bgc calibrate for instance "
+                                               "`gauge` of model `GaugeVolume`; oil volume")
+    types = {e.name: e.type_name for e in models["GaugeVolume"].elements}
+    assert types["gauge"] == "Volume_cal" and types["hose"] == "Volume"
+    assert [m.name for m in tree.models] == ["GaugeVolume"]                    # the input tree is kept
+    t = np.linspace(0.0, 20.0, 201)
+    inputs = {"u": (t, gauge_input(t))}
+    written = bgc.compile(source=format_source(augmented))
+    r = written.simulate(times=t, inputs=inputs, params={"gauge.cal_node_leak.G": GAUGE_LEAK}, rtol=1e-10)
+    truth = bgc.compile(source=gauge_truth()).simulate(times=t, inputs=inputs, rtol=1e-10)
+    base = bgc.compile(tree=tree).simulate(times=t, inputs=inputs, rtol=1e-10)
+    for o in ("p_supply", "p_gauge"):
+        np.testing.assert_allclose(r[o], truth[o], rtol=1e-6, atol=1e-6 * np.ptp(truth[o]))
+        assert np.max(np.abs(base[o] - truth[o])) > 0.05 * np.ptp(truth[o])
+
+
+@pytest.mark.slow
+def test_the_loop_finds_a_leak_inside_a_library_volume(tmp_path):
+    """The truth's gauge volume leaks (G = 1e-12 m^3/(s Pa), written by hand); the loop, given the plain
+    circuit of library models, ranks an external leakage at `gauge.node` first (inside the instance of
+    hydraulics.Volume: no junction of the top model has that pressure), recovers G within 10 %, and the
+    `GaugeVolume_calibrated.bg` it writes (with its copy of the Volume) simulates, as written, to the
+    reported error."""
+    t = np.linspace(0.0, 20.0, 301)
+    u = gauge_input(t)
+    truth = bgc.compile(source=gauge_truth()).simulate(times=t, inputs={"u": (t, u)}, params={"A_out": 1.2e-6},
+                                                     rtol=1e-10)
+    rng = np.random.default_rng(41)
+    columns = {"u": u}
+    for o in ("p_supply", "p_gauge"):
+        span = float(np.ptp(truth[o]))
+        y = truth[o] + rng.normal(0.0, NOISE * span, t.size)
+        columns[o] = np.round(y / (QUANTUM * span)) * QUANTUM * span
+    data = Dataset("<synthetic>", t, columns)
+    outputs = {"p_supply": "p_supply", "p_gauge": "p_gauge"}
+    cal = calibrate(GAUGE, data, inputs={"u": "u"}, outputs=outputs, fit=["A_out=2e-7:5e-6"], diagnose=True,
+                    max_effects=1, families=["external_leakage", "constant_flow", "entrained_air"],
+                    report_dir=tmp_path / "report")
+    top = cal.rounds[0][0]
+    assert (top["effect"], top["location"]) == ("external_leakage", "gauge.node"), cal.rounds[0]
+    assert [(c.effect, c.location) for c in cal.after.effects] == [("external_leakage", "gauge.node")]
+    assert cal.after.fit.values["gauge.cal_node_leak.G"] == pytest.approx(GAUGE_LEAK, rel=0.10)
+    assert cal.after.fit.values["A_out"] == pytest.approx(1.2e-6, rel=0.02)
+    assert cal.after.fit.errors["p_gauge"]["rmse"] < 0.5 * cal.before.fit.errors["p_gauge"]["rmse"]
+    path = tmp_path / "report" / "GaugeVolume_calibrated.bg"
+    text = path.read_text()
+    assert "model Volume_cal" in text and "Volume_cal gauge(" in text and "Volume hose(" in text
+    r = bgc.compile(path).simulate(times=t, inputs={"u": (t, u)})
+    for o in outputs:
+        rmse = float(np.sqrt(np.mean((columns[o] - r[o]) ** 2)))
+        assert rmse == pytest.approx(cal.after.fit.errors[o]["rmse"], rel=0.01), o
+
+
+PARTS = """model Inner "a mass with a damper"
+  port a;
+  parameter b = 1.0 "N s/m";
+  1 j;
+  I mass(m = 1.0);
+  R damper(r = b);
+  bond a -> j;
+  bond j -> mass;
+  bond j -> damper;
+end Inner;
+
+model Outer "two Inners under one force (instances of a model of its own file, not imported)"
+  port a;
+  0 split;
+  Inner i1;
+  Inner i2;
+  bond a -> split;
+  bond split -> i1.a;
+  bond split -> i2.a;
+end Outer;
+"""
+
+
+def test_a_library_model_that_uses_a_model_of_its_own_file_is_copied_with_qualified_names(tmp_path):
+    """`Outer` of package `parts` uses `Inner` of its file by its bare name, which means nothing in the
+    calibrated file: the copy names it `parts.Inner`; friction on `o.i2.j` copies Outer and Inner for that
+    path, and `o.i1` is still the package's Inner."""
+    (tmp_path / "parts").mkdir()
+    (tmp_path / "parts" / "parts.bg").write_text(PARTS)
+    top = tmp_path / "top.bg"
+    top.write_text("model Top\n  import parts.*;\n  input u = 0.0 \"N\";\n  Se drive(e = u);\n  Outer o;\n"
+                   "  bond drive -> o.a;\n  output v1 = o.i1.j.f \"m/s\";\n  output v2 = o.i2.j.f \"m/s\";\nend Top;\n")
+    tree = parse_source(top.read_text(), str(top))
+    flat = run(tree=tree, until="flatten")["flatten"]
+    c = next(c for c in candidates(flat, {}, {"u": np.ones(3)}, 1.0, ["coulomb_friction"]) if c.location == "o.i2.j")
+    text = format_source(augment(tree, "Top", [c]))
+    assert "parts.Inner i1;" in text and "Inner_cal i2;" in text and "Outer_cal o;" in text
+    (tmp_path / "written.bg").write_text(text)
+    written = bgc.compile(tmp_path / "written.bg")
+    base = bgc.compile(top)
+    t = np.linspace(0.0, 2.0, 41)
+    inputs = {"u": (t, 2.0 * np.sin(3.0 * t))}
+    r = written.simulate(times=t, inputs=inputs, params={"o.i2.cal_j_coul.Fc": 0.5}, rtol=1e-10)
+    r0 = base.simulate(times=t, inputs=inputs, rtol=1e-10)
+    np.testing.assert_allclose(r["v1"], r0["v1"], rtol=1e-5, atol=1e-7)   # the solver's steps differ
+    assert np.max(np.abs(r["v2"] - r0["v2"])) > 0.1 * np.ptp(r0["v2"])
 
 
 def test_probes_read_variables_inside_instances():
