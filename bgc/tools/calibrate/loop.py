@@ -544,11 +544,11 @@ def _fit_candidate(task: _CandidateTask) -> dict | None:
 
 def _fit_candidate_now(task: _CandidateTask) -> dict | None:
     c, data, inputs, outputs, shooting = task.candidate, task.data, task.inputs, task.outputs, task.shooting
-    tree = augment(task.base, task.top, [c])
     try:
+        tree = augment(task.base, task.top, [c])
         m = task.compiler.compile(tree)
-    except BgcError:
-        return None           # this place does not accept the fragment (causality): not a candidate
+    except BgcError:          # this place does not accept the fragment (causality), or its instance's
+        return None           # model cannot be copied into the file (scope.py): not a candidate
     # refit the effect's parameters together with the model's own (warm-started), so that a
     # parameter that compensated for the missing effect (a viscous term standing in for Coulomb
     # friction) is released

@@ -163,6 +163,8 @@ def _copy_into(sf: ast.SourceFile, loader: Loader, ref: ModelRef, package: tuple
     """A copy of the model `ref` (of another file) added to `sf` before `top`, for instance `path`: its
     instances of models of its own file are qualified with `package` (their bare names mean nothing
     in `sf`); its imports are kept (searched from `sf`'s folder, then the libraries)."""
+    for imp in ref.model.imports:
+        _check_import(loader, sf, ref, imp, path)
     new = copy.deepcopy(ref.model)
     for el in new.elements:
         if elements.is_primitive(el.type_name) or "." in el.type_name:
@@ -186,6 +188,22 @@ def set_deep_value(sf: ast.SourceFile, top: str, name: str, value: float) -> Non
     parts = name.split(".")
     holder = localise(sf, top, ".".join(parts[:-2]))
     edit.set_modifier(holder, parts[-2], parts[-1], value)
+
+
+def _check_import(loader: Loader, sf: ast.SourceFile, ref: ModelRef, imp: ast.Import, path: str) -> None:
+    """An import of the model `ref` must find the same models from `sf` as from `ref`'s own file (a
+    package found relative to the library's folder is not found from the calibrated file's)."""
+    package = imp.path if imp.wildcard else imp.path[:-1]
+    there = loader.package_models(ref.file, package, imp)
+    try:
+        here = loader.package_models(sf, package, imp)
+    except BgcError:
+        here = {}
+    if {n: id(r.model) for n, r in here.items()} != {n: id(r.model) for n, r in there.items()}:
+        raise BgcError(f"instance `{path}` is an instance of `{ref.model.name}` of {ref.file.path}, which cannot be "
+                       f"copied into {sf.path}: its `import {'.'.join(imp.path)}{'.*' if imp.wildcard else ''};` "
+                       "finds other models from there", imp.loc,
+                       hint="put the package's folder on the search path (BGC_PATH) so that every file finds it")
 
 
 # ---- candidates inside instances --------------------------------------------------------------------

@@ -83,19 +83,25 @@ def test_written_model_carries_every_fitted_value_and_gives_the_reported_error(t
 
 
 def test_a_fitted_value_the_written_model_cannot_hold_is_refused_before_fitting(tmp_path):
-    """A start value inside an instance (`store.s.q0`) has no declaration in the top model to hold it:
-    the calibrated model would silently lack it, so a diagnosing run with a report refuses it first."""
-    (tmp_path / "parts").mkdir()
-    (tmp_path / "parts" / "store.bg").write_text("model Store\n  port a;\n  C s(c = 1.0);\n  bond a -> s;\nend Store;\n")
+    """A start value inside an instance (`store.s.c.q0`) is written into copies of the models on its path
+    (scope.py); here the library model imports a package found only from its own folder (`parts/inner`),
+    so its copy would not compile in the calibrated file: the calibrated model would lack the value, so a
+    diagnosing run with a report refuses it first."""
+    (tmp_path / "parts" / "inner").mkdir(parents=True)
+    (tmp_path / "parts" / "inner" / "cell.bg").write_text("model Cell\n  port a;\n  C c(c = 1.0);\n  bond a -> c;\n"
+                                                          "end Cell;\n")
+    (tmp_path / "parts" / "store.bg").write_text("model Store\n  import inner.*;\n  port a;\n  Cell s;\n"
+                                                 "  bond a -> s.a;\nend Store;\n")
     model = tmp_path / "m.bg"
     model.write_text("model M\n  import parts.*;\n  input u = 0.0;\n  Sf src(f = u);\n  Store store;\n"
-                     "  bond src -> store.a;\n  output q = store.s.q;\nend M;\n")
+                     "  bond src -> store.a;\n  output q = store.s.c.q;\nend M;\n")
     data = tmp_path / "d.csv"
     data.write_text("time,u,q\n0,1,0\n1,1,1\n2,1,2\n")
     with pytest.raises(bgc.BgcError) as err:
-        calibrate(model, data, inputs={"u": "u"}, outputs={"q": "q"}, fit=["store.s.q0"], diagnose=True,
+        calibrate(model, data, inputs={"u": "u"}, outputs={"q": "q"}, fit=["store.s.c.q0"], diagnose=True,
                   report_dir=tmp_path / "rep")
-    assert err.value.message == "the fitted value of `store.s.q0` cannot be written into model `M`"
+    assert err.value.message == "the fitted value of `store.s.c.q0` cannot be written into model `M`"
+    assert "import inner.*;` finds other models" in err.value.hint
     assert not (tmp_path / "rep").exists() or not any((tmp_path / "rep").iterdir())
-    cal = calibrate(model, data, inputs={"u": "u"}, outputs={"q": "q"}, fit=["store.s.q0"])   # no report: fitted
-    assert cal.after.fit.values["store.s.q0"] == pytest.approx(0.0, abs=1e-6)
+    cal = calibrate(model, data, inputs={"u": "u"}, outputs={"q": "q"}, fit=["store.s.c.q0"])   # no report: fitted
+    assert cal.after.fit.values["store.s.c.q0"] == pytest.approx(0.0, abs=1e-6)
