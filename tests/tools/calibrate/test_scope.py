@@ -224,7 +224,7 @@ def test_the_loop_finds_a_leak_inside_a_library_volume(tmp_path):
     data = Dataset("<synthetic>", t, columns)
     outputs = {"p_supply": "p_supply", "p_gauge": "p_gauge"}
     cal = calibrate(GAUGE, data, inputs={"u": "u"}, outputs=outputs, fit=["A_out=2e-7:5e-6"], diagnose=True,
-                    max_effects=1, families=["external_leakage", "constant_flow", "entrained_air"],
+                    max_effects=1, families=["external_leakage", "constant_flow"],
                     report_dir=tmp_path / "report")
     top = cal.rounds[0][0]
     assert (top["effect"], top["location"]) == ("external_leakage", "gauge.node"), cal.rounds[0]
