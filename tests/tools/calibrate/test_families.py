@@ -269,6 +269,37 @@ def _marks(family):
     return marks
 
 
+def test_the_scan_refits_the_model_at_each_gap():
+    """The backlash's gap declares a scan.  At the base fit's values the true gap costs five times as much
+    as none (the base fit has absorbed the play: a heavier load, a softer spring; measured sums of squares
+    3.0 at 0, 2.8 at 0.005 m, 14.6 at 0.0385 m), so a grid evaluated there picks a gap near 0; with the
+    model's parameters refitted briefly at each value the scan's best is the grid value next to the
+    truth's 0.04 m (0.0385 m)."""
+    from bgc.tools.calibrate.fit import FitParam, Problem, fit_model
+    from bgc.tools.calibrate.scan import scan_start, scanned_index
+
+    truth, location, _, _, fit = CASES["backlash"]
+    base, t, u, out = base_of(truth)
+    data = measure(truth, t, u, out)
+    plain = bgc.compile(source=base)
+    own = [FitParam(n, plain.parameters[n], float(lo), float(hi), plain.parameters[n])
+           for n, lo, hi in (f.replace("=", ":").split(":") for f in fit)]
+    base_fit = fit_model(Problem(plain, data, {"u": "u"}, {out: "y"}), own)
+    c = candidate(base, "backlash", t, u, [out], location)
+    assert scanned_index(c.params) == 0
+    m = bgc.compile(tree=augment(parse_source(base), "GearedLoad", [c]))
+    names = c.param_names()
+    at_base = {g: Problem(m, data, {"u": "u"}, {out: "y"}, fixed={**base_fit.values, names[0]: g}).scaled_residual({})
+               for g in c.params[0].grid}
+    assert min(at_base, key=lambda g: float(np.sum(at_base[g] ** 2))) < 0.01       # measured: 0.0051 m
+    own_values, start, points = scan_start(lambda fixed: Problem(m, data, {"u": "u"}, {out: "y"}, fixed=fixed), own,
+                                           base_fit.values, c.params, names)
+    assert [p.value for p in points] == list(c.params[0].grid)
+    assert start[0] == min(c.params[0].grid, key=lambda g: abs(g - 0.04))
+    assert min(p.cost for p in points) < 0.5 * base_fit.cost
+    assert set(own_values) == {"M", "k", "b"}
+
+
 @pytest.mark.parametrize("family", [pytest.param(f, marks=_marks(f)) for f in sorted(CASES)])
 def test_a_new_family_is_recovered(family):
     truth, location, true_values, families, fit = CASES[family]

@@ -266,24 +266,27 @@ end Outer;
 
 def test_a_library_model_that_uses_a_model_of_its_own_file_is_copied_with_qualified_names(tmp_path):
     """`Outer` of package `parts` uses `Inner` of its file by its bare name, which means nothing in the
-    calibrated file: the copy names it `parts.Inner`; friction on `o.i2.j` copies Outer and Inner for that
-    path, and `o.i1` is still the package's Inner."""
+    calibrated file: the copy names it `parts.Inner`.  Friction on `b.o.i2.j` (the file's own `Bench`, the
+    library's `Outer`, then `Inner`) copies the three models for that path; `o.i1` stays the package's Inner."""
     (tmp_path / "parts").mkdir()
     (tmp_path / "parts" / "parts.bg").write_text(PARTS)
     top = tmp_path / "top.bg"
-    top.write_text("model Top\n  import parts.*;\n  input u = 0.0 \"N\";\n  Se drive(e = u);\n  Outer o;\n"
-                   "  bond drive -> o.a;\n  output v1 = o.i1.j.f \"m/s\";\n  output v2 = o.i2.j.f \"m/s\";\nend Top;\n")
+    top.write_text("model Bench\n  import parts.*;\n  port a;\n  Outer o;\n  bond a -> o.a;\nend Bench;\n\n"
+                   "model Top\n  input u = 0.0 \"N\";\n  Se drive(e = u);\n  Bench b;\n  bond drive -> b.a;\n"
+                   "  output v1 = b.o.i1.j.f \"m/s\";\n  output v2 = b.o.i2.j.f \"m/s\";\nend Top;\n")
     tree = parse_source(top.read_text(), str(top))
     flat = run(tree=tree, until="flatten")["flatten"]
-    c = next(c for c in candidates(flat, {}, {"u": np.ones(3)}, 1.0, ["coulomb_friction"]) if c.location == "o.i2.j")
-    text = format_source(augment(tree, "Top", [c]))
-    assert "parts.Inner i1;" in text and "Inner_cal i2;" in text and "Outer_cal o;" in text
+    c = next(c for c in candidates(flat, {}, {"u": np.ones(3)}, 1.0, ["coulomb_friction"]) if c.location == "b.o.i2.j")
+    augmented = augment(tree, "Top", [c])
+    assert [m.name for m in augmented.models] == ["Bench", "Bench_cal", "Outer_cal", "Inner_cal", "Top"]
+    text = format_source(augmented)
+    assert "Outer_cal o;" in text and "parts.Inner i1;" in text and "Inner_cal i2;" in text and "Bench_cal b;" in text
     (tmp_path / "written.bg").write_text(text)
     written = bgc.compile(tmp_path / "written.bg")
     base = bgc.compile(top)
     t = np.linspace(0.0, 2.0, 41)
     inputs = {"u": (t, 2.0 * np.sin(3.0 * t))}
-    r = written.simulate(times=t, inputs=inputs, params={"o.i2.cal_j_coul.Fc": 0.5}, rtol=1e-10)
+    r = written.simulate(times=t, inputs=inputs, params={"b.o.i2.cal_j_coul.Fc": 0.5}, rtol=1e-10)
     r0 = base.simulate(times=t, inputs=inputs, rtol=1e-10)
     np.testing.assert_allclose(r["v1"], r0["v1"], rtol=1e-5, atol=1e-7)   # the solver's steps differ
     assert np.max(np.abs(r["v2"] - r0["v2"])) > 0.1 * np.ptp(r0["v2"])
