@@ -419,9 +419,9 @@ def _backlash_candidates(g: FlatGraph, probe: dict) -> list[Candidate]:
     """A gap in each transmission: the bond is replaced by effects.Backlash.  The contact is stiff
     (its deflection under the probed RMS effort F is 1e-3 of the probed displacement span) and
     damped: d = F/v (v the probed RMS velocity), an engineering estimate that makes the damping
-    force at the typical speed the size of the typical transmitted effort (a mesh that loses a good
-    part of its impact energy; the contact's damping ratio is then of order 0.1-1 for the inertias
-    that give those F and v).  The gap is the nonsmooth parameter: from its "no effect" 0 the cost is
+    force at the typical speed the size of the typical transmitted effort: an impact that bounces but
+    decays within a few contact periods (damping ratio 0.09 for the inertias of the synthetic geared
+    load); an undamped contact rattles, and no fit can follow it (effects.Backlash).  The gap is the nonsmooth parameter: from its "no effect" 0 the cost is
     flat (a gap below the deflections does nothing) and kinked, and the base fit has absorbed part of
     it (a softer spring), so its start comes from a coarse scan (`grid`, 0 to 0.3 of the span) with
     the model's parameters refitted at each value (scan.py)."""
