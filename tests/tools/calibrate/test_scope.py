@@ -202,6 +202,12 @@ def test_an_effect_inside_a_library_instance_is_written_into_a_copy_of_its_model
     for o in ("p_supply", "p_gauge"):
         np.testing.assert_allclose(r[o], truth[o], rtol=1e-6, atol=1e-6 * np.ptp(truth[o]))
         assert np.max(np.abs(base[o] - truth[o])) > 0.05 * np.ptp(truth[o])
+    # a second round: the copy's junctions are still places, the leak is present there, nothing goes inside it
+    again = candidates(run(tree=augmented, until="flatten")["flatten"], {}, {"u": np.ones(3)}, 20.0,
+                       ["external_leakage", "constant_flow"])
+    places = {(c.effect, c.location) for c in again}
+    assert ("constant_flow", "gauge.node") in places and ("external_leakage", "gauge.node") not in places
+    assert not any("cal_" in c.location for c in again)
 
 
 @pytest.mark.slow
