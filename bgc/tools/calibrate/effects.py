@@ -128,6 +128,21 @@ def _reaches_capacitance(g: FlatGraph, start: str) -> bool:
     return False
 
 
+def _stores(g: FlatGraph, members: list[str]) -> bool:
+    """Does a storage element sit on the place of the junctions `members`: an I on a 1-junction (a body
+    that moves), a C on a 0-junction (a volume)?  A place inside an instance must have one: the other
+    junctions of a component (an orifice's flow path, a cylinder's leak path) are internal to its law,
+    where a friction or a leak means nothing a user would look for (and each is a candidate to fit)."""
+    for m in members:
+        one = _is_junction(elements.kind(g.elements[m].kind), FLOW)
+        for b in g.bonds_of(m):
+            other = g.elements.get(b.other(m))
+            entry = elements.kind(other.kind) if other is not None else None
+            if entry is not None and entry.is_storage and entry.causality.sets == (FLOW if one else EFFORT):
+                return True
+    return False
+
+
 def _is_capacitance(entry: elements.ElementKind) -> bool:
     """A storage element whose law gives the effort (a C)."""
     return entry.is_storage and entry.causality.sets == EFFORT
@@ -253,6 +268,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                  if scope.is_place(g, n) and not added_by_calibrate(n) and _is_junction(elements.kind(el.kind))}
 
     places = scope.same_places(g, junctions)     # junctions joined directly are one place: offered once
+    places = {j: ms for j, ms in places.items() if "." not in j or _stores(g, ms)}
 
     def attached(j):
         """The elements on the place of junction j (on any of its junctions; not those junctions)."""

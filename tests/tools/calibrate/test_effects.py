@@ -35,7 +35,11 @@ def test_fragment_is_neutral_without_the_effect(family):
     t = np.linspace(0, 2, 101)
     u = 0.6 * np.sin(2 * np.pi * t / 2)
     probe = {"_probe_cap_e": 1e6 * np.ones(3), "_probe_load_f": 0.01 * np.ones(3)}
-    cand = next(c for c in candidates(flat, probe, {"u": u}, 2.0) if c.effect == family)
+    cands = candidates(flat, probe, {"u": u}, 2.0)
+    if family == "viscous_friction":     # present at the load (the cylinder's seal friction): not offered there
+        from bgc.tools.calibrate.effects import _one_junction_candidates
+        cands = _one_junction_candidates("load", [], probe, {family})
+    cand = next(c for c in cands if c.effect == family)
     text = format_source(augment(parse_source(BASE), "ValveCylinder", [cand]))
     assert f"added by bgc calibrate: {family}" in text
     model = bgc.compile(source=text)

@@ -147,20 +147,19 @@ def gauge_input(t):
 
 def test_junctions_inside_library_instances_are_places_once():
     """The cylinder's cap chamber is the place `cap` (one bond joins the two 0-junctions: one pressure), its
-    pistons the place `load` (one velocity); a junction only the library model has (the piston leak's path)
-    is a place of its own.  The cylinder's seal friction acts on the load's velocity: viscous friction is
-    present there and not offered again.  Values inside the cylinder are written into copies."""
+    pistons the place `load` (one velocity); the junctions inside components that hold no storage (the
+    piston leak's path, the orifices' flow paths) are no places.  The cylinder's seal friction acts on the
+    load's velocity: viscous friction is present there and not offered again.  Values inside the cylinder
+    are written into copies."""
     path = FIXTURES / "valve_cylinder.bg"
     tree = parse_source(path.read_text(), str(path))
     flat = run(tree=tree, model="ValveCylinder", until="flatten")["flatten"]
     cands = candidates(flat, {}, {"u": np.ones(3)}, 6.0)
     locations = {c.location for c in cands}
-    assert {"cap", "load", "rod_side", "cyl.core.leak_path"} <= locations
-    assert not {"cyl.core.cha", "cyl.core.chb", "cyl.piston", "cyl.core.piston"} & locations
+    assert {"cap", "load", "rod_side"} <= locations
+    assert not any(loc.startswith(("cyl.", "valve.", "vent.", "ret.")) for loc in locations), locations
     effects_at_load = {c.effect for c in cands if c.location == "load"}
     assert "coulomb_friction" in effects_at_load and "viscous_friction" not in effects_at_load
-    leak_path = next(c for c in cands if c.location == "cyl.core.leak_path" and c.effect == "coulomb_friction")
-    assert leak_path.scope == "cyl.core" and leak_path.param_names() == ["cyl.core.cal_leak_path_coul.Fc"]
     assert probe_outputs(flat)["_probe_cyl__core__cha_e"] == "cyl.core.cha.e"
     written = with_values(tree, "ValveCylinder", {"cyl.core.oil_a.q0": 1e-6, "cyl.x_start": 0.2})
     models = models_of(written)
