@@ -30,6 +30,7 @@ class EffectParam:
     hi: float
     scale: float
     physical: bool = False   # lo..hi is the physical range (a fraction), not a search box: a value on it is a result
+    grid: tuple[float, ...] = ()   # a nonsmooth parameter's coarse scan: the values scan.py tries (see there)
 
 
 @dataclass
@@ -100,7 +101,7 @@ step is relative to the parameter's value, and at exactly 0 it falls to 1e-8 of 
 the simulation's own error (the fit then never moves)."""
 OLD = "OLD"
 """The name that stands for the present expression in an output or law replacement."""
-CALIBRATE_PREFIX = "cal_"
+CALIBRATE_PREFIX = scope.ADDED_PREFIX
 """Every name calibrate adds (instances, elements, parameters, outputs) starts with this prefix."""
 
 
@@ -124,6 +125,21 @@ def _reaches_capacitance(g: FlatGraph, start: str) -> bool:
             if _is_junction(entry, EFFORT) and other not in seen:
                 seen.add(other)
                 todo.append(other)
+    return False
+
+
+def _stores(g: FlatGraph, members: list[str]) -> bool:
+    """Does a storage element sit on the place of the junctions `members`: an I on a 1-junction (a body
+    that moves), a C on a 0-junction (a volume)?  A place inside an instance must have one: the other
+    junctions of a component (an orifice's flow path, a cylinder's leak path) are internal to its law,
+    where a friction or a leak means nothing a user would look for (and each is a candidate to fit)."""
+    for m in members:
+        one = _is_junction(elements.kind(g.elements[m].kind), FLOW)
+        for b in g.bonds_of(m):
+            other = g.elements.get(b.other(m))
+            entry = elements.kind(other.kind) if other is not None else None
+            if entry is not None and entry.is_storage and entry.causality.sets == (FLOW if one else EFFORT):
+                return True
     return False
 
 
@@ -251,36 +267,50 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
     junctions = {n: el for n, el in g.elements.items()
                  if scope.is_place(g, n) and not added_by_calibrate(n) and _is_junction(elements.kind(el.kind))}
 
-    def attached(j):
-        return [b.other(j) for b in g.bonds_of(j) if b.other(j) in g.elements]
+    places = scope.same_places(g, junctions)     # junctions joined directly are one place: offered once
+    places = {j: ms for j, ms in places.items() if "." not in j or _stores(g, ms)}
 
-    for j, el in junctions.items():
+    def attached(j):
+        """The elements on the place of junction j (on any of its junctions; not those junctions)."""
+        members = places.get(j, [j])
+        return [b.other(m) for m in members for b in g.bonds_of(m)
+                if b.other(m) in g.elements and b.other(m) not in members]
+
+    def pair(a, b):
+        """The junctions of places a and b that one fragment can join: in one instance (the outermost)."""
+        options = [(x, y) for x in places[a] for y in places[b] if scope.split(x)[0] == scope.split(y)[0]]
+        return min(options, key=lambda xy: xy[0].count(".")) if options else (a, b)
+
+    for j in places:
+        el = junctions[j]
         near = attached(j)
-        present = present_families(g, j)
+        present = set().union(*(present_families(g, m) for m in places[j]))
         offer = families - present
         if _is_junction(elements.kind(el.kind), FLOW):
             out += _one_junction_candidates(j, near, probe, offer)
         else:
             out += _zero_junction_candidates(g, j, near, probe, offer, t_span)
-    zeros = [j for j, el in junctions.items() if _is_junction(elements.kind(el.kind), EFFORT)]
+    zeros = [j for j in places if _is_junction(elements.kind(junctions[j].kind), EFFORT)]
     if "internal_leakage" in families:
-        for i, a in enumerate(zeros):
-            for b in zeros[i + 1:]:
+        for i, a0 in enumerate(zeros):
+            for b0 in zeros[i + 1:]:
+                a, b = pair(a0, b0)
                 p = max(_rms(probe.get(f"_probe_{a}_e", [])), _rms(probe.get(f"_probe_{b}_e", []))) or 1.0
-                Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a) + attached(b)] + [0.0]) or 1.0
+                Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a0) + attached(b0)] + [0.0]) or 1.0
                 tag = f"cal_{_tag(a)}_{_tag(b)}"
                 out.append(Candidate("internal_leakage", f"{a}->{b}", [EffectParam("G", 0.0, 0.0, 100 * Q / p, Q / p)],
                                      **_instance("effects.InternalLeakage", f"{tag}_leak", {}, a, b)))
     if "overflow_split" in families:
-        for a in zeros:
-            e = np.asarray(probe.get(f"_probe_{a}_e", [0.0]), float)
+        for a0 in zeros:
+            e = np.asarray(probe.get(f"_probe_{a0}_e", [0.0]), float)
             if e.size < 2 or np.ptp(e) <= 0:
                 continue
             span = float(np.ptp(e))
-            Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a)] + [0.0]) or 1.0
-            for b in zeros:
-                if b == a:
+            Q = max([_rms(probe.get(f"_probe_{n}_f", [])) for n in attached(a0)] + [0.0]) or 1.0
+            for b0 in zeros:
+                if b0 == a0:
                     continue
+                a, b = pair(a0, b0)
                 tag = f"cal_{_tag(a)}_{_tag(b)}_split"
                 out.append(Candidate("overflow_split", f"{a}->{b}",
                                      [EffectParam("e_max", float(e.max()), float(e.min()), float(e.max()) + span, span),
@@ -403,21 +433,33 @@ def _transmissions(g: FlatGraph) -> list[tuple[str, str, str]]:
 
 def _backlash_candidates(g: FlatGraph, probe: dict) -> list[Candidate]:
     """A gap in each transmission: the bond is replaced by effects.Backlash.  The contact is stiff
-    (its deflection under the probed RMS effort is 1e-3 of the probed displacement span); the gap
-    starts at 0.3 of the span, its scale 0.5 span, so that the threshold grid (from the start down by
-    up to 0.6 scales) covers the gaps from 0 to 0.3 span."""
+    (its deflection under the probed RMS effort F is 1e-3 of the probed displacement span) and
+    damped: d = F/v (v the probed RMS velocity), an engineering estimate that makes the damping
+    force at the typical speed the size of the typical transmitted effort: an impact that bounces but
+    decays within a few contact periods (damping ratio 0.09 for the inertias of the synthetic geared
+    load); an undamped contact rattles, and no fit can follow it (effects.Backlash).  The gap is the nonsmooth parameter: from its "no effect" 0 the cost is
+    flat (a gap below the deflections does nothing) and kinked, and the base fit has absorbed part of
+    it (a softer spring), so its start comes from a coarse scan (`grid`, 0 to 0.3 of the span) with
+    the model's parameters refitted at each value (scan.py)."""
     out = []
     for src, dst, body in _transmissions(g):
         near = [b.other(body) for b in g.bonds_of(body) if b.other(body) in g.elements]
         F = max([_rms(probe.get(f"_probe_{n}_e", [])) for n in near] + [0.0]) or 1.0
+        v = _rms(probe.get(f"_probe_{body}_f", [])) or 1.0
         x = np.asarray(probe.get(f"_probe_{body}_x", [0.0, 1.0]), float)
         span = float(np.ptp(x)) or 1.0
         name = f"cal_{_tag(src)}_{_tag(dst)}_gap"
-        fields = _instance("effects.Backlash", name, {"k": F / (1e-3 * span), "w": 1e-4 * span}, src, dst)
+        fields = _instance("effects.Backlash", name, {"k": F / (1e-3 * span), "d": F / v, "w": 1e-4 * span},
+                           src, dst)
         fields["fragment"].removed_bonds.append((src, dst))
-        out.append(Candidate("backlash", f"{src}->{dst}", [EffectParam("gap", 0.3 * span, 0.0, 0.6 * span, 0.5 * span)],
-                             **fields))
+        grid = tuple(f * span for f in BACKLASH_GRID)
+        out.append(Candidate("backlash", f"{src}->{dst}",
+                             [EffectParam("gap", 0.3 * span, 0.0, 0.6 * span, 0.5 * span, grid=grid)], **fields))
     return out
+
+
+BACKLASH_GRID = (0.0, 0.02, 0.05, 0.1, 0.15, 0.2, 0.3)
+"""The gaps the scan tries, as fractions of the probed displacement span of the driven side."""
 
 
 def _power_law_outlet(name: str, e: np.ndarray, f: np.ndarray) -> Candidate:

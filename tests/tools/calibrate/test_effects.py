@@ -19,7 +19,8 @@ def test_candidate_places_follow_the_structure():
     t = np.linspace(0, 6, 50)
     cands = candidates(flat, {}, {"u": np.sin(t)}, 6.0)
     places = {(c.effect, c.location) for c in cands}
-    assert {("coulomb_friction", "load"), ("viscous_friction", "load"), ("stribeck_friction", "load")} <= places
+    assert {("coulomb_friction", "load"), ("stribeck_friction", "load")} <= places
+    assert ("viscous_friction", "load") not in places         # the cylinder's seal friction acts there
     assert {("external_leakage", "cap"), ("internal_leakage", "cap->rod_side"), ("dead_band", "u"),
             ("input_lag", "u")} <= places
     assert ("coulomb_friction", "cap") not in places          # friction only on 1-junctions
@@ -34,7 +35,11 @@ def test_fragment_is_neutral_without_the_effect(family):
     t = np.linspace(0, 2, 101)
     u = 0.6 * np.sin(2 * np.pi * t / 2)
     probe = {"_probe_cap_e": 1e6 * np.ones(3), "_probe_load_f": 0.01 * np.ones(3)}
-    cand = next(c for c in candidates(flat, probe, {"u": u}, 2.0) if c.effect == family)
+    cands = candidates(flat, probe, {"u": u}, 2.0)
+    if family == "viscous_friction":     # present at the load (the cylinder's seal friction): not offered there
+        from bgc.tools.calibrate.effects import _one_junction_candidates
+        cands = _one_junction_candidates("load", [], probe, {family})
+    cand = next(c for c in cands if c.effect == family)
     text = format_source(augment(parse_source(BASE), "ValveCylinder", [cand]))
     assert f"added by bgc calibrate: {family}" in text
     model = bgc.compile(source=text)

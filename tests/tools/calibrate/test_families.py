@@ -239,8 +239,14 @@ CASES = {
     "power_law_outlet": (TANK.replace("R outlet(r = R_out);", "R outlet(f = 8e-6*sign(e)*abs(e)^0.55);"), "outlet",
                          {"cal_outlet_alpha": 0.55}, ["power_law_outlet", "constant_flow", "output_offset", "input_lag"],
                          TANK_FIT),
-    "backlash": (GEARED.replace("bond gear -> load;", "0 gap;\n  C play(e = 5e4*(if q > 0.02 then q - 0.02 else if q < "
-                                "-0.02 then q + 0.02 else 0));\n  bond gear -> gap;\n  bond gap -> load;\n  bond gap -> play;"),
+    # the truth's gear mesh: a dead zone of 0.04 m in a contact of 5e4 N/m damped by 60 N s/m while
+    # in contact (an undamped contact rattles in the gap: its response changes with the solver's
+    # tolerance by more than the noise); the candidate's contact has its own, not fitted, stiffness
+    # and damping (5.4e4 N/m and 47 N s/m here, from the probes)
+    "backlash": (GEARED.replace("bond gear -> load;", "0 gap;\n  1 mesh;\n  C play(e = 5e4*(if q > 0.02 then q - 0.02 "
+                                "else if q < -0.02 then q + 0.02 else 0));\n  R impact(e = 60*(if abs(play.q) > 0.02 "
+                                "then 1 else 0)*f);\n  bond gear -> gap;\n  bond gap -> load;\n  bond gap -> mesh;\n"
+                                "  bond mesh -> play;\n  bond mesh -> impact;"),
                  "gear->load", {"cal_gear_load_gap.gap": 0.04},
                  ["backlash", "coulomb_friction", "hardening_spring", "output_gain"], ["M=0.2:20", "k=20:2000", "b=0.8:80"]),
     "input_delay": (OSC.replace("Se force(e = u);", "Se force(e = delay(u, 0.12));"), "u", {"cal_u_delay": 0.12},
@@ -249,10 +255,8 @@ CASES = {
 SLOW = {"power_law_outlet", "coulomb_asymmetric", "backlash"}
 
 
-KNOWN = {"backlash": pytest.mark.xfail(strict=True, reason=(
-             "the base fit absorbs the gap (a softer spring, a heavier load); from the base fit's values no gap of "
-             "the threshold grid lowers the error, although at the truth's the gap is clearly best: the candidate "
-             "fit needs a joint refit per grid point (loop.py, another branch)"))}
+KNOWN = {}
+"""family -> an xfail mark for a family whose recovery does not pass yet (none today)"""
 
 
 def _marks(family):
@@ -263,6 +267,37 @@ def _marks(family):
         marks.append(pytest.mark.skipif(not delay_available(), reason=(
             "the language function delay(u, tau) is not in this build (issue 11, another branch)")))
     return marks
+
+
+def test_the_scan_refits_the_model_at_each_gap():
+    """The backlash's gap declares a scan.  At the base fit's values the true gap costs five times as much
+    as none (the base fit has absorbed the play: a heavier load, a softer spring; measured sums of squares
+    3.0 at 0, 2.8 at 0.005 m, 14.6 at 0.0385 m), so a grid evaluated there picks a gap near 0; with the
+    model's parameters refitted briefly at each value the scan's best is the grid value next to the
+    truth's 0.04 m (0.0385 m)."""
+    from bgc.tools.calibrate.fit import FitParam, Problem, fit_model
+    from bgc.tools.calibrate.scan import scan_start, scanned_index
+
+    truth, location, _, _, fit = CASES["backlash"]
+    base, t, u, out = base_of(truth)
+    data = measure(truth, t, u, out)
+    plain = bgc.compile(source=base)
+    own = [FitParam(n, plain.parameters[n], float(lo), float(hi), plain.parameters[n])
+           for n, lo, hi in (f.replace("=", ":").split(":") for f in fit)]
+    base_fit = fit_model(Problem(plain, data, {"u": "u"}, {out: "y"}), own)
+    c = candidate(base, "backlash", t, u, [out], location)
+    assert scanned_index(c.params) == 0
+    m = bgc.compile(tree=augment(parse_source(base), "GearedLoad", [c]))
+    names = c.param_names()
+    at_base = {g: Problem(m, data, {"u": "u"}, {out: "y"}, fixed={**base_fit.values, names[0]: g}).scaled_residual({})
+               for g in c.params[0].grid}
+    assert min(at_base, key=lambda g: float(np.sum(at_base[g] ** 2))) < 0.01       # measured: 0.0051 m
+    own_values, start, points = scan_start(lambda fixed: Problem(m, data, {"u": "u"}, {out: "y"}, fixed=fixed), own,
+                                           base_fit.values, c.params, names)
+    assert [p.value for p in points] == list(c.params[0].grid)
+    assert start[0] == min(c.params[0].grid, key=lambda g: abs(g - 0.04))
+    assert min(p.cost for p in points) < 0.5 * base_fit.cost
+    assert set(own_values) == {"M", "k", "b"}
 
 
 @pytest.mark.parametrize("family", [pytest.param(f, marks=_marks(f)) for f in sorted(CASES)])
