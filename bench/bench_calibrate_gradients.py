@@ -50,12 +50,13 @@ class Counter:
     def __enter__(self):
         counter = self
 
-        def counted(problem, params, sensitivities=None, rtol=None):
-            if sensitivities:
+        def counted(problem, *args, **kwargs):
+            sens = kwargs.get("sensitivities", args[5] if len(args) > 5 else None)
+            if sens:
                 counter.sens += 1
             else:
                 counter.plain += 1
-            return counter._run(problem, params, sensitivities, rtol)
+            return counter._run(problem, *args, **kwargs)
 
         Problem._run = counted
         return self

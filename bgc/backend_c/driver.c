@@ -119,7 +119,54 @@ static int bgc_scaleaddmulti(int k, sunrealtype *a, N_Vector x, N_Vector *Y, N_V
     }
     return 0;
 }
+/* The vector-array operations of CVODES' sensitivity code (one per sensitivity vector, several times a
+ * step).  Without them SUNDIALS loops over the single-vector operations, and for the multi-vector
+ * ones mallocs and frees a scratch array on every call.  Each element is computed with the same
+ * operations, in the same order, as the single-vector kernels above (the same numbers, bit for bit). */
+static int bgc_linearsum_array(int nvec, sunrealtype a, N_Vector *X, sunrealtype b, N_Vector *Y, N_Vector *Z) {
+    for (int j = 0; j < nvec; j++) bgc_linearsum(a, X[j], b, Y[j], Z[j]);
+    return 0;
+}
+static int bgc_scale_array(int nvec, sunrealtype *c, N_Vector *X, N_Vector *Z) {
+    for (int j = 0; j < nvec; j++) bgc_scale(c[j], X[j], Z[j]);
+    return 0;
+}
+static int bgc_const_array(int nvec, sunrealtype c, N_Vector *Z) {
+    for (int j = 0; j < nvec; j++) bgc_const(c, Z[j]);
+    return 0;
+}
+static int bgc_wrmsnorm_array(int nvec, N_Vector *X, N_Vector *W, sunrealtype *nrm) {
+    for (int j = 0; j < nvec; j++) nrm[j] = bgc_wrmsnorm(X[j], W[j]);
+    return 0;
+}
+/* Z[j][i] = a[j] X[i] + Y[j][i] */
+static int bgc_scaleaddmulti_array(int nvec, int nsum, sunrealtype *a, N_Vector *X, N_Vector **Y, N_Vector **Z) {
+    for (int i = 0; i < nvec; i++) {
+        sunindextype n = BGC_N(X[i]); const double *xd = BGC_D(X[i]);
+        for (int j = 0; j < nsum; j++) {
+            const double *yd = BGC_D(Y[j][i]); double *zd = BGC_D(Z[j][i]); double aj = a[j];
+            for (sunindextype k = 0; k < n; k++) zd[k] = aj * xd[k] + yd[k];
+        }
+    }
+    return 0;
+}
+/* Z[i] = sum_j c[j] X[j][i] (Z[i] may be X[0][i], as in bgc_linearcombination) */
+static int bgc_linearcombination_array(int nvec, int nsum, sunrealtype *c, N_Vector **X, N_Vector *Z) {
+    N_Vector cols[nsum > 0 ? nsum : 1];
+    for (int i = 0; i < nvec; i++) {
+        for (int j = 0; j < nsum; j++) cols[j] = X[j][i];
+        bgc_linearcombination(nsum, c, cols, Z[i]);
+    }
+    return 0;
+}
+
 static void bgc_fast_vector(N_Vector v) {
+    v->ops->nvlinearsumvectorarray = bgc_linearsum_array;
+    v->ops->nvscalevectorarray = bgc_scale_array;
+    v->ops->nvconstvectorarray = bgc_const_array;
+    v->ops->nvwrmsnormvectorarray = bgc_wrmsnorm_array;
+    v->ops->nvscaleaddmultivectorarray = bgc_scaleaddmulti_array;
+    v->ops->nvlinearcombinationvectorarray = bgc_linearcombination_array;
     v->ops->nvlinearsum = bgc_linearsum;
     v->ops->nvconst = bgc_const;
     v->ops->nvprod = bgc_prod;

@@ -74,6 +74,7 @@ def channel_errors(measured: np.ndarray, simulated: np.ndarray) -> dict:
 
 
 SEGMENT_PREFIX = "@seg"
+JAC_RTOL = 1e-5        # the sensitivity runs' rtol (Problem.jac_rtol)
 GRADIENT_MODES = ("sensitivities", "finite-differences")
 _DEFAULT_GRADIENTS = contextvars.ContextVar("bgc_calibrate_gradients", default="sensitivities")
 
@@ -120,6 +121,12 @@ class Problem:
         # the usual 1e-6 gives a Jacobian accurate to about 1e-5 and residuals to 1e-6 of the signal.
         self.rtol = rtol if rtol is not None else 1e-8
         self.fit_rtol = rtol if rtol is not None else (1e-6 if self.gradients == "sensitivities" else 1e-8)
+        # `jac_rtol`: the sensitivity runs.  The optimizer needs the Jacobian to a few digits only (an
+        # error e in J moves a Gauss-Newton step by about e, and the optimum, where J^T r = 0 with r at
+        # the noise level, by a small fraction e of a standard error); CVODES' error-controlled
+        # sensitivities at 1e-5 are accurate to about 1e-4 on the Cascaded Tanks (3e-4 at 1e-4, 5e-5 at
+        # 1e-6) and take 2.5x fewer steps than at 1e-6 (bench/bench_calibrate_gradients.py).
+        self.jac_rtol = rtol if rtol is not None else JAC_RTOL
         self.atol = atol if atol is not None else 1e-3 * float(model.experiment.get("atol", 1e-9))
         self.inputs, self.outputs = dict(inputs), dict(outputs)
         self.fixed = dict(fixed or {})
@@ -212,41 +219,72 @@ class Problem:
 
     def scaled_residual(self, params: dict, rtol: float | None = None) -> np.ndarray:
         """The fitted samples' residuals, each channel divided by its measured spread."""
-        sim = self.simulate(params, upto=self.fit_samples, rtol=rtol)
-        parts = [(self.measured[m][: self.fit_samples] - sim[m]) / self.spread[m] for m in self.outputs]
+        return self.scaled(self.simulate(params, upto=self.fit_samples, rtol=rtol))
+
+    def scaled(self, sim: dict[str, np.ndarray]) -> np.ndarray:
+        """The scaled residual of simulated outputs `sim` (at least the fitted samples of each)."""
+        k = self.fit_samples
+        parts = [(self.measured[m][:k] - sim[m][:k]) / self.spread[m] for m in self.outputs]
         res = np.concatenate(parts)
         return np.where(np.isfinite(res), res, 1e3)      # a failed simulation is a very bad fit
 
-    def jacobian(self, params: dict, names: list[str], steps: dict | None = None) -> np.ndarray | None:
+    def jacobian(self, params: dict, names: list[str], steps: dict | None = None,
+                 base: np.ndarray | None = None) -> np.ndarray | None:
         """d scaled_residual / d name for each of `names` (columns, in each parameter's own units) at
-        `params`; None where the sensitivities do not serve (finite differences instead): the
-        simulation fails or gives a non-finite value, gradients="finite-differences", shooting (a
-        segment starts from fitted states, not from the parameters' start values).
+        `params`; None where the sensitivities do not serve (finite differences instead): a simulation
+        fails or gives a non-finite value, gradients="finite-differences".
 
-        One CVODES run (at `fit_rtol`) gives the columns of the model's parameters; data-side `@`
-        settings (applied by `input_transform`) get forward differences of step `steps[name]`
-        (default 1e-4 max(|value|, 1e-8))."""
-        if self.gradients != "sensitivities" or self.shooting > 1:
+        One CVODES run per segment (at `jac_rtol`) gives the columns of the model's parameters and, with
+        shooting, of the segment start states `@seg<k>.<state>`: segment k >= 1 starts from them (x0
+        sets each state's start-value parameter, so d/d @seg<k>.<s> is the sensitivity to that
+        parameter in segment k's run, and a fitted start value of the model has no effect there).
+        Data-side `@` settings (applied by `input_transform`) get forward differences of step
+        `steps[name]` (default 1e-4 max(|value|, 1e-8)) from `base`, the scaled residual at `params`
+        at `fit_rtol` (the optimizer's last evaluation; simulated here when not given)."""
+        if self.gradients != "sensitivities":
             return None
         n = self.fit_samples
+        seg_cols = {name: j for j, name in enumerate(names) if name.startswith(SEGMENT_PREFIX)}
         by_sens = [k for k in names if not k.startswith("@") and k in self.model.parameters]
         all_params = {k: v for k, v in {**self.fixed, **params}.items() if not k.startswith("@")}
-        try:
-            r = self._run(self.data.time[:n], all_params, self._inputs_of(params), None, self.fit_rtol, by_sens)
-        except SensitivitiesUnavailable:
-            return None
-        if len(r.time) != n:
-            return None
-        base = np.concatenate([(self.measured[m][:n] - r[m]) / self.spread[m] for m in self.outputs])
-        J = np.zeros((base.size, len(names)))
-        for j, name in enumerate(names):
-            if name in by_sens:
-                J[:, j] = np.concatenate([-r.sensitivity(m, name) / self.spread[m] for m in self.outputs])
-                continue
-            value = float(params[name])
-            h = (steps or {}).get(name) or 1e-4 * max(abs(value), 1e-8)
-            J[:, j] = (self.scaled_residual({**params, name: value + h}, self.fit_rtol) - base) / h
-        return J if np.all(np.isfinite(J)) and np.all(np.isfinite(base)) else None
+        inputs = self._inputs_of(params)
+        start_param = dict(zip(self.model.states, self.model.record.state_starts))
+        J = np.zeros((n * len(self.outputs), len(names)))
+        bounds = self.segment_bounds + [n]
+        for k in range(self.shooting):
+            i0, i1 = bounds[k], max(bounds[k + 1], bounds[k] + 1)
+            x0 = None
+            sens = list(by_sens)
+            if k > 0:
+                x0 = {s: params[f"{SEGMENT_PREFIX}{k}.{s}"] for s in self.model.states}
+                starts = set(start_param.values())
+                sens = [p for p in by_sens if p not in starts] + list(start_param.values())
+            try:
+                r = self._run(self.data.time[i0:i1], all_params, inputs, x0, self.jac_rtol, sens)
+            except SensitivitiesUnavailable:
+                return None
+            if len(r.time) != i1 - i0:
+                return None
+            for m_index, m in enumerate(self.outputs):
+                rows = slice(m_index * n + i0, m_index * n + i1)
+                for j, name in enumerate(names):
+                    if name in by_sens and name in sens and (k == 0 or name not in start_param.values()):
+                        J[rows, j] = -r.sensitivity(m, name) / self.spread[m]
+                if k > 0:
+                    for s, p in start_param.items():
+                        j = seg_cols.get(f"{SEGMENT_PREFIX}{k}.{s}")
+                        if j is not None:
+                            J[rows, j] = -r.sensitivity(m, p) / self.spread[m]
+        others = [j for j, name in enumerate(names) if name not in by_sens and name not in seg_cols]
+        if others:
+            if base is None:
+                base = self.scaled_residual(params, self.fit_rtol)
+            for j in others:
+                name = names[j]
+                value = float(params[name])
+                h = (steps or {}).get(name) or 1e-4 * max(abs(value), 1e-8)
+                J[:, j] = (self.scaled_residual({**params, name: value + h}, self.fit_rtol) - base) / h
+        return J if np.all(np.isfinite(J)) else None
 
     def holdout_error(self, params: dict) -> float:
         """RMS of the scaled residual on the held-out samples (after fit_samples), simulated on from
@@ -333,12 +371,18 @@ class _Residual:
             self.hook(self.calls)
         return r
 
+    def at(self, z):
+        """The residual last evaluated, if it was at `z` (scipy evaluates the residual at a point
+        before its Jacobian), else None."""
+        return self.last[1] if self.last[0] is not None and np.array_equal(self.last[0], z) else None
+
     def jacobian(self, z, lo, hi):
         """Forward differences with absolute steps DIFF_STEP * max(1, |z|), taken backwards at an upper
         bound.  (scipy's `diff_step` is relative to |z|: a variable near zero, an effect at "no effect"
         or a logarithm near 0, got a step of 1e-8 and a Jacobian of integration noise.)"""
         z = np.asarray(z, float)
-        f0 = self.last[1] if self.last[0] is not None and np.array_equal(self.last[0], z) else self._evaluate(z)
+        f0 = self.at(z)
+        f0 = self._evaluate(z) if f0 is None else f0
         J = np.empty((f0.size, z.size))
         for i in range(z.size):
             h = DIFF_STEP * max(1.0, abs(z[i]))
@@ -359,7 +403,7 @@ def _solve(fun, z0, lo, hi, n_res: int, max_nfev: int, analytic=None):
     res = _Residual(fun)
 
     def jac(z):
-        J = analytic(z) if analytic is not None else None
+        J = analytic(z, res.at(z)) if analytic is not None else None
         return J if J is not None else res.jacobian(z, lo, hi)
 
     return least_squares(res, z0, jac=jac, bounds=(lo, hi), method="trf",
@@ -387,12 +431,13 @@ class _Objective:
     def residual(self, z):
         return self.problem.scaled_residual(dict(zip(self.names, self.var.value(z))), self.problem.fit_rtol)
 
-    def analytic(self, z):
-        """The sensitivities' Jacobian in the optimizer's variables (dp/dz = 1/(dz/dp))."""
+    def analytic(self, z, base=None):
+        """The sensitivities' Jacobian in the optimizer's variables (dp/dz = 1/(dz/dp)); `base`: the
+        residual at z where the optimizer has it (the start of the differences of data-side settings)."""
         var = self.var
         p = var.value(z)
         steps = dict(zip(self.names, DIFF_STEP * np.maximum(np.abs(z), 1.0) / var.dz_dp(z)))
-        J = self.problem.jacobian(dict(zip(self.names, p)), self.names, steps)
+        J = self.problem.jacobian(dict(zip(self.names, p)), self.names, steps, base)
         return None if J is None else J / var.dz_dp(z)[None, :]
 
 
@@ -462,7 +507,7 @@ def fit_model(problem: Problem, params: list[FitParam], multistart: int = 0, see
         active = scale > INACTIVE * max(float(scale.max(initial=0.0)), 1e-300)
         stderr, correlation, inactive = _covariance(best.jac * var.dz_dp(z)[None, :], best.cost, n_res, names, own,
                                                     active)
-    cost = 0.5 * float(np.sum(problem.scaled_residual(all_values) ** 2))
+    cost = 0.5 * float(np.sum(problem.scaled(sim) ** 2))     # the reported run's, not a second one
     k = problem.fit_samples
     errors = {m: channel_errors(problem.measured[m][:k], np.nan_to_num(sim[m][:k])) for m in problem.outputs}
     at_bound = near_bounds(own, [values[n] for n in own], [p.lo for p in params], [p.hi for p in params],
