@@ -109,3 +109,53 @@ def test_a_point_without_sensitivities_falls_back_to_differences(tanks, monkeypa
     assert calls
     for name, truth in TRUTH.items():
         assert fit.values[name] == pytest.approx(truth, rel=0.02), name
+
+
+def test_shooting_jacobian_matches_central_differences(tanks):
+    """Three segments: the columns of the parameters and of the segment start states `@seg<k>.<state>`
+    from one sensitivity run per segment, against central differences of whole segmented simulations.
+    A fitted start value (tank1.q0) acts in the first segment only; A also sets the first segment's
+    derived start value tank2.q0 = 0.1 A; @seg<k> acts in segment k only."""
+    model, data = tanks
+    problem = _problem(model, data, rtol=1e-10, shooting=3)
+    at = {"kp": 1.0e-5, "a1": 2.0e-5, "a2": 2.0e-5, "A": 0.012, "tank1.q0": 1.1e-3,
+          **{name: 1.3e-3 - 1e-4 * k for k, name in enumerate(problem.segment_names())}}
+    names = list(at)
+    assert len(names) == 5 + 2 * 2
+    J = problem.jacobian(at, names)
+    n = data.time.size
+    tight = _problem(model, data, rtol=1e-12, atol=1e-18, gradients="finite-differences", shooting=3)
+    for j, name in enumerate(names):
+        h = 1e-3 * at[name]
+        fd = (tight.scaled_residual({**at, name: at[name] + h})
+              - tight.scaled_residual({**at, name: at[name] - h})) / (2 * h)
+        assert np.max(np.abs(fd)) > 0, name
+        assert np.max(np.abs(J[:, j] - fd)) < 1e-4 * np.max(np.abs(fd)), name
+    rows = np.arange(2 * n) % n                  # the sample of each row (two channels)
+    b1, b2 = problem.segment_bounds[1:]
+    first, second = rows < b1, (rows >= b1) & (rows < b2)
+    assert np.all(J[~first, names.index("tank1.q0")] == 0.0)
+    for name in problem.segment_names():
+        own = second if name.startswith("@seg1.") else rows >= b2
+        assert np.all(J[~own, names.index(name)] == 0.0) and np.any(J[own, names.index(name)] != 0.0), name
+
+
+def test_shooting_fits_the_drifting_axis_alike_with_both_gradients():
+    """docs/calibration.md's drift example (a 2 kg mass, b = 3 N s/m, an unmodelled bias of 0.3 N,
+    8 segments): the sensitivities' fit gives the finite differences' estimates (M = 1.906 kg,
+    b = 2.876 N s/m, within 5 % of the truth) to a small fraction of their standard errors."""
+    from .test_fit import axis_fit
+
+    fits = {}
+    for mode in ("sensitivities", "finite-differences"):
+        with default_gradients(mode):
+            fits[mode] = axis_fit(8)
+        assert fits[mode].gradients == mode
+    by_sens, by_fd = fits["sensitivities"], fits["finite-differences"]
+    for name, truth in (("M", 2.0), ("b", 3.0)):
+        assert abs(by_sens.values[name] - by_fd.values[name]) < 0.1 * by_fd.stderr[name], name
+        assert by_sens.stderr[name] == pytest.approx(by_fd.stderr[name], rel=0.02), name
+        assert by_sens.values[name] == pytest.approx(truth, rel=0.05), name
+    assert by_sens.cost == pytest.approx(by_fd.cost, rel=1e-3)
+    for name, value in by_fd.segment_starts.items():      # each fitted from its segment alone: looser
+        assert by_sens.segment_starts[name] == pytest.approx(value, rel=1e-2, abs=1e-3), name
