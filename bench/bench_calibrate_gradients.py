@@ -1,17 +1,20 @@
 """Benchmark: the least-squares Jacobian of the calibration fits from CVODES forward sensitivities
 against finite differences, in one run, on the documented Cascaded Tanks calibration
-(docs/calibration.md; data in ../shared/data/cascaded_tanks/, not part of bgc).
+(docs/calibration.md; data in ../shared/data/cascaded_tanks/, not part of bgc) and on the documented
+drift example with multiple shooting.
 
 Part 1 is the plain model's fit as documented (7 parameters, `--multistart 4`); part 2 (`--rounds N`,
 default 1) runs the documented loop with N diagnosis rounds: the plain fit again, the fit of every
-candidate effect at every place, and the refit with the best.  Each part runs with
-gradients="finite-differences" and gradients="sensitivities"; printed: wall time, simulations
-(plain / with sensitivities), the final cost and the speed-up.  The sensitivity runs go first, so
-they pay for compiling the loop's candidate models and the finite-difference runs find them in the
-cache (the library is the same for both modes): the speed-up printed is on the safe side.  No
-thresholds: speed is reported, not tested.
+candidate effect at every place, and the refit with the best; part 3 is the drift example of
+docs/calibration.md (a 2 kg mass, an unmodelled bias force, `shooting=8`: 2 parameters and 14 segment
+start states).  Each part runs once with sensitivities first, untimed, so that every model it compiles
+is in the cache (the library is the same for both modes); then timed with
+gradients="finite-differences" and with gradients="sensitivities".  Printed: wall time and CPU time
+of this process (on a shared machine the CPU time is the steadier measure), simulations (plain / with
+sensitivities), the final cost and the speed-ups, and the machine's load average.  No thresholds:
+speed is reported, not tested.
 
-    python bench/bench_calibrate_gradients.py [--rounds 1] [--decimate 1] [--skip-loop]
+    python bench/bench_calibrate_gradients.py [--rounds 1] [--decimate 1] [--skip-loop] [--skip-shooting]
 
 The data folder is ../shared/data/ beside the repository, or $BGC_SHARED_DATA.
 """
@@ -82,14 +85,39 @@ def loop(data, mode: str, rounds: int, multistart: int):
                      max_effects=rounds, multistart=multistart, families=EFFECTS, gradients=mode)
 
 
+def drift_fit(mode: str):
+    """The drift example of docs/calibration.md (tests/tools/calibrate/test_fit.py builds it) with 8
+    shooting segments."""
+    from tests.tools.calibrate.test_fit import axis_fit
+
+    with fit_module.default_gradients(mode):
+        return axis_fit(8)
+
+
 def timed(what: str, mode: str, job):
+    """Run `job`, print its wall and CPU time, simulations and `what(result)`; (wall, cpu)."""
     with Counter() as c:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = job()
-        wall = time.perf_counter() - t0
-    print(f"  {mode:19s} {wall:8.1f} s   simulations {c.plain:5d} plain + {c.sens:4d} with sensitivities   {what(out)}",
-          flush=True)
-    return wall
+        wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    print(f"  {mode:19s} {wall:8.1f} s wall {cpu:8.1f} s cpu   simulations {c.plain:5d} plain + {c.sens:4d} "
+          f"with sensitivities   {what(out)}", flush=True)
+    return wall, cpu
+
+
+def compare(title: str, what, job) -> tuple[float, float]:
+    """One part: a warm-up with sensitivities (compiles), then finite differences and sensitivities
+    timed; prints and returns the speed-ups (wall, cpu)."""
+    print(f"{title}:", flush=True)
+    job("sensitivities")
+    times = {mode: timed(what, mode, lambda mode=mode: job(mode)) for mode in ("finite-differences", "sensitivities")}
+    ratios = tuple(fd / sens for fd, sens in zip(times["finite-differences"], times["sensitivities"]))
+    print(f"  speed-up {ratios[0]:.1f}x wall, {ratios[1]:.1f}x cpu   (load average {load()})", flush=True)
+    return ratios
+
+
+def load() -> str:
+    return " ".join(f"{x:.1f}" for x in os.getloadavg())
 
 
 def main(argv=None) -> int:
@@ -98,7 +126,12 @@ def main(argv=None) -> int:
     ap.add_argument("--multistart", type=int, default=4)
     ap.add_argument("--decimate", type=int, default=1, help="keep every k-th sample (quick runs)")
     ap.add_argument("--skip-loop", action="store_true", help="only the plain fit")
+    ap.add_argument("--skip-shooting", action="store_true", help="no shooting part")
     args = ap.parse_args(argv)
+    print(f"load average {load()} on {os.cpu_count()} cores", flush=True)
+    if not args.skip_shooting:
+        compare("drift example, shooting=8 (2 parameters + 14 segment start states)",
+                lambda r: f"cost {r.cost:.6g}  " + " ".join(f"{k}={v:.4g}" for k, v in r.values.items()), drift_fit)
     if not (DATA / "estimation.csv").exists():
         print(f"skipped: the Cascaded Tanks records are not in {DATA} (get them from 4TU.ResearchData, "
               "DOI 10.4121/12960104, see docs/calibration.md)")
@@ -107,21 +140,13 @@ def main(argv=None) -> int:
     model = bgc.compile(MODEL)
     print(f"Cascaded Tanks, {data.time.size} samples, {len(FIT)} parameters, multistart {args.multistart}; "
           f"sensitivities available: {model.has_sensitivities}")
-    ratios = []
-    print("plain-model fit:")
-    walls = {mode: timed(lambda r: f"cost {r.cost:.6g}  " + " ".join(f"{k}={v:.4g}" for k, v in r.values.items()), mode,
-                         lambda mode=mode: plain_fit(model, data, mode, args.multistart))
-             for mode in fit_module.GRADIENT_MODES}
-    ratios.append(walls["finite-differences"] / walls["sensitivities"])
-    print(f"  speed-up {ratios[-1]:.1f}x")
+    compare("plain-model fit", lambda r: f"cost {r.cost:.6g}  " + " ".join(f"{k}={v:.4g}" for k, v in r.values.items()),
+            lambda mode: plain_fit(model, data, mode, args.multistart))
     if not args.skip_loop:
-        print(f"the loop, {args.rounds} diagnosis round(s), effects {', '.join(EFFECTS)}:")
-        describe = lambda cal: (f"cost {cal.after.fit.cost:.6g}  added: "
+        describe = lambda cal: (f"cost {cal.after.fit.cost:.6g}  added: "            # noqa: E731
                                 + (", ".join(f"{c.effect} at {c.location}" for c in cal.after.effects) or "none"))
-        walls = {mode: timed(describe, mode, lambda mode=mode: loop(data, mode, args.rounds, args.multistart))
-                 for mode in fit_module.GRADIENT_MODES}
-        ratios.append(walls["finite-differences"] / walls["sensitivities"])
-        print(f"  speed-up {ratios[-1]:.1f}x")
+        compare(f"the loop, {args.rounds} diagnosis round(s), effects {', '.join(EFFECTS)}", describe,
+                lambda mode: loop(data, mode, args.rounds, args.multistart))
     return 0
 
 

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.optimize import least_squares
+from threadpoolctl import threadpool_limits
 
 from ...backend_c.runtime import Model, SensitivitiesUnavailable, SolverError
 from ...diagnostics import BgcError
@@ -406,8 +407,12 @@ def _solve(fun, z0, lo, hi, n_res: int, max_nfev: int, analytic=None):
         J = analytic(z, res.at(z)) if analytic is not None else None
         return J if J is not None else res.jacobian(z, lo, hi)
 
-    return least_squares(res, z0, jac=jac, bounds=(lo, hi), method="trf",
-                         x_scale=1.0, ftol=ftol, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
+    # One BLAS thread: the trust region's SVD is of an N x k matrix with k a few dozen at most, where
+    # OpenBLAS's threads cost far more than they save (a 1025 x 9 SVD: 13 ms of CPU with two threads on
+    # two busy cores, 0.12 ms with one), in both gradient modes.
+    with threadpool_limits(1, user_api="blas"):
+        return least_squares(res, z0, jac=jac, bounds=(lo, hi), method="trf",
+                             x_scale=1.0, ftol=ftol, xtol=1e-12, gtol=1e-12, max_nfev=max_nfev)
 
 
 def _inside(z, lo, hi, x0, rng) -> np.ndarray:
