@@ -3,11 +3,13 @@ compiled model with runtime parameters (no recompile per evaluation).
 
 Each output channel is scaled by its measured spread, so channels in Pa and in rad weigh alike.
 The least-squares Jacobian comes from CVODES forward sensitivities of the compiled model
-(`Problem.jacobian`, `gradients="sensitivities"`: one simulation gives every column), with
-finite-difference columns only for what the sensitivities cannot cover (data-side `@` settings of
-`input_transform`, the segment start states of multiple shooting); a model without sensitivity code,
-a point where they fail, and `gradients="finite-differences"` use forward differences of whole
-simulations with absolute steps in the optimizer's variables (`_Residual.jacobian`).  Standard
+(`Problem.jacobian`, `gradients="sensitivities"`: one simulation per shooting segment gives every
+column, the segment start states' included), integrated at `jac_rtol` (1e-5: the Jacobian to about
+1e-4, a decade looser than the optimizer's residuals), with finite-difference columns only for the
+data-side `@` settings of `input_transform`, started from the optimizer's residual at the same point;
+a model without sensitivity code, a point where they fail, and `gradients="finite-differences"` use
+forward differences of whole simulations with absolute steps in the optimizer's variables
+(`_Residual.jacobian`).  Standard
 errors come from that Jacobian at the optimum: cov = s^2 (J^T J)^-1, correlations from the same
 matrix; a parameter the residual does not depend on at the optimum (an unused limit) is `inactive`.
 
@@ -123,10 +125,11 @@ class Problem:
         self.rtol = rtol if rtol is not None else 1e-8
         self.fit_rtol = rtol if rtol is not None else (1e-6 if self.gradients == "sensitivities" else 1e-8)
         # `jac_rtol`: the sensitivity runs.  The optimizer needs the Jacobian to a few digits only (an
-        # error e in J moves a Gauss-Newton step by about e, and the optimum, where J^T r = 0 with r at
-        # the noise level, by a small fraction e of a standard error); CVODES' error-controlled
-        # sensitivities at 1e-5 are accurate to about 1e-4 on the Cascaded Tanks (3e-4 at 1e-4, 5e-5 at
-        # 1e-6) and take 2.5x fewer steps than at 1e-6 (bench/bench_calibrate_gradients.py).
+        # error e in J changes a Gauss-Newton step by about e, and moves the optimum, where J^T r = 0
+        # with r at the noise level, by a small fraction of a standard error); CVODES' error-controlled
+        # sensitivities at 1e-5 are within 1.4e-4 of the exact ones (max norm, relative to each column)
+        # on the two tanks, the Cascaded Tanks with an overflow and the driven mass of the tests (at 1e-4:
+        # up to 1.2e-3; at 1e-6: 7e-5), and take 2.3x fewer steps than at 1e-6.
         self.jac_rtol = rtol if rtol is not None else JAC_RTOL
         self.atol = atol if atol is not None else 1e-3 * float(model.experiment.get("atol", 1e-9))
         self.inputs, self.outputs = dict(inputs), dict(outputs)

@@ -49,6 +49,9 @@ def test_sensitivity_jacobian_matches_central_differences(tanks):
         fd = (tight.scaled_residual({**at, name: at[name] + h})
               - tight.scaled_residual({**at, name: at[name] - h})) / (2 * h)
         assert np.max(np.abs(J[:, j] - fd)) < 1e-4 * np.max(np.abs(fd)), name
+    # the optimizer's own sensitivity runs (jac_rtol 1e-5) are within 5e-4 of each column (measured 1.4e-4)
+    loose = _problem(model, data).jacobian(at, names)
+    assert np.max(np.abs(loose - J) / np.max(np.abs(J), axis=0)) < 5e-4
 
 
 def test_data_side_settings_get_finite_difference_columns(tanks):
@@ -86,6 +89,7 @@ def test_the_gradient_switch(tanks):
     assert problem.gradients == "finite-differences" and problem.rtol == problem.fit_rtol == 1e-8
     problem = _problem(model, data)
     assert problem.gradients == "sensitivities" and (problem.rtol, problem.fit_rtol) == (1e-8, 1e-6)
+    assert problem.jac_rtol == 1e-5
 
 
 def test_the_cli_flag():
