@@ -124,6 +124,23 @@ def test_start_value_parameter_of_a_state():
     assert np.max(np.abs(r.sensitivity("c.q", "c.q0") - np.exp(-r.time / 2.0))) < 1e-8
 
 
+def test_a_start_state_given_as_x0_is_a_sensitivity_parameter():
+    """Multiple shooting's segments: x0 sets the state's start-value parameter c.q0, so the sensitivity
+    to c.q0 is d x/d x(t0) (an identity start), the parameter x0 it was derived from no longer acts,
+    and tau acts from the given start, started at t0 = 1 s."""
+    model = bgc.compile(source=LAG)
+    t = np.linspace(1.0, 5.0, 9)
+    r = model.simulate(times=t, x0={"c.q": 0.2}, sensitivities=["c.q0", "x0", "tau", "k"], **TOL)
+    tau, decay = 2.0, np.exp(-(t - 1.0) / 2.0)
+    assert np.max(np.abs(r["c.q"] - (1 - 0.8 * decay))) < 1e-8
+    assert r.sensitivity("c.q", "c.q0")[0] == 1.0
+    assert np.max(np.abs(r.sensitivity("c.q", "c.q0") - decay)) < 1e-8
+    assert np.max(np.abs(r.sensitivity("y", "c.q0") - 3.0 * decay)) < 1e-7
+    assert np.all(r.sensitivity("c.q", "x0") == 0.0)
+    assert np.max(np.abs(r.sensitivity("c.q", "tau") - (-0.8) * decay * (t - 1.0) / tau ** 2)) < 1e-8
+    assert np.max(np.abs(r.sensitivity("y", "k") - r["c.q"])) < 1e-8
+
+
 def test_torricelli_tank_matches_central_differences():
     model = bgc.compile(source=TANK)
     t = np.linspace(0, 300, 61)
