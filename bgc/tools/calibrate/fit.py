@@ -247,48 +247,47 @@ class Problem:
         at `fit_rtol` (the optimizer's last evaluation; simulated here when not given)."""
         if self.gradients != "sensitivities":
             return None
-        n = self.fit_samples
-        seg_cols = {name: j for j, name in enumerate(names) if name.startswith(SEGMENT_PREFIX)}
+        J = np.zeros((self.fit_samples * len(self.outputs), len(names)))
         by_sens = [k for k in names if not k.startswith("@") and k in self.model.parameters]
-        all_params = {k: v for k, v in {**self.fixed, **params}.items() if not k.startswith("@")}
-        inputs = self._inputs_of(params)
-        start_param = dict(zip(self.model.states, self.model.record.state_starts))
-        J = np.zeros((n * len(self.outputs), len(names)))
-        bounds = self.segment_bounds + [n]
         for k in range(self.shooting):
-            i0, i1 = bounds[k], max(bounds[k + 1], bounds[k] + 1)
-            x0 = None
-            sens = list(by_sens)
-            if k > 0:
-                x0 = {s: params[f"{SEGMENT_PREFIX}{k}.{s}"] for s in self.model.states}
-                starts = set(start_param.values())
-                sens = [p for p in by_sens if p not in starts] + list(start_param.values())
-            try:
-                r = self._run(self.data.time[i0:i1], all_params, inputs, x0, self.jac_rtol, sens)
-            except SensitivitiesUnavailable:
+            if not self._segment_columns(k, params, names, by_sens, J):
                 return None
-            if len(r.time) != i1 - i0:
-                return None
-            for m_index, m in enumerate(self.outputs):
-                rows = slice(m_index * n + i0, m_index * n + i1)
-                for j, name in enumerate(names):
-                    if name in by_sens and name in sens and (k == 0 or name not in start_param.values()):
-                        J[rows, j] = -r.sensitivity(m, name) / self.spread[m]
-                if k > 0:
-                    for s, p in start_param.items():
-                        j = seg_cols.get(f"{SEGMENT_PREFIX}{k}.{s}")
-                        if j is not None:
-                            J[rows, j] = -r.sensitivity(m, p) / self.spread[m]
-        others = [j for j, name in enumerate(names) if name not in by_sens and name not in seg_cols]
+        others = [j for j, name in enumerate(names) if name not in by_sens and not name.startswith(SEGMENT_PREFIX)]
         if others:
-            if base is None:
-                base = self.scaled_residual(params, self.fit_rtol)
+            base = self.scaled_residual(params, self.fit_rtol) if base is None else base
             for j in others:
-                name = names[j]
-                value = float(params[name])
-                h = (steps or {}).get(name) or 1e-4 * max(abs(value), 1e-8)
-                J[:, j] = (self.scaled_residual({**params, name: value + h}, self.fit_rtol) - base) / h
+                value = float(params[names[j]])
+                h = (steps or {}).get(names[j]) or 1e-4 * max(abs(value), 1e-8)
+                J[:, j] = (self.scaled_residual({**params, names[j]: value + h}, self.fit_rtol) - base) / h
         return J if np.all(np.isfinite(J)) else None
+
+    def _segment_columns(self, k: int, params: dict, names: list[str], by_sens: list[str], J: np.ndarray) -> bool:
+        """Segment k's rows of J from one sensitivity run: the columns of the parameters `by_sens` and,
+        for k >= 1, of `@seg<k>.<state>` (the sensitivities to the states' start-value parameters,
+        which x0 sets; a fitted start value of the model has no effect there).  False where the run
+        does not serve (no sensitivity code, a failure)."""
+        n, bounds = self.fit_samples, self.segment_bounds + [self.fit_samples]
+        i0, i1 = bounds[k], max(bounds[k + 1], bounds[k] + 1)
+        start_param = dict(zip(self.model.states, self.model.record.state_starts))
+        x0, columns = None, {name: name for name in by_sens}
+        if k > 0:
+            x0 = {s: params[f"{SEGMENT_PREFIX}{k}.{s}"] for s in self.model.states}
+            columns = {name: name for name in by_sens if name not in start_param.values()}
+            columns.update({f"{SEGMENT_PREFIX}{k}.{s}": p for s, p in start_param.items()})
+        all_params = {key: v for key, v in {**self.fixed, **params}.items() if not key.startswith("@")}
+        try:
+            r = self._run(self.data.time[i0:i1], all_params, self._inputs_of(params), x0, self.jac_rtol,
+                          sorted(set(columns.values())))
+        except SensitivitiesUnavailable:
+            return False
+        if len(r.time) != i1 - i0:
+            return False
+        for m_index, m in enumerate(self.outputs):
+            rows = slice(m_index * n + i0, m_index * n + i1)
+            for j, name in enumerate(names):
+                if name in columns:
+                    J[rows, j] = -r.sensitivity(m, columns[name]) / self.spread[m]
+        return True
 
     def holdout_error(self, params: dict) -> float:
         """RMS of the scaled residual on the held-out samples (after fit_samples), simulated on from
