@@ -144,6 +144,35 @@ def test_line_pressure_drop_is_laminar():
     assert r["p"][-1] == pytest.approx(3e8 * 5e-4, rel=1e-6)
 
 
+def test_line_inlet_holds_the_oil_of_volume():
+    """A Line filled from -0.95 bar through its inlet and drained through its hose to the tank: the
+    inlet's pressure is the air-content law of its oil content at every sample (the hand calculation
+    of Volume, solved numerically here), its beta_eff the law differentiated by hand, and it settles
+    at the laminar drop R*Q."""
+    body = """
+  parameter Q = 5e-4 "m^3/s";
+  Sf pump(f = Q);
+  Line hose(V = 5e-4, beta = 1.2e9, p0 = -0.95e5);
+  Tank tank;
+  0 drain;
+  bond pump -> hose.a;
+  bond hose.b -> drain;
+  bond tank.a -> drain;
+"""
+    model = compile_circuit(body, "  output p = hose.p;\n  output p_abs = hose.p_abs;\n  output beta_eff = hose.beta_eff;", 1.0)
+    r = model.simulate(rtol=1e-11, atol=1e-16)
+    p, q = r["p"], r["hose.oil.oil.q"]
+    assert p[0] == pytest.approx(-0.95e5, rel=1e-12) and np.min(r["p_abs"]) > P_VAP
+    for i in range(0, len(r.time), 20):
+        assert p[i] == pytest.approx(mixture_pressure((5e-4 + q[i]) / 5e-4, 1.2e9), abs=1e-6 * 1e5), i
+        assert r["beta_eff"][i] == pytest.approx(hand_bulk_modulus(p[i], 1.2e9), rel=1e-9), i
+    assert p[-1] == pytest.approx(2e8 * 5e-4, rel=1e-6)          # the default laminar R
+    # not the former linear law beta*q/V: at 1 bar gauge the entrained air (0.5 % of 0.5 L at 1 atm)
+    # is compressed to half, so the hose holds 1.25 cm^3 more oil than the 0.04 cm^3 of the liquid
+    assert q[-1] == pytest.approx(5e-4 * (1 / specific_volume(p[-1], 1.2e9) - 1), rel=1e-6)
+    assert q[-1] == pytest.approx(0.005 * 5e-4 * (1 - P_ATM / (P_ATM + 1e5)) + 5e-4 * 1e5 / 1.2e9, rel=0.02)
+
+
 CYLINDER = """
   parameter pa = 1e7 "Pa";
   parameter pb = 2e6 "Pa";
