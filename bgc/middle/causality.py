@@ -6,6 +6,13 @@ end sets its flow.  Order: sources and one-way laws, then I and C in integral
 causality, then the remaining R (arbitrary: each marks an algebraic loop), each
 step propagated through junctions, TF and GY.  Which step an element belongs to and
 what it wants is its kind's `Preference` in the registry (`elements.py`).
+
+A storage whose integral causality conflicts at once is tried in derivative causality.  A conflict
+that shows only later (a closed kinematic loop: a four-bar's last link finds its pin velocities
+already set by the others) is traced back to the nearest storage that took integral causality freely;
+that storage is put into derivative causality and the assignment restarts.  Each restart takes one
+integral storage away, so the procedure ends; a conflict no such choice explains (two sources on one
+junction) is the user's error of the first attempt.
 """
 from __future__ import annotations
 
@@ -62,25 +69,49 @@ class CausalGraph:
         return "---|>" if self.effort_by[b.id] == b.src else "|--->"
 
 
+class _Conflict(BgcError):
+    """A causal conflict, with the nodes where it shows (to trace it back to a storage's choice)."""
+
+    def __init__(self, nodes, message, loc, **kw):
+        super().__init__(message, loc, **kw)
+        self.nodes = [n for n in nodes if n is not None]
+
+
 class _Assigner:
-    def __init__(self, g: FlatGraph):
+    def __init__(self, g: FlatGraph, bonds_at=None):
         self.g = g
         self.effort_by: dict[int, str | None] = {b.id: None for b in g.bonds}
-        self.bonds_at = {n: g.bonds_of(n) for n in g.elements}
+        self.bonds_at = bonds_at or {n: g.bonds_of(n) for n in g.elements}
         self.reason: dict[int, str] = {}
         self.todo: list[str] = []        # nodes to constrain, the next one last (depth first)
         self.dirty: set[str] = set()     # nodes with a bond assigned since they were constrained
+        self.journal: list[int] = []     # bonds in the order they were assigned (to undo a trial)
 
     def impose(self, bond: FlatBond, setter: str, why: str) -> None:
-        """Assign one bond and propagate everything it forces."""
-        self.assign(bond, setter, why)
-        self.settle()
+        """Assign one bond and propagate everything it forces; on a conflict nothing of it stays."""
+        mark = len(self.journal)
+        try:
+            self.assign(bond, setter, why)
+            self.settle()
+        except _Conflict:
+            self.undo(mark)
+            raise
+
+    def undo(self, mark: int) -> None:
+        """Forget every bond assigned since `mark` (the journal's length then)."""
+        for bid in self.journal[mark:]:
+            self.effort_by[bid] = None
+            self.reason.pop(bid, None)
+        del self.journal[mark:]
+        self.todo.clear()
+        self.dirty.clear()
 
     def assign(self, bond: FlatBond, setter: str, why: str) -> None:
         current = self.effort_by[bond.id]
         if current is None:
             self.effort_by[bond.id] = setter
             self.reason[bond.id] = why
+            self.journal.append(bond.id)
             self.propagate_from(bond)
         elif current != setter:
             self.conflict_on_bond(bond, setter, why)
@@ -100,7 +131,8 @@ class _Assigner:
             if elements.kind(self.g.elements[j].kind).ports == elements.JUNCTION:
                 self.junction_conflict(j, bond, bond.other(j))
         first = self.reason[bond.id]
-        raise BgcError(
+        raise _Conflict(
+            (bond.src, bond.dst),
             f"causal conflict on the bond between `{bond.src}` and `{bond.dst}`: {first}, but {why}",
             bond.loc, notes=[Note(self.g.elements[n].loc, f"`{n}` is declared here")
                              for n in (bond.src, bond.dst) if n in self.g.elements],
@@ -122,7 +154,8 @@ class _Assigner:
             return
         first = strong[0].other(node)
         what = elements.kind(kind).causality.sets
-        raise BgcError(
+        raise _Conflict(
+            (node,),
             f"causal conflict at {kind}-junction `{node}`: `{first}` and `{newcomer}` both impose its {what}",
             self.g.elements[node].loc,
             notes=[Note(self.g.elements[n].loc, f"`{n}` imposes the {what} here") for n in (first, newcomer)
@@ -147,7 +180,7 @@ class _Assigner:
             if None not in (self.effort_by[a.id], self.effort_by[b.id]):
                 consistent = ((self.effort_by[a.id] == node) != (self.effort_by[b.id] == node)) == passes_effort
                 if not consistent:
-                    raise BgcError(f"causal conflict at {el.kind} `{node}`: both sides impose the same variable",
+                    raise _Conflict((node,), f"causal conflict at {el.kind} `{node}`: both sides impose the same variable",
                                    el.loc, hint="two sources drive this transformer/gyrator from both sides")
             for known, unknown in ((a, b), (b, a)):
                 setter = self.effort_by[known.id]
@@ -165,7 +198,8 @@ class _Assigner:
         common_effort = what == EFFORT
         if len(strong) > 1:
             names = [f"`{b.other(node)}`" for b in strong]
-            raise BgcError(
+            raise _Conflict(
+                (node,),
                 f"causal conflict at {kind}-junction `{node}`: {names[0]} and {names[1]} both impose its {what}",
                 self.g.elements[node].loc,
                 notes=[Note(self.g.elements[b.other(node)].loc, f"`{b.other(node)}` imposes the {what} here")
@@ -178,7 +212,7 @@ class _Assigner:
             b = unknown[0]
             self.assign(b, b.other(node) if common_effort else node, f"{kind}-junction `{node}` needs one {what} source")
         elif not unknown:
-            raise BgcError(f"causal conflict at {kind}-junction `{node}`: no bond imposes its {what}",
+            raise _Conflict((node,), f"causal conflict at {kind}-junction `{node}`: no bond imposes its {what}",
                            self.g.elements[node].loc,
                            hint=f"every element at it takes its {what} as input; add a storage or source")
 
@@ -206,38 +240,124 @@ def _by_vector(names: list[str]) -> list[tuple[str, list[str]]]:
     return groups
 
 
-def assign_causality(g: FlatGraph) -> CausalGraph:
-    a = _Assigner(g)
-    diags = Diagnostics()
+class _Unresolved(Exception):
+    """A conflict that no local retry resolved, with the storages that took integral causality freely
+    in this attempt: (name, start, end) of the journal entries their propagation assigned."""
+
+    def __init__(self, conflict: _Conflict, free: list, journal: list[int]):
+        self.conflict, self.free, self.journal = conflict, free, journal
+
+
+def _attempt(g: FlatGraph, bonds_at, forced: set[str]):
+    """One pass of the procedure with the storages in `forced` put into derivative causality.
+    Returns (the assigner, inverted, derivative, arbitrary) or raises `_Unresolved`."""
+    a = _Assigner(g, bonds_at)
+    free: list[tuple[str, int, int]] = []
     elements_in = {step: [el for el in g.elements.values() if _preference(el).step == step]
                    for step in elements.STEPS}
+
+    def impose(bond, setter, why):
+        try:
+            a.impose(bond, setter, why)
+        except _Conflict as c:
+            raise _Unresolved(c, free, a.journal) from None
+
+    def either(bond, first, why, why_other):
+        """Impose `first` as the effort's setter, or else the other end: True when `first` held."""
+        try:
+            a.impose(bond, first, why)
+            return True
+        except _Conflict as c:
+            try:
+                a.impose(bond, bond.other(first), why_other)
+            except _Conflict:
+                raise _Unresolved(c, free, a.journal) from None
+            return False
+
     # 1. sources
     for el in elements_in[SOURCE]:
         (bond,) = a.bonds_at[el.name]
-        a.impose(bond, _want(el, bond), _preference(el).why.format(name=el.name))
+        impose(bond, _want(el, bond), _preference(el).why.format(name=el.name))
     # 1b. one-way laws take their causality unless the sources already decided otherwise
     #     (then the law is solved for its input by Newton iteration: an implicit algebraic loop)
-    # 2. storage in integral causality, unless already decided otherwise (derivative causality)
+    # 2. storage in integral causality, unless already decided otherwise or conflicting (derivative
+    #    causality), or put into derivative causality by an earlier attempt
     inverted, derivative = [], []
     for step, against in ((ONE_WAY, inverted), (STORAGE, derivative)):
         for el in elements_in[step]:
             (bond,) = a.bonds_at[el.name]
             want = _want(el, bond)
-            if a.effort_by[bond.id] is None:
-                a.impose(bond, want, _preference(el).why.format(name=el.name))
-            elif a.effort_by[bond.id] != want:
-                against.append(el.name)
+            why = _preference(el).why.format(name=el.name)
+            if a.effort_by[bond.id] is not None:
+                if a.effort_by[bond.id] != want:
+                    against.append(el.name)
+            elif step == ONE_WAY:
+                impose(bond, want, why)
+            elif el.name in forced:
+                impose(bond, bond.other(want), f"`{el.name}` is dependent (a closed loop of storage)")
+                derivative.append(el.name)
+            else:
+                mark = len(a.journal)
+                if either(bond, want, why, f"`{el.name}` cannot take integral causality"):
+                    free.append((el.name, mark, len(a.journal)))
+                else:
+                    derivative.append(el.name)
     # 3. remaining R: arbitrary causality marks an algebraic loop
     arbitrary = []
     for el in elements_in[ARBITRARY]:
         (bond,) = a.bonds_at[el.name]
         if a.effort_by[bond.id] is None:
             arbitrary.append(el.name)
-            a.impose(bond, _want(el, bond), _preference(el).why.format(name=el.name))
+            why = _preference(el).why.format(name=el.name)
+            either(bond, _want(el, bond), why, why)
     # 4. junction-only bonds left over (a loop of junctions): pick one end
     for bond in g.bonds:
         if a.effort_by[bond.id] is None:
-            a.impose(bond, bond.src, "arbitrary choice")
+            either(bond, bond.src, "arbitrary choice", "arbitrary choice")
+    return a, inverted, derivative, arbitrary
+
+
+def _culprit(g: FlatGraph, bonds_at, unresolved: _Unresolved) -> str | None:
+    """The storage whose free integral causality explains a later conflict: of those the conflict's
+    nodes reach through the graph, the nearest to them (by what its propagation assigned), the latest
+    on a tie.  None when the conflict reaches none (two sources, not a closed loop)."""
+    dist = {n: 0 for n in unresolved.conflict.nodes if n in bonds_at}
+    frontier = list(dist)
+    while frontier:
+        nxt = []
+        for n in frontier:
+            for b in bonds_at[n]:
+                m = b.other(n)
+                if m not in dist:
+                    dist[m] = dist[n] + 1
+                    nxt.append(m)
+        frontier = nxt
+    best, best_score = None, None
+    for index, (name, start, end) in enumerate(unresolved.free):
+        touched = {name}
+        for bid in unresolved.journal[start:end]:
+            touched.update((g.bonds[bid].src, g.bonds[bid].dst))
+        reach = [dist[n] for n in touched if n in dist]
+        if reach and (best_score is None or (min(reach), -index) <= best_score):
+            best, best_score = name, (min(reach), -index)
+    return best
+
+
+def assign_causality(g: FlatGraph) -> CausalGraph:
+    bonds_at = {n: g.bonds_of(n) for n in g.elements}
+    forced: set[str] = set()
+    first = None
+    while True:
+        try:
+            a, inverted, derivative, arbitrary = _attempt(g, bonds_at, forced)
+            break
+        except _Unresolved as unresolved:
+            first = first or unresolved.conflict
+            culprit = _culprit(g, bonds_at, unresolved)
+            if culprit is None:
+                raise first from None
+            forced.add(culprit)
+    diags = Diagnostics()
     for base, names in _by_vector(derivative):
         el = g.elements[names[0]]
         if len(names) == 1:

@@ -402,12 +402,12 @@ def _sccs(nodes: list, deps: dict) -> list[list]:
     return out
 
 
-def _tear(comp: list, deps: dict) -> tuple[list, list]:
-    """Greedy tearing: pick variables to iterate on until the rest is acyclic.
-    Returns (tears, the other variables in evaluation order)."""
+def _tear(comp: list, deps: dict, chosen=()) -> tuple[list, list]:
+    """Greedy tearing: pick variables to iterate on (after the `chosen` ones) until the rest is
+    acyclic.  Returns (tears, the other variables in evaluation order)."""
     members = set(comp)
-    tears: list = []
-    remaining = list(comp)
+    tears: list = list(chosen)
+    remaining = [v for v in comp if v not in tears]
     while True:
         sub = {v: [w for w in deps[v] if w in members and w not in tears] for v in remaining}
         comps = _sccs(remaining, sub)
@@ -435,21 +435,45 @@ def _loop_elements(comp, owner, g: FlatGraph):
     return names
 
 
-def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> list:
-    tears, order = _tear(comp, deps)
+def _quotient(expr: sp.Expr, constants: set):
+    """(N, D) when `expr` is N/D with a denominator that varies (holds a symbol that is no parameter):
+    an MTF driven backwards (f_in = f_out/r(theta)), which divides by a modulus that may pass through 0."""
+    if not expr.is_Mul or not any(a.is_Pow and a.exp.is_negative for a in expr.args):
+        return None
+    num, den = sp.fraction(expr)
+    if den == 1 or not (den.free_symbols - constants):
+        return None
+    return num, den
+
+
+def _tearing(comp, defs, deps, quotients):
+    """Tears, the others in order, and the residuals, linear or not.  A variable defined by a
+    quotient N/D is a tear with the residual D*t - N: the loop's linear solve gives it, and no
+    division by D is left (a modulus that passes through zero makes nothing infinite)."""
+    tears, order = _tear(comp, deps, list(quotients))
     inline: dict[sp.Symbol, sp.Expr] = {}
     for v in order:
         inline[v] = defs[v].xreplace(inline)
-    residuals = [t - defs[t].xreplace(inline) for t in tears]
-    members = _loop_elements(comp, owner, g)
-    r_elements = [n for n in members if elements.kind(g.elements[n].kind).builder == "resistor"]
-    deriv = [n for n in derivative_names if n in members]
-    blocks: list = []
+    residuals = [(quotients[t][1] * t - quotients[t][0]).xreplace(inline) if t in quotients
+                 else t - defs[t].xreplace(inline) for t in tears]
     try:
         A, rhs = sp.linear_eq_to_matrix(residuals, tears)
         linear = not (A.free_symbols & set(tears)) and not (rhs.free_symbols & set(tears))
     except (NonlinearError, PolynomialError, ValueError):
+        A = rhs = None
         linear = False
+    return tears, order, residuals, A, rhs, linear
+
+
+def _solve_component(comp, defs, deps, owner, g, loops, derivative_names, constants=frozenset()) -> list:
+    quotients = {v: q for v in comp if (q := _quotient(defs[v], constants)) is not None}
+    tears, order, residuals, A, rhs, linear = _tearing(comp, defs, deps, quotients)
+    if quotients and not linear:         # a nonlinear loop: Newton on the plain residuals
+        tears, order, residuals, A, rhs, linear = _tearing(comp, defs, deps, {})
+    members = _loop_elements(comp, owner, g)
+    r_elements = [n for n in members if elements.kind(g.elements[n].kind).builder == "resistor"]
+    deriv = [n for n in derivative_names if n in members]
+    blocks: list = []
     if linear and len(tears) > _SYMBOLIC_LINEAR_MAX:
         jac = [[A[i, j] for j in range(len(tears))] for i in range(len(tears))]
         blocks.append(NewtonBlock(list(tears), residuals, jac, linear=True))
@@ -461,8 +485,9 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names) -> lis
             else:
                 sol = [sp.together(rhs[0] / A[0, 0]) if sp.count_ops(rhs[0]) < 200 else rhs[0] / A[0, 0]]
         else:
-            det = A.det(method="berkowitz")
-            sol = None if sp.simplify(det) == 0 else list(A.LUsolve(rhs))
+            det = A.det(method="berkowitz")       # Cramer's rule: it divides by the determinant only
+            sol = None if sp.simplify(det) == 0 else [(rhs[0] * A[1, 1] - A[0, 1] * rhs[1]) / det,
+                                                      (A[0, 0] * rhs[1] - A[1, 0] * rhs[0]) / det]
         if sol is None:
             _unsolvable(members, r_elements, g, "the loop equations are singular")
         for t, s in zip(tears, sol):
@@ -500,12 +525,13 @@ def _sort(defs: dict, owner, g: FlatGraph, roots, derivative_names) -> tuple[lis
             needed.add(v)
             todo.extend(deps[v])
     nodes = [v for v in defs if v in needed]
+    constants = {sym(n) for n in g.params}
     blocks, loops = [], []
     for comp in _sccs(nodes, deps):
         if len(comp) == 1 and comp[0] not in deps[comp[0]]:
             blocks.append(Assign(comp[0], defs[comp[0]]))
         else:
-            blocks += _solve_component(comp, defs, deps, owner, g, loops, derivative_names)
+            blocks += _solve_component(comp, defs, deps, owner, g, loops, derivative_names, constants)
     return blocks, loops
 
 
@@ -527,6 +553,61 @@ def _inline(var, defs, stop: set, memo: dict):
     return memo[var]
 
 
+def _rate_symbol(var: sp.Symbol) -> sp.Symbol:
+    return sym(f"der({var.name})")
+
+
+def _differentiated(implicit, defs, rates, inputs, owner, g) -> dict:
+    """The time derivatives of storage states in derivative causality whose imposed variable comes out
+    of an algebraic loop (the dependent bodies of a closed kinematic loop: their velocities solve the
+    loop's linear constraints, with moduli that the angles modulate).  Each defining equation on the
+    way from the state down to states, parameters and t is differentiated in time,
+        der(v) = sum_w d(expr_v)/dw * der(w) + d(expr_v)/dt,
+    with der(w) a state's rate for a state and the derivative of its own equation otherwise.  The loop
+    of the velocities becomes the same loop in their rates, linear in them: together with the junction
+    equations of the forces it is the mass matrix M(q)*dv/dt = rhs, and the terms of the moduli's
+    derivatives are the velocity products dM/dt*v.  `_sort` solves it like any linear loop."""
+    out: dict[sp.Symbol, sp.Expr] = {}
+    todo = [z for _, z in implicit]
+    constants = {sym(n) for n in g.params}
+    for name, z in implicit:
+        owner[_rate_symbol(z)] = [name]
+
+    def rate_of(expr):
+        terms = [derivative(expr, T)] if T in expr.free_symbols else []
+        for w in sorted(expr.free_symbols, key=lambda s: s.name):
+            if w in rates:
+                terms.append(derivative(expr, w) * rates[w])
+            elif w in inputs:
+                el = g.elements[implicit[0][0]]
+                raise BgcError(f"{el.kind} `{implicit[0][0]}` is in derivative causality through an algebraic loop "
+                               f"driven by input `{w}`; its time derivative is unknown", el.loc,
+                               hint="add a compliance or resistance between the source and the storage element")
+            elif w in defs:
+                terms.append(derivative(expr, w) * _rate_symbol(w))
+                todo.append(w)
+            elif w.name.startswith("der("):
+                el = g.elements[implicit[0][0]]
+                raise BgcError(f"{el.kind} `{implicit[0][0]}` is in derivative causality through an algebraic loop "
+                               f"that holds the rate `{w}`: eliminating it needs a second derivative", el.loc,
+                               hint="add a compliance or resistance between the dependent storage elements")
+        return sp.Add(*terms)
+
+    while todo:
+        v = todo.pop()
+        dv = _rate_symbol(v)
+        if dv in out:
+            continue
+        quotient = _quotient(defs[v], constants)
+        if quotient is None:
+            out[dv] = rate_of(defs[v])
+        else:        # v = N/D differentiated as D*v = N: der(v) = (der(N) - der(D)*v)/D, one quotient again
+            num, den = quotient
+            out[dv] = (rate_of(num) - rate_of(den) * v) / den
+        owner.setdefault(dv, owner.get(v, []))
+    return out
+
+
 def derive_equations(cg: CausalGraph) -> Equations:
     g = cg.graph
     b = _Builder(cg)
@@ -539,15 +620,15 @@ def derive_equations(cg: CausalGraph) -> Equations:
         b.owner[der_syms[s.name]] = [s.element]
     state_syms = {sym(s.name) for s in states}
     inputs = set(sym(n) for n in g.inputs)
-    eliminated = []
+    eliminated, implicit = [], []
     for name, z, D in b.derivative_storage:
         el = g.elements[name]
         try:
             zx = _inline(z, b.defs, set(), {})
-        except ValueError:
-            raise BgcError(f"{el.kind} `{name}` is in derivative causality inside an algebraic loop; "
-                           "it cannot be eliminated", el.loc,
-                           hint="add a compliance or resistance between the dependent storage elements") from None
+        except ValueError:            # its flow comes out of an algebraic loop (a closed kinematic loop)
+            implicit.append((name, z))
+            eliminated.append(name)
+            continue
         used_inputs = zx.free_symbols & inputs
         if used_inputs:
             raise BgcError(f"{el.kind} `{name}` is in derivative causality driven by input "
@@ -558,6 +639,9 @@ def derive_equations(cg: CausalGraph) -> Equations:
         defs[D] = rate
         b.owner[D] = [name]
         eliminated.append(name)
+    if implicit:
+        rates = {x: der_syms[x.name] for x in state_syms}
+        defs.update(_differentiated(implicit, b.defs, rates, inputs, b.owner, g))
     roots = [der_syms[s.name] for s in states] + [o.expr for o in g.outputs.values()]
     blocks, loops = _sort(defs, b.owner, g, [sp.Tuple(*roots)] if roots else [], eliminated)
     eq = Equations(g, states, _ordered_parameters(g), list(g.inputs), blocks,

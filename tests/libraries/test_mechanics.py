@@ -1,6 +1,7 @@
 """Planar mechanics: the manipulator of three pinned links against an independent Lagrangian
 derivation (sympy), and a pendulum against its closed-form equation."""
 import math
+from pathlib import Path
 
 import pytest
 
@@ -191,3 +192,74 @@ end PinSwing;
     assert np.max(np.abs(power_in - power_out)) <= 1e-9 * np.max(np.abs(power_in))
     dLdt = np.gradient(r["L"], r.time)
     assert np.max(np.abs(dLdt[1:-1] - r["v"][1:-1])) < 1e-4 * np.max(np.abs(r["v"]))
+
+
+# the rigid four-bar of four_bar.bg: ground pins A = (0, 0) and D at 1.1 m, 0.9 rad; bars (m, l)
+FOUR_BAR = {"crank": (2.0, 0.4), "coupler": (5.0, 1.2), "rocker": (4.0, 1.0)}
+GROUND_D = 1.1 * np.array([math.cos(0.9), math.sin(0.9)])
+
+
+def four_bar_lagrangian():
+    """One degree of freedom, the crank angle q: the coupler and rocker angles from the closed-form
+    position solution (the pin C where the circles about B and D meet, the branch of the start
+    pose), the kinetic energy (1/2) M(q) q'^2 and the potential V(q) of the three uniform bars, and
+    Lagrange's equation M q'' + M'(q) q'^2 / 2 + V'(q) = 0.  Returns (rhs, angles(q))."""
+    q = sp.Symbol("q")
+    (m1, l1), (m2, l2), (m3, l3) = FOUR_BAR.values()
+    B = sp.Matrix([l1 * sp.cos(q), l1 * sp.sin(q)])
+    D = sp.Matrix(GROUND_D.tolist())
+    BD = D - B
+    L = sp.sqrt(BD.dot(BD))
+    a = (L ** 2 + l2 ** 2 - l3 ** 2) / (2 * L)
+    h = sp.sqrt(l2 ** 2 - a ** 2)
+    u = BD / L
+    C = B + a * u + h * sp.Matrix([-u[1], u[0]])
+    th2, th3 = sp.atan2(C[1] - B[1], C[0] - B[0]), sp.atan2(C[1] - D[1], C[0] - D[0])
+    bodies = [(m1, l1, B / 2, q), (m2, l2, (B + C) / 2, th2), (m3, l3, (C + D) / 2, th3)]
+    M = sum(m * (P.diff(q).dot(P.diff(q))) + m * l ** 2 / 12 * th.diff(q) ** 2 for m, l, P, th in bodies)
+    V = sum(m * G * P[1] for m, _, P, _ in bodies)
+    Mf, dMf, dVf = (sp.lambdify(q, e, "math") for e in (M, M.diff(q), V.diff(q)))
+    angles = sp.lambdify(q, [th2, th3], "math")
+
+    def rhs(_, s):
+        return [s[1], -(0.5 * dMf(s[0]) * s[1] ** 2 + dVf(s[0])) / Mf(s[0])]
+    return rhs, angles
+
+
+def four_bar_energy(r):
+    """Kinetic and potential energy of the three bars from the simulated angles and CoG velocities."""
+    th = {n: r[f"{n}.theta"] for n in FOUR_BAR}
+    B = FOUR_BAR["crank"][1] * np.array([np.cos(th["crank"]), np.sin(th["crank"])])
+    C = GROUND_D[:, None] + FOUR_BAR["rocker"][1] * np.array([np.cos(th["rocker"]), np.sin(th["rocker"])])
+    cog = {"crank": B / 2, "coupler": (B + C) / 2, "rocker": (C + GROUND_D[:, None]) / 2}
+    energy = 0.0
+    for n, (m, l) in FOUR_BAR.items():
+        energy = energy + 0.5 * m * (r[f"{n}.vx_cog"] ** 2 + r[f"{n}.vy_cog"] ** 2) \
+            + 0.5 * m * l ** 2 / 12 * r[f"{n}.omega"] ** 2 + m * G * cog[n][1]
+    return energy, B, C
+
+
+def test_rigid_four_bar_by_elimination_matches_the_lagrangian():
+    """The closed loop with the library's joints: one rotation keeps integral causality and the eight
+    other inertias are eliminated (a mass matrix solved in C, with the velocity-product terms of the
+    angle-modulated MTFs).  Spun at 12 rad/s the crank turns round six times, the coupler passes the
+    vertical and the rocker the horizontal (moduli of their MTFs pass through zero): the angles match
+    the closed-form Lagrangian, energy is conserved and the loop stays closed to the tolerance."""
+    model = bgc.compile(Path(__file__).parent / "four_bar.bg")
+    assert [s for s in model.states if s.endswith(".p")] == ["crank.body.rotation.p"]
+    assert "8 in derivative causality" in model.report
+    J1 = FOUR_BAR["crank"][0] * FOUR_BAR["crank"][1] ** 2 / 12
+    r = model.simulate(rtol=1e-10, atol=1e-12, x0={"crank.body.rotation.p": 12.0 * J1})
+    rhs, angles = four_bar_lagrangian()
+    ref = solve_ivp(rhs, (0, 3), [1.2, 12.0], method="DOP853", t_eval=r.time, rtol=1e-12, atol=1e-12)
+    assert np.ptp(r["th1"]) > 6 * 2 * math.pi                          # it really turns round
+    assert r["th2"].min() < math.pi / 2 < r["th2"].max() and r["th3"].min() < math.pi < r["th3"].max()
+    # rad, over 40 rad of travel: CVODE's phase error at rtol 1e-10 (2.6e-6 measured)
+    assert np.max(np.abs(r["th1"] - ref.y[0])) < 1e-5
+    ref_angles = np.array([angles(q) for q in ref.y[0]]).T
+    for got, want in zip((r["th2"], r["th3"]), ref_angles):
+        assert np.max(np.abs(np.angle(np.exp(1j * (got - want))))) < 1e-5
+    energy, B, C = four_bar_energy(r)
+    coupler = FOUR_BAR["coupler"][1] * np.array([np.cos(r["th2"]), np.sin(r["th2"])])
+    assert np.max(np.abs(B + coupler - C)) < 1e-7                      # loop closure (m): drift only
+    assert np.max(np.abs(energy - energy[0])) < 1e-6 * energy[0]       # no damping: conserved
