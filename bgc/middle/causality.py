@@ -317,10 +317,17 @@ def _attempt(g: FlatGraph, bonds_at, forced: set[str]):
     return a, inverted, derivative, arbitrary
 
 
+#: how many bonds further from a conflict than the nearest one a storage's propagation may have come
+#: and still count as a cause of it: the planar library's hop from a body's rotation to a pin is 3
+NEAR_CONFLICT = 3
+
+
 def _culprit(g: FlatGraph, bonds_at, unresolved: _Unresolved) -> str | None:
-    """The storage whose free integral causality explains a later conflict: of those the conflict's
-    nodes reach through the graph, the nearest to them (by what its propagation assigned), the latest
-    on a tie.  None when the conflict reaches none (two sources, not a closed loop)."""
+    """The storage whose free integral causality explains a later conflict.  Of the storages whose
+    propagation came near the conflict's nodes (at most NEAR_CONFLICT bonds further than the nearest
+    one), the latest declared: SCAP's order is the modeller's preference, so the storage declared
+    first keeps integral causality (a four-bar's crank, a manipulator's boom).  None when the
+    conflict reaches no such storage (two sources, not a closed loop)."""
     dist = {n: 0 for n in unresolved.conflict.nodes if n in bonds_at}
     frontier = list(dist)
     while frontier:
@@ -332,15 +339,18 @@ def _culprit(g: FlatGraph, bonds_at, unresolved: _Unresolved) -> str | None:
                     dist[m] = dist[n] + 1
                     nxt.append(m)
         frontier = nxt
-    best, best_score = None, None
+    reach = {}
     for index, (name, start, end) in enumerate(unresolved.free):
         touched = {name}
         for bid in unresolved.journal[start:end]:
             touched.update((g.bonds[bid].src, g.bonds[bid].dst))
-        reach = [dist[n] for n in touched if n in dist]
-        if reach and (best_score is None or (min(reach), -index) <= best_score):
-            best, best_score = name, (min(reach), -index)
-    return best
+        near = [dist[n] for n in touched if n in dist]
+        if near:
+            reach[index] = min(near)
+    if not reach:
+        return None
+    nearest = min(reach.values())
+    return unresolved.free[max(i for i, d in reach.items() if d <= nearest + NEAR_CONFLICT)][0]
 
 
 def assign_causality(g: FlatGraph) -> CausalGraph:

@@ -474,7 +474,7 @@ def _solve_component(comp, defs, deps, owner, g, loops, derivative_names, consta
     r_elements = [n for n in members if elements.kind(g.elements[n].kind).builder == "resistor"]
     deriv = [n for n in derivative_names if n in members]
     blocks: list = []
-    if linear and len(tears) > _SYMBOLIC_LINEAR_MAX:
+    if linear and (len(tears) > _SYMBOLIC_LINEAR_MAX or quotients):   # moduli: Gaussian elimination in C
         jac = [[A[i, j] for j in range(len(tears))] for i in range(len(tears))]
         blocks.append(NewtonBlock(list(tears), residuals, jac, linear=True))
         method = "linear-numeric"

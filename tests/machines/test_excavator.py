@@ -31,17 +31,24 @@ def two_r():
 
 def test_structure_and_state_count(merged, two_r):
     report = merged.report
-    # 17 hydraulic (no piston positions: the cylinders' extensions follow from their pins) and 9
-    # mechanical: angle and angular momentum of boom, arm, bucket and the bucket linkage's side
-    # links, and the elongation of the elastic H-link that closes the four-bar
-    assert "model ExcavatorHX60W: 26 states" in report
+    # 17 hydraulic (no piston positions: the cylinders' extensions follow from their pins) and 8
+    # mechanical: angle and angular momentum of boom, arm and bucket, and the angles of the bucket
+    # linkage's side links and rigid H-link, whose velocities follow from the closed four-bar
+    assert "model ExcavatorHX60W: 25 states" in report
     assert not any(s.endswith("piston.x") for s in merged.states)
-    assert merged.states.get("manipulator.hlink.spring.q") is not None
-    # one degree of freedom per joint: the link CoG inertias are eliminated through the mass matrix
-    assert "8 in derivative causality" in report and "linear system (mass matrix) in C" in report
-    assert "constraints: 8 dependent storage eliminated" in report
+    assert [s for s in merged.states if s.startswith("manipulator.")] == [
+        "manipulator.boom.body.jw.x", "manipulator.boom.body.rotation.p", "manipulator.arm.body.jw.x",
+        "manipulator.arm.body.rotation.p", "manipulator.bucket.body.jw.x", "manipulator.bucket.body.rotation.p",
+        "manipulator.side.body.jw.x", "manipulator.hlink.body.jw.x"]
+    # one degree of freedom per joint: the link CoG inertias and the four-bar's side links and H-link
+    # are eliminated through the mass matrix
+    assert "12 in derivative causality" in report and "linear system (mass matrix) in C" in report
+    assert "constraints: 12 dependent storage eliminated" in report
     assert "algebraic loop solved by Newton iteration in C: confluence.logic2.law, confluence.check.law" in two_r.report
-    assert "algebraic loop solved" not in report      # the merged R removes the loop (paper Fig. 11b)
+    # the merged R removes the hydraulic loop (paper Fig. 11b); what is left is the four-bar's
+    # velocities, a linear loop in the generated C
+    assert "confluence" not in report.split("algebraic loop")[-1] and "Newton iteration" not in report
+    assert "algebraic loop solved as a linear system in C: manipulator.side.a.rot" in report
 
 
 def test_step_experiments_run_and_move_the_right_link(merged):
@@ -123,19 +130,24 @@ def four_bar_bucket_angle(x, hlink_length):
 
 def test_bucket_angle_follows_the_closed_form_four_bar(merged):
     """Bucket angle against bucket cylinder stroke over the whole bucket step (0.2 -> 0.4 m, the
-    linkage turning the bucket through ~47 deg) against the closed-form four-bar, with the H-link at
-    its simulated length (it is elastic: 0.1 mm under the relief load)."""
+    linkage turning the bucket through ~47 deg) against the closed-form four-bar of the rigid links;
+    the side links' and H-link's angles are integrated from their eliminated velocities, so the loop
+    closes to the integration's drift."""
     r = merged.simulate(inputs={"u_bucket": STEP})
     assert np.ptp(r["x_bucket"]) > 0.19
     worst_side = worst_bucket = 0.0
     for i in range(0, len(r.time), 10):
-        psi, angle = four_bar_bucket_angle(r["x_bucket"][i], HLINK + r["manipulator.hlink.elongation"][i])
+        psi, angle = four_bar_bucket_angle(r["x_bucket"][i], HLINK)
         worst_side = max(worst_side, abs(r["manipulator.side_angle"][i] - psi))
         worst_bucket = max(worst_bucket, abs(r["bucket_angle"][i] - angle))
     assert worst_side < 1e-9                 # the cylinder length is the side links' angle exactly
     assert worst_bucket < 2e-5               # rad: the loop closes (integration drift only)
-    _, rigid = four_bar_bucket_angle(r["x_bucket"][-1], HLINK)
-    assert abs(r["bucket_angle"][-1] - rigid) < 2e-4      # the elastic H-link costs 4e-5 rad
+    # the H-link's own angle closes the loop N -> K: its end is the bucket's pin
+    arm, side, hlink, bucket = (r[f"manipulator.{n}.theta"] for n in ("arm", "side", "hlink", "bucket"))
+    k_from_q = (-0.36 * np.cos(arm) - 0.10 * np.sin(arm) + SIDE * np.cos(side) + HLINK * np.cos(hlink),
+                -0.36 * np.sin(arm) + 0.10 * np.cos(arm) + SIDE * np.sin(side) + HLINK * np.sin(hlink))
+    k_bucket = (BUCKET_ARM * np.cos(bucket + K_ANGLE), BUCKET_ARM * np.sin(bucket + K_ANGLE))
+    assert np.max(np.hypot(k_from_q[0] - k_bucket[0], k_from_q[1] - k_bucket[1])) < 1e-5   # m
 
 
 @pytest.mark.parametrize("name", INPUTS)
