@@ -122,3 +122,17 @@ def test_two_flow_sources_on_a_0_junction_conflict_on_the_second_bond():
     assert err.value.message == ("causal conflict on the bond between `b` and `j`: 0-junction `j` needs one "
                                  "effort source, but source `b` sets the flow")
     assert err.value.loc == g.bonds[1].loc
+
+
+def test_closed_four_bar_keeps_the_first_declared_rotation_integral():
+    """A rigid four-bar (tests/libraries/four_bar.bg): the conflict shows only when the rocker's pins
+    are already set by crank and coupler; it is traced back to the latest storage near it, which
+    takes derivative causality, until one rotation (the crank's, declared first) is left."""
+    from pathlib import Path
+    from bgc import pipeline
+    fixture = Path(__file__).resolve().parents[1] / "libraries" / "four_bar.bg"
+    cg = pipeline.run(fixture, until="causality")["causality"]
+    bodies = [f"{b}.body.{s}" for b in ("crank", "coupler", "rocker") for s in ("rotation", "mass_x", "mass_y")]
+    assert cg.derivative == bodies[1:]
+    assert "I crank.body.rotation: integral causality" in cg.format()
+    assert all(cg.effort_by[b.id] is not None for b in cg.graph.bonds)

@@ -127,3 +127,49 @@ def test_one_way_law_forced_against_its_way_becomes_a_newton_block():
     (residual,) = block.residuals
     E = sym("b#1.e")
     assert residual == E ** 3 + E - sym("r.f")            # e is the root of f(e) - r.f = 0
+
+
+# ---- quotients by a varying modulus inside a loop ---------------------------------------------
+def test_quotient_is_a_division_by_something_that_varies():
+    from bgc.middle.equations import _quotient
+    f, x, a = sym("f"), sym("x"), sym("a")
+    assert _quotient(f / (a * sp.sin(x)), {a}) == (f, a * sp.sin(x))
+    assert _quotient(f / a, {a}) is None                 # a parameter: constant in time
+    assert _quotient(f * sp.sin(x), {a}) is None
+
+
+def test_loop_through_a_quotient_is_solved_without_dividing_by_the_modulus():
+    """y = u/sin(x) (an MTF driven backwards), u = 1 - y: y = 1/(1 + sin x), finite at x = 0 where the
+    modulus vanishes.  The quotient is a tear with the residual sin(x)*y - u multiplied out."""
+    from types import SimpleNamespace
+    from bgc.middle.equations import Assign, _solve_component
+    x, y, u = sym("x"), sym("y"), sym("u")
+    defs = {y: u / sp.sin(x), u: 1 - y}
+    deps = {y: [u], u: [y]}
+    loops: list = []
+    blocks = _solve_component([y, u], defs, deps, {}, SimpleNamespace(elements={}), loops, [], set())
+    block = blocks[0]
+    assert isinstance(block, NewtonBlock) and block.linear and block.unknowns == [y]
+    (residual,) = block.residuals
+    assert not any(p.is_Pow and p.exp.is_negative for p in sp.preorder_traversal(residual))
+    assert sp.simplify(residual - ((1 + sp.sin(x)) * y - 1)) == 0
+    assert sp.solve(residual.subs(x, 0), y) == [1]           # where y - u/sin(x) would be infinite
+    assert isinstance(blocks[1], Assign) and blocks[1].var == u and loops[0].method == "linear-numeric"
+
+
+def test_closed_loop_driven_by_an_input_is_a_located_error():
+    """A four-bar whose crank turns at an input's rate: every inertia is dependent, and the rates of
+    the dependent velocities need the input's derivative."""
+    import pytest
+    from pathlib import Path
+    from bgc import pipeline
+    from bgc.diagnostics import BgcError
+    fixture = (Path(__file__).resolve().parents[1] / "libraries" / "four_bar.bg").read_text()
+    text = fixture.replace("  bond w -> b.w;\n", "  bond w -> b.w;\n  port w_in;\n  bond w_in -> w;\n", 1)
+    text = text.replace("model FourBar\n", "model FourBar\n  input u = 1.0;\n  Sf drive(f = u);\n  Se still_b(e = 0);\n"
+                        "  Se still_c(e = 0);\n  bond drive -> crank.w_in;\n  bond still_b -> coupler.w_in;\n"
+                        "  bond still_c -> rocker.w_in;\n", 1)
+    with pytest.raises(BgcError) as err:
+        pipeline.run(source=text, until="equations")
+    assert "derivative causality" in err.value.message and "input `u`" in err.value.message
+    assert err.value.loc is not None and err.value.hint
