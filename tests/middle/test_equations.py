@@ -173,3 +173,24 @@ def test_closed_loop_driven_by_an_input_is_a_located_error():
         pipeline.run(source=text, until="equations")
     assert "derivative causality" in err.value.message and "input `u`" in err.value.message
     assert err.value.loc is not None and err.value.hint
+
+
+def test_four_bar_equations_divide_by_no_modulus():
+    """The rigid four-bar's dependent links drive LinkPoint MTFs backwards (f_in = f_out/r(theta)); their
+    quotients are tears of the two loops (velocities, and their rates with the forces), solved in C, so
+    no assignment or residual divides by anything but parameters: the coupler passing the vertical and
+    the rocker the horizontal (tests/libraries/test_mechanics.py) find no zero denominator."""
+    from pathlib import Path
+    from bgc import pipeline
+    from bgc.middle.equations import Assign
+    fixture = Path(__file__).resolve().parents[1] / "libraries" / "four_bar.bg"
+    eq = pipeline.run(fixture, until="equations")["equations"]
+    constants = {sym(p.name) for p in eq.params}
+
+    def varying_denominators(expr):
+        return [a for a in sp.preorder_traversal(expr) if a.is_Pow and a.exp.is_negative
+                and a.base.free_symbols - constants]
+    exprs = [b.expr for b in eq.blocks if isinstance(b, Assign)]
+    exprs += [r for b in eq.blocks if isinstance(b, NewtonBlock) for r in b.residuals]
+    assert not any(varying_denominators(e) for e in exprs)
+    assert [(lp.method, len(lp.tears)) for lp in eq.loops] == [("linear-numeric", 2), ("linear-numeric", 5)]
