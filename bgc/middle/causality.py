@@ -365,6 +365,10 @@ def assign_causality(g: FlatGraph) -> CausalGraph:
             first = first or unresolved.conflict
             culprit = _culprit(g, bonds_at, unresolved)
             if culprit is None:
+                if forced:
+                    first.hint = (f"{first.hint}; " if first.hint else "") + (
+                        "putting " + ", ".join(f"`{n}`" for n in sorted(forced)) + " into derivative causality "
+                        "did not resolve it")
                 raise first from None
             forced.add(culprit)
     diags = Diagnostics()

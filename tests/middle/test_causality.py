@@ -136,3 +136,20 @@ def test_closed_four_bar_keeps_the_first_declared_rotation_integral():
     assert cg.derivative == bodies[1:]
     assert "I crank.body.rotation: integral causality" in cg.format()
     assert all(cg.effort_by[b.id] is not None for b in cg.graph.bonds)
+
+
+def test_over_constrained_four_bar_is_a_located_conflict():
+    """Crank and rocker both driven at a given rate: ten velocity equations for nine velocities.  No
+    storage's choice explains the conflict, so it is the user's error, at the coupler that both
+    impose their motion on."""
+    from pathlib import Path
+    from bgc import pipeline
+    fixture = (Path(__file__).resolve().parents[1] / "libraries" / "four_bar.bg").read_text()
+    text = fixture.replace("  bond w -> b.w;\n", "  bond w -> b.w;\n  port w_in;\n  bond w_in -> w;\n", 1)
+    text = text.replace("model FourBar\n", "model FourBar\n  Sf drive(f = 1);\n  Se free_b(e = 0);\n  Sf hold_c(f = 0);\n"
+                        "  bond drive -> crank.w_in;\n  bond free_b -> coupler.w_in;\n  bond hold_c -> rocker.w_in;\n", 1)
+    with pytest.raises(BgcError) as err:
+        pipeline.run(source=text, until="causality")
+    assert err.value.message == ("causal conflict at 1-junction `coupler.w`: `coupler.a.rot` and `coupler.b.rot` "
+                                 "both impose its flow")
+    assert err.value.loc.line == 15 and err.value.hint
