@@ -218,7 +218,7 @@ def four_bar_lagrangian():
     bodies = [(m1, l1, B / 2, q), (m2, l2, (B + C) / 2, th2), (m3, l3, (C + D) / 2, th3)]
     M = sum(m * (P.diff(q).dot(P.diff(q))) + m * l ** 2 / 12 * th.diff(q) ** 2 for m, l, P, th in bodies)
     V = sum(m * G * P[1] for m, _, P, _ in bodies)
-    Mf, dMf, dVf = (sp.lambdify(q, e, "math") for e in (M, M.diff(q), V.diff(q)))
+    Mf, dMf, dVf = (sp.lambdify(q, e, "math", cse=True) for e in (M, M.diff(q), V.diff(q)))
     angles = sp.lambdify(q, [th2, th3], "math")
 
     def rhs(_, s):
@@ -245,7 +245,7 @@ def test_rigid_four_bar_by_elimination_matches_the_lagrangian():
     angle-modulated MTFs).  Spun at 12 rad/s the crank turns round six times, the coupler passes the
     vertical and the rocker the horizontal (moduli of their MTFs pass through zero): the angles match
     the closed-form Lagrangian, energy is conserved and the loop stays closed to the tolerance."""
-    model = bgc.compile(Path(__file__).parent / "four_bar.bg")
+    model = bgc.compile(Path(__file__).parent / "four_bar.bg", sensitivities=False)
     assert [s for s in model.states if s.endswith(".p")] == ["crank.body.rotation.p"]
     assert "8 in derivative causality" in model.report
     J1 = FOUR_BAR["crank"][0] * FOUR_BAR["crank"][1] ** 2 / 12
