@@ -9,8 +9,9 @@ what it wants is its kind's `Preference` in the registry (`elements.py`).
 
 A storage whose integral causality conflicts at once is tried in derivative causality.  A conflict
 that shows only later (a closed kinematic loop: a four-bar's last link finds its pin velocities
-already set by the others) is traced back to the nearest storage that took integral causality freely;
-that storage is put into derivative causality and the assignment restarts.  Each restart takes one
+already set by the others) is traced back to the storages that took integral causality freely and
+whose propagation came near it; the latest declared of them is put into derivative causality and the
+assignment restarts (declaration order is the modeller's preference, as in SCAP itself).  Each restart takes one
 integral storage away, so the procedure ends; a conflict no such choice explains (two sources on one
 junction) is the user's error of the first attempt.
 """

@@ -568,42 +568,42 @@ def _differentiated(implicit, defs, rates, inputs, owner, g) -> dict:
     equations of the forces it is the mass matrix M(q)*dv/dt = rhs, and the terms of the moduli's
     derivatives are the velocity products dM/dt*v.  `_sort` solves it like any linear loop."""
     out: dict[sp.Symbol, sp.Expr] = {}
-    todo = [z for _, z in implicit]
+    todo = [(z, name) for name, z in implicit]       # (variable, the storage it is differentiated for)
     constants = {sym(n) for n in g.params}
     for name, z in implicit:
         owner[_rate_symbol(z)] = [name]
 
-    def rate_of(expr):
+    def rate_of(expr, storage):
         terms = [derivative(expr, T)] if T in expr.free_symbols else []
         for w in sorted(expr.free_symbols, key=lambda s: s.name):
             if w in rates:
                 terms.append(derivative(expr, w) * rates[w])
             elif w in inputs:
-                el = g.elements[implicit[0][0]]
-                raise BgcError(f"{el.kind} `{implicit[0][0]}` is in derivative causality through an algebraic loop "
+                el = g.elements[storage]
+                raise BgcError(f"{el.kind} `{storage}` is in derivative causality through an algebraic loop "
                                f"driven by input `{w}`; its time derivative is unknown", el.loc,
                                hint="add a compliance or resistance between the source and the storage element")
             elif w in defs:
                 terms.append(derivative(expr, w) * _rate_symbol(w))
-                todo.append(w)
+                todo.append((w, storage))
             elif w.name.startswith("der("):
-                el = g.elements[implicit[0][0]]
-                raise BgcError(f"{el.kind} `{implicit[0][0]}` is in derivative causality through an algebraic loop "
+                el = g.elements[storage]
+                raise BgcError(f"{el.kind} `{storage}` is in derivative causality through an algebraic loop "
                                f"that holds the rate `{w}`: eliminating it needs a second derivative", el.loc,
                                hint="add a compliance or resistance between the dependent storage elements")
         return sp.Add(*terms)
 
     while todo:
-        v = todo.pop()
+        v, storage = todo.pop()
         dv = _rate_symbol(v)
         if dv in out:
             continue
         quotient = _quotient(defs[v], constants)
         if quotient is None:
-            out[dv] = rate_of(defs[v])
+            out[dv] = rate_of(defs[v], storage)
         else:        # v = N/D differentiated as D*v = N: der(v) = (der(N) - der(D)*v)/D, one quotient again
             num, den = quotient
-            out[dv] = (rate_of(num) - rate_of(den) * v) / den
+            out[dv] = (rate_of(num, storage) - rate_of(den, storage) * v) / den
         owner.setdefault(dv, owner.get(v, []))
     return out
 
