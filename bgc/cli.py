@@ -450,7 +450,9 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("calibrate", help="fit parameters to measured data; optionally diagnose missing effects")
     common(c)
     c.add_argument("--data", required=True, help="CSV (or Parquet) with a `time` column")
-    c.add_argument("--input", action="append", default=[], metavar="MODEL_INPUT=COLUMN")
+    c.add_argument("--input", action="append", default=[], metavar="MODEL_INPUT=COLUMN[:HOLD]",
+                   help="the column that drives an input; :zoh holds each sample until the next (a D/A "
+                        "output), :linear (the default) interpolates between samples")
     c.add_argument("--output", action="append", default=[], metavar="MODEL_OUTPUT=COLUMN")
     c.add_argument("--fit", action="append", default=[], metavar="NAME[=LO:HI]",
                    help="a parameter or start value (e.g. tank.q0) to estimate")

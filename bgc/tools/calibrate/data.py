@@ -2,7 +2,7 @@
 from __future__ import annotations
 
 import csv
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -10,17 +10,53 @@ import numpy as np
 from ...diagnostics import BgcError, Loc
 
 
+HOLDS = ("linear", "zoh")    # how an input column is read between its samples
+
+
 @dataclass
 class Dataset:
+    """A record: its time stamps, its columns, and how each column that drives an input is read between
+    the samples (`holds`: column -> "linear", the default, or "zoh", a zero-order hold: the sample's
+    value until the next sample, as a D/A converter gives it)."""
+
     path: str
     time: np.ndarray
     columns: dict[str, np.ndarray]
+    holds: dict[str, str] = field(default_factory=dict)
 
     def column(self, name: str) -> np.ndarray:
         if name not in self.columns:
             raise BgcError(f"{self.path}: no column `{name}`", None,
                            hint="columns: " + ", ".join(["time"] + list(self.columns)))
         return self.columns[name]
+
+    def input_series(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """The (times, values) a model input reads from column `name`: the samples themselves, which the
+        simulation interpolates linearly, or for a zero-order hold each value repeated at the next time
+        stamp (a step there: the interpolation takes the value after a repeated time)."""
+        return hold_series(self.time, self.column(name), self.holds.get(name, "linear"))
+
+    def with_holds(self, holds: dict[str, str]) -> "Dataset":
+        """A copy that reads the named columns with the given holds (the others as before)."""
+        for column, hold in holds.items():
+            self.column(column)
+            if hold not in HOLDS:
+                raise BgcError(f"input hold `{hold}` for column `{column}` is not one of {', '.join(HOLDS)}",
+                               hint="e.g. --input u=u:zoh for a signal held between samples (a D/A output)")
+        return replace(self, holds={**self.holds, **holds})
+
+
+def hold_series(t: np.ndarray, u: np.ndarray, hold: str = "linear") -> tuple[np.ndarray, np.ndarray]:
+    """Samples (t, u) as an input series: as they are ("linear"), or with a zero-order hold ("zoh"):
+    t0, t1, t1, t2, t2, ... with u0, u0, u1, u1, u2, ...: u_k holds on [t_k, t_k+1) and steps at t_k+1."""
+    t, u = np.asarray(t, float), np.asarray(u, float)
+    if hold == "linear" or t.size < 2:
+        return t, u
+    if hold != "zoh":
+        raise BgcError(f"input hold `{hold}` is not one of {', '.join(HOLDS)}")
+    times = np.repeat(t, 2)[1:]             # t0, t1, t1, t2, t2, ..., tn, tn
+    values = np.repeat(u, 2)[:-1]           # u0, u0, u1, u1, ..., un-1, un
+    return times, values
 
 
 def load_data(path) -> Dataset:

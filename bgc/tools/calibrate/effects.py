@@ -30,6 +30,8 @@ class EffectParam:
     hi: float
     scale: float
     physical: bool = False   # lo..hi is the physical range (a fraction), not a search box: a value on it is a result
+    # (also a spill rate k of an overflow: its upper bound, 1e3 x the store's flow per level, spills a thousand
+    # times faster than the store drains, i.e. a hard overflow within a sample; a fit there is that result)
 
 
 @dataclass
@@ -90,6 +92,8 @@ FAMILIES = {
     "output_saturation": "a sensor that saturates: y is clipped (C1 smooth) between y_lo and y_hi",
     "backlash": "a gap in a transmission (a bond 1-1 or TF-1): the bond is broken and a 0-junction with a "
                 "dead-zone contact C put in (effects.Backlash)",
+    "output_quadratic": "a sensor whose gain changes with its reading: y becomes y + c*(y - y_ref)^2 "
+                        "(y_ref: the simulated reading's mean, fixed)",
 }
 THRESHOLD_FAMILIES = ("overflow", "overflow_split", "end_stop", "dead_band", "output_saturation", "backlash")
 """Families whose first parameter is a threshold: the cost is far from convex in it, their fit starts
@@ -284,7 +288,7 @@ def candidates(g: FlatGraph, probe: dict[str, np.ndarray], inputs: dict[str, np.
                 tag = f"cal_{_tag(a)}_{_tag(b)}_split"
                 out.append(Candidate("overflow_split", f"{a}->{b}",
                                      [EffectParam("e_max", float(e.max()), float(e.min()), float(e.max()) + span, span),
-                                      EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span),
+                                      EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span, physical=True),
                                       EffectParam("frac", 0.5, 0.0, 1.0, 1.0, physical=True)],
                                      **_instance("effects.OverflowSplit", tag, {"w": 1e-3 * span}, a, b)))
     out += _element_candidates(g, probe, families)
@@ -364,7 +368,7 @@ def _zero_junction_candidates(g: FlatGraph, j: str, near: list[str], probe: dict
         span = float(np.ptp(e))
         out.append(Candidate("overflow", j, [EffectParam("e_max", float(e.max()), float(e.min()),
                                                          float(e.max()) + span, span),
-                                             EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span)],
+                                             EffectParam("k", 0.0, 0.0, 1e3 * Q / span, Q / span, physical=True)],
                              **_instance("effects.Overflow", _instance_name(j, "overflow"), {"w": 1e-3 * span}, j)))
     return out
 
@@ -521,7 +525,24 @@ def _output_candidates(o: str, y, families: set[str]) -> list[Candidate]:
                              Fragment(params=[(hi, 1e30, f"upper limit of the sensor of {o}, in its units"),
                                               (lo, -1e30, f"lower limit of the sensor of {o}, in its units")]),
                              output_replacement=(o, _saturation(raw, lo, hi, 1e-3 * span)), raw_output=raw))
+    if "output_quadratic" in families:
+        out.append(_output_quadratic(o, y, span, tag))
     return out
+
+
+def _output_quadratic(o: str, y: np.ndarray, span: float, tag: str) -> Candidate:
+    """A sensor nonlinearity, the first term of its Taylor series beyond the gain: y becomes
+    y + c*(y - y_ref)^2, y_ref the mean of the simulated reading (a fixed parameter, so that c bends the
+    characteristic around the operating point and leaves its slope there to the model's own gain).
+    c's scale: a bend of 10 % of the span at the span's ends, c*(span/2)^2 = 0.1*span."""
+    c, ref = f"{tag}_quad", f"{tag}_quad_ref"
+    scale = 0.4 / span
+    template = edit.binop("+", OLD, edit.binop("*", c, edit.binop("^", edit.binop("-", OLD, ref), 2.0)))
+    return Candidate("output_quadratic", o, [EffectParam(c, _OFF_ZERO * scale, -30 * scale, 30 * scale, scale)],
+                     Fragment(params=[(c, 0.0, f"quadratic term of the sensor of {o}, per unit of its reading"),
+                                      (ref, float(np.mean(y)), f"reading about which the sensor of {o} bends "
+                                                               "(the simulated mean; not fitted)")]),
+                     output_replacement=(o, template))
 
 
 def _saturation(y: str, lo: str, hi: str, w: float):

@@ -140,7 +140,7 @@ class Problem:
         self.shooting = int(shooting)
         self.measured = {m: data.column(c) for m, c in self.outputs.items()}
         self.spread = {m: (float(np.std(y[: self.fit_samples])) or 1.0) for m, y in self.measured.items()}
-        self._inputs = {m: (data.time, data.column(c)) for m, c in self.inputs.items()}
+        self._inputs = {m: data.input_series(c) for m, c in self.inputs.items()}   # zoh: data.holds
 
     def __getstate__(self) -> dict:
         """A Problem travels to a worker (a multistart's starts in parallel) with a reference to its

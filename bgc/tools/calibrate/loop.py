@@ -16,7 +16,7 @@ import numpy as np
 from ...frontend import ast, edit
 from ...diagnostics import BgcError, Loc
 from ...frontend.printer import format_source
-from .data import Dataset, load_data
+from .data import HOLDS, Dataset, load_data
 from .effects import THRESHOLD_FAMILIES, Candidate, augment, candidates, probe_outputs, with_probes, with_values
 from ..executor import Executor, ModelRef, SerialExecutor, make_executor
 from .fit import _DEFAULT_GRADIENTS, EVALUATION_HOOK, FitParam, FitResult, Problem, channel_errors, default_gradients, fit_model
@@ -92,6 +92,20 @@ class Calibration:
         if not self.stages or self.stages[0].validation is None:
             return {}
         return {"before": self.before.validation, "after": self.after.validation}
+
+
+def split_holds(inputs: dict[str, str]) -> tuple[dict[str, str], dict[str, str]]:
+    """`{input: "COLUMN"}` or `{input: "COLUMN:HOLD"}` (HOLD linear or zoh, see data.HOLDS): the plain
+    mapping and the holds of the columns that name one (`--input u=u:zoh`: the column is a
+    zero-order-hold signal, a D/A output that steps at each sample; the default interpolates linearly)."""
+    plain, holds = {}, {}
+    for name, spec in inputs.items():
+        column, sep, hold = str(spec).rpartition(":")
+        if sep and hold in HOLDS and column:
+            plain[name], holds[column] = column, hold
+        else:
+            plain[name] = spec
+    return plain, holds
 
 
 def parse_fit(spec: str, model) -> FitParam:
@@ -195,6 +209,8 @@ def _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, repor
         check_report_dir(report_dir, force, top, outputs, _files_of_run(model_path, data, validate))
     data = data if isinstance(data, Dataset) else load_data(data)
     vdata = None if validate is None else validate if isinstance(validate, Dataset) else load_data(validate)
+    inputs, holds = split_holds(inputs)
+    data, vdata = data.with_holds(holds), None if vdata is None else vdata.with_holds(holds)
     compiler = _Compiler(top, _search_path(model_path))
     base_model = compiler.compile(tree)
     fit_params = [parse_fit(s, base_model) for s in fit]
@@ -411,41 +427,55 @@ def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significanc
             holdout: float) -> tuple[dict | None, str]:
     """The first candidate, by ΔBIC with the effective sample size, that is significant, plausible and
     lowers the held-out error (selection.py); every candidate's summary gets `accepted` and `reason`.
+    A candidate with a negative ΔBIC above the threshold has the second route of selection.py: a
+    significant held-out gain (`holdout_z`, Diebold-Mariano) and plausible.
     Returns it (None if none passes) and the reason the best rejected one gave."""
     data_inputs = {u: data.column(c) for u, c in inputs.items()}
     n_fit = int(round((1.0 - holdout) * data.time.size)) if holdout > 0 else data.time.size
+    held_out = n_fit < data.time.size
     base_holdout = None
     chosen, first_reason = None, ""
     for r in ranked:
         summary = r["summary"]
-        summary.update(accepted=False, holdout_before=None, holdout_after=None)
+        summary.update(accepted=False, holdout_before=None, holdout_after=None, holdout_z=None)
         if chosen is not None:
             summary["reason"] = "an earlier candidate was accepted"
             continue
+        significant = r["delta_bic"] < -significance
+        second_route = not significant and r["delta_bic"] < 0 and held_out
         reasons = []
-        if not r["delta_bic"] < -significance:
+        if not significant:
             reasons.append(f"not significant: ΔBIC {r['delta_bic']:+.1f} with N_eff = {r['n_eff']:.0f} "
                            f"(needs < {-significance:g})")
-        else:   # a significant candidate: every other test, so that the report gives all the reasons
-            reasons.append(selection.implausible(r["candidate"], _judged_fit(r), data_inputs))
-            if n_fit < data.time.size:
+        if significant or second_route:  # every other test, so that the report gives all the reasons
+            if held_out:
                 if base_holdout is None:
-                    base_holdout = _holdout_error(stage.model, stage.fit_params, stage.fit.values, data, inputs,
-                                                  outputs, n_fit, shooting)
-                after = _holdout_error(r["model"], r["fit_params"], r["fit"].values, data, inputs, outputs,
-                                       n_fit, shooting)
-                summary.update(holdout_before=base_holdout, holdout_after=after)
-                reasons.append(selection.holdout_verdict(base_holdout, after))
+                    base_holdout = _holdout_residual(stage.model, stage.fit_params, stage.fit.values, data, inputs,
+                                                     outputs, n_fit, shooting)
+                after = _holdout_residual(r["model"], r["fit_params"], r["fit"].values, data, inputs, outputs,
+                                          n_fit, shooting)
+                z = selection.predictive_z(base_holdout, after)
+                summary.update(holdout_before=_rms(base_holdout), holdout_after=_rms(after),
+                               holdout_z=None if not np.isfinite(z) else z)
+                reasons.append(selection.holdout_verdict(summary["holdout_before"], summary["holdout_after"])
+                               if significant else selection.predictive_verdict(z))
+            reasons.append(selection.implausible(r["candidate"], _judged_fit(r), data_inputs))
+            if second_route and reasons[1] is None:
+                reasons[0] = None       # the held-out gain is the evidence
         reason = "; ".join(x for x in reasons if x) or None
         summary["reason"] = reason or ""
         if reason is None:
             summary["accepted"] = True
             chosen = r
-        elif not first_reason:
+        elif not first_reason and (significant or second_route):
             first_reason = f"{r['candidate'].effect} at {r['candidate'].location} rejected: {reason}"
     if not ranked:
         first_reason = "no candidate to try"
     return chosen, ("" if chosen is not None else first_reason)
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.asarray(x, float) ** 2))) if np.size(x) else float("nan")
 
 
 def _judged_fit(r: dict) -> FitResult:
@@ -457,13 +487,16 @@ def _judged_fit(r: dict) -> FitResult:
     return replace(r["fit"], stderr={**r["fit"].stderr, **r["conditional_stderr"]})
 
 
-def _holdout_error(model, fit_params: list[FitParam], warm: dict, data, inputs, outputs, n_fit: int,
-                   shooting: int) -> float:
-    """Refit (warm-started) on the first n_fit samples, then the RMS scaled error on the rest."""
+def _holdout_residual(model, fit_params: list[FitParam], warm: dict, data, inputs, outputs, n_fit: int,
+                      shooting: int) -> np.ndarray:
+    """Refit (warm-started) on the first n_fit samples, then the scaled residual on the rest (each
+    channel divided by its spread; a failed simulation counts as 1e3, as in the fit)."""
     problem = Problem(model, data, inputs, outputs, fit_samples=n_fit, shooting=shooting)
     params = [FitParam(p.name, warm.get(p.name, p.initial), p.lo, p.hi, p.scale) for p in fit_params]
     fit = fit_model(problem, params, max_nfev=25, restarts=0)
-    return problem.holdout_error({**fit.values, **fit.segment_starts})
+    sim = problem.simulate({**fit.values, **fit.segment_starts})
+    res = np.concatenate([(problem.measured[m][n_fit:] - sim[m][n_fit:]) / problem.spread[m] for m in outputs])
+    return np.where(np.isfinite(res), res, 1e3)
 
 
 def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families, watch: _Watch | None = None,
@@ -479,7 +512,7 @@ def _diagnose(stage: Stage, compiler: _Compiler, data, inputs, outputs, families
     probe = {}
     try:
         r = probe_model.simulate(times=data.time, params=fixed_values,
-                                 inputs={u: (data.time, data.column(c)) for u, c in inputs.items()})
+                                 inputs={u: data.input_series(c) for u, c in inputs.items()})
         probe = {n: r[n] for n in r.names if n.startswith("_probe_")}
     except Exception:   # a probe that fails to simulate gives no scales; the defaults apply
         probe = {}

@@ -12,6 +12,13 @@
 3. Prediction: the model with the effect, fitted on the estimation record without its last block
    (HOLDOUT of it), must predict that block better than the model without it, fitted the same way.
    The validation record (`--validate`) plays no part.
+   A candidate whose ΔBIC is negative but above the threshold (positive, not very strong evidence) has
+   a second route: its held-out gain must be significant by the test of predictive accuracy of
+   Diebold & Mariano (J. Business & Economic Statistics 13(3), 1995): d_t = r0_t² − r1_t², the
+   squared held-out errors of the model without and with the effect, z = mean(d)/(sd(d)/sqrt(N_eff(d)))
+   with N_eff of d from its autocorrelation as above (their autocorrelation-robust variance), and
+   z > PREDICTIVE_Z.  Slow coloured noise fits the estimation part and predicts nothing; a real effect
+   (a second overflow, a sensor's curvature) predicts the held-out block better, sample by sample.
 Each test gives a reason in words when it fails; the first candidate (by ΔBIC) that passes all is added.
 """
 from __future__ import annotations
@@ -24,6 +31,7 @@ RHO_CUT = 0.05           # the autocorrelation sum stops at the first lag where 
 HOLDOUT = 0.25           # the held-out share of the estimation record (its end)
 INPUT_THRESHOLDS = {"dead_band"}    # families whose first parameter is a threshold on the input signal
 LEVELS = {"e_max", "e_min", "x_max", "x_min"}   # parameters that are a place on a scale, not a size
+PREDICTIVE_Z = 3.0       # the held-out gain's Diebold-Mariano z that the second route needs (one-sided p 0.13 %)
 
 
 def effective_n(residuals: dict) -> float:
@@ -98,3 +106,29 @@ def holdout_verdict(before: float, after: float) -> str | None:
         return None
     return f"held-out error rose {100.0 * (after / before - 1.0):.0f} %" if after > before else \
         "held-out error did not fall"
+
+
+def predictive_z(before: np.ndarray, after: np.ndarray) -> float:
+    """Diebold-Mariano z of the held-out gain: d = before² − after² (the scaled held-out residuals of
+    the model without and with the effect, sample by sample), z = mean(d) / (sd(d) / sqrt(N_eff(d))),
+    N_eff from d's own autocorrelation (effective_n); > 0 when the effect predicts better.  NaN when
+    the two are not comparable (different lengths, fewer than 4 finite samples)."""
+    before, after = np.asarray(before, float), np.asarray(after, float)
+    if before.shape != after.shape:
+        return float("nan")
+    d = before ** 2 - after ** 2
+    d = d[np.isfinite(d)]
+    if d.size < 4:
+        return float("nan")
+    sd = float(np.std(d))
+    if sd == 0.0:
+        return 0.0 if float(np.mean(d)) == 0.0 else math.copysign(math.inf, float(np.mean(d)))
+    return float(np.mean(d)) / (sd / math.sqrt(effective_n({"d": d})))
+
+
+def predictive_verdict(z: float) -> str | None:
+    """None when the held-out gain is significant (z > PREDICTIVE_Z), else the reason in words."""
+    if np.isfinite(z) and z > PREDICTIVE_Z:
+        return None
+    shown = "could not be measured" if not np.isfinite(z) else f"z = {z:.1f}"
+    return f"its held-out gain is not significant either ({shown}, needs > {PREDICTIVE_Z:g})"

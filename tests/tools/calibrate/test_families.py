@@ -117,6 +117,7 @@ EDITED = {   # family: (base, location, measured outputs, parameter values away 
     "constant_flow": (TANK, "node", {"cal_node_inflow.f0": -2e-5}),
     "power_law_outlet": (TANK, "outlet", {"cal_outlet_alpha": 0.6}),
     "backlash": (GEARED, "gear->load", {"cal_gear_load_gap.gap": 0.01}),
+    "output_quadratic": (OSC, "x", {"cal_x_quad": 2.0}),
 }
 
 
@@ -245,6 +246,10 @@ CASES = {
                  ["backlash", "coulomb_friction", "hardening_spring", "output_gain"], ["M=0.2:20", "k=20:2000", "b=0.8:80"]),
     "input_delay": (OSC.replace("Se force(e = u);", "Se force(e = delay(u, 0.12));"), "u", {"cal_u_delay": 0.12},
                     ["input_delay", "input_lag", "coulomb_friction", "output_offset"], OSC_FIT),
+    # a sensor that reads q + c*q^2: the family bends about the simulated mean reading (near 0 here)
+    "output_quadratic": (OSC.replace('output x = spring.q "m";', 'output x = spring.q + 2.0*spring.q^2 "m";'), "x",
+                         {"cal_x_quad": 2.0}, ["output_quadratic", "output_offset", "output_gain", "hardening_spring"],
+                         OSC_FIT),
 }
 SLOW = {"power_law_outlet", "coulomb_asymmetric", "backlash"}
 
