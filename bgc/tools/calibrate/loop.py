@@ -458,7 +458,9 @@ def _accept(ranked: list[dict], stage: Stage, data, inputs, outputs, significanc
                 summary.update(holdout_before=_rms(base_holdout), holdout_after=_rms(after),
                                holdout_z=None if not np.isfinite(z) else z)
                 reasons.append(selection.holdout_verdict(summary["holdout_before"], summary["holdout_after"])
-                               if significant else selection.predictive_verdict(z))
+                               if significant else
+                               selection.predictive_verdict(z, math.sqrt(max(1.0 - summary["score"], 0.0)),
+                                                            summary["holdout_after"] / summary["holdout_before"]))
             reasons.append(selection.implausible(r["candidate"], _judged_fit(r), data_inputs))
             if second_route and reasons[1] is None:
                 reasons[0] = None       # the held-out gain is the evidence

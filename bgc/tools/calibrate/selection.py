@@ -15,10 +15,12 @@
    A candidate whose ΔBIC is negative but above the threshold (positive, not very strong evidence) has
    a second route: its held-out gain must be significant by the test of predictive accuracy of
    Diebold & Mariano (J. Business & Economic Statistics 13(3), 1995): d_t = r0_t² − r1_t², the
-   squared held-out errors of the model without and with the effect, z = mean(d)/(sd(d)/sqrt(N_eff(d)))
-   with N_eff of d from its autocorrelation as above (their autocorrelation-robust variance), and
-   z > PREDICTIVE_Z.  Slow coloured noise fits the estimation part and predicts nothing; a real effect
-   (a second overflow, a sensor's curvature) predicts the held-out block better, sample by sample.
+   squared held-out errors of the model without and with the effect, z = mean(d)/sqrt(LRV/N), LRV the
+   Newey-West long-run variance of d (their autocorrelation-robust variance), and z > PREDICTIVE_Z;
+   and the gain must carry over: the held-out RMS error must fall by at least the share by which the
+   estimation RMS error fell (an effect that fits noise gains less out of sample than in it; a real
+   one, an overflow, a sensor's curvature, gains as much).  Slow coloured noise fits the estimation
+   part and predicts nothing.
 Each test gives a reason in words when it fails; the first candidate (by ΔBIC) that passes all is added.
 """
 from __future__ import annotations
@@ -31,7 +33,7 @@ RHO_CUT = 0.05           # the autocorrelation sum stops at the first lag where 
 HOLDOUT = 0.25           # the held-out share of the estimation record (its end)
 INPUT_THRESHOLDS = {"dead_band"}    # families whose first parameter is a threshold on the input signal
 LEVELS = {"e_max", "e_min", "x_max", "x_min"}   # parameters that are a place on a scale, not a size
-PREDICTIVE_Z = 3.0       # the held-out gain's Diebold-Mariano z that the second route needs (one-sided p 0.13 %)
+PREDICTIVE_Z = 2.0       # the held-out gain's Diebold-Mariano z that the second route needs (one-sided p 2.3 %)
 
 
 def effective_n(residuals: dict) -> float:
@@ -110,8 +112,8 @@ def holdout_verdict(before: float, after: float) -> str | None:
 
 def predictive_z(before: np.ndarray, after: np.ndarray) -> float:
     """Diebold-Mariano z of the held-out gain: d = before² − after² (the scaled held-out residuals of
-    the model without and with the effect, sample by sample), z = mean(d) / (sd(d) / sqrt(N_eff(d))),
-    N_eff from d's own autocorrelation (effective_n); > 0 when the effect predicts better.  NaN when
+    the model without and with the effect, sample by sample), z = mean(d) / sqrt(LRV(d) / N) with
+    the Newey-West long-run variance; > 0 when the effect predicts better.  NaN when
     the two are not comparable (different lengths, fewer than 4 finite samples)."""
     before, after = np.asarray(before, float), np.asarray(after, float)
     if before.shape != after.shape:
@@ -120,15 +122,32 @@ def predictive_z(before: np.ndarray, after: np.ndarray) -> float:
     d = d[np.isfinite(d)]
     if d.size < 4:
         return float("nan")
-    sd = float(np.std(d))
-    if sd == 0.0:
+    lrv = long_run_variance(d)
+    if lrv <= 0.0:
         return 0.0 if float(np.mean(d)) == 0.0 else math.copysign(math.inf, float(np.mean(d)))
-    return float(np.mean(d)) / (sd / math.sqrt(effective_n({"d": d})))
+    return float(np.mean(d)) / math.sqrt(lrv / d.size)
 
 
-def predictive_verdict(z: float) -> str | None:
-    """None when the held-out gain is significant (z > PREDICTIVE_Z), else the reason in words."""
-    if np.isfinite(z) and z > PREDICTIVE_Z:
-        return None
-    shown = "could not be measured" if not np.isfinite(z) else f"z = {z:.1f}"
-    return f"its held-out gain is not significant either ({shown}, needs > {PREDICTIVE_Z:g})"
+def long_run_variance(d: np.ndarray) -> float:
+    """Newey-West estimate of the long-run variance of d (Bartlett weights 1 - k/(L+1), bandwidth
+    L = floor(4 (N/100)^(2/9)), the usual rule; Newey & West, Econometrica 55(3), 1987): the variance
+    of sqrt(N) mean(d) for an autocorrelated d.  A fixed short bandwidth, not the lags until the
+    autocorrelation dies out: a gain concentrated in one episode makes the demeaned d a step whose
+    autocorrelation is long, and counting it all would call any localised gain one sample."""
+    d = np.asarray(d, float) - float(np.mean(d))
+    n = d.size
+    lags = min(int(4.0 * (n / 100.0) ** (2.0 / 9.0)), n - 1)
+    gamma = [float(np.dot(d[: n - k], d[k:])) / n for k in range(lags + 1)]
+    return max(gamma[0] + 2.0 * sum((1.0 - k / (lags + 1.0)) * gamma[k] for k in range(1, lags + 1)), 0.0)
+
+
+def predictive_verdict(z: float, estimation_ratio: float = 0.0, holdout_ratio: float = 0.0) -> str | None:
+    """None when the held-out gain is significant (z > PREDICTIVE_Z) and carries over (the held-out
+    RMS ratio after/before no higher than the estimation one), else the reason in words."""
+    if not (np.isfinite(z) and z > PREDICTIVE_Z):
+        shown = "could not be measured" if not np.isfinite(z) else f"z = {z:.1f}"
+        return f"its held-out gain is not significant either ({shown}, needs > {PREDICTIVE_Z:g})"
+    if not holdout_ratio <= estimation_ratio:
+        return (f"its held-out error fell {100 * (1 - holdout_ratio):.0f} %, less than the estimation error "
+                f"({100 * (1 - estimation_ratio):.0f} %): the gain does not carry over")
+    return None

@@ -246,8 +246,10 @@ CASES = {
                  ["backlash", "coulomb_friction", "hardening_spring", "output_gain"], ["M=0.2:20", "k=20:2000", "b=0.8:80"]),
     "input_delay": (OSC.replace("Se force(e = u);", "Se force(e = delay(u, 0.12));"), "u", {"cal_u_delay": 0.12},
                     ["input_delay", "input_lag", "coulomb_friction", "output_offset"], OSC_FIT),
-    # a sensor that reads q + c*q^2: the family bends about the simulated mean reading (near 0 here)
-    "output_quadratic": (OSC.replace('output x = spring.q "m";', 'output x = spring.q + 2.0*spring.q^2 "m";'), "x",
+    # a sensor that reads q + c*(q - q_ref)^2: the family bends about the base fit's mean reading, 0.0191 m
+    # here (the start from rest), so the truth bends about 0.019 m (about 0: c comes out 1.73, the same
+    # curvature y''/y'^2 at the family's reference, 2c, as the truth's 4/(1 + 4*0.019)^2)
+    "output_quadratic": (OSC.replace('output x = spring.q "m";', 'output x = spring.q + 2.0*(spring.q - 0.019)^2 "m";'), "x",
                          {"cal_x_quad": 2.0}, ["output_quadratic", "output_offset", "output_gain", "hardening_spring"],
                          OSC_FIT),
 }

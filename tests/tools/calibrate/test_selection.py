@@ -89,3 +89,30 @@ def test_a_fraction_on_its_physical_limit_is_a_result_and_an_unused_limit_is_not
     assert selection.implausible(sat, fit, {}) == "standard error of cal_y_y_lo (inf) exceeds its value (-0.27)"
     fit.inactive = ["cal_y_y_lo"]
     assert selection.implausible(sat, fit, {}) is None
+
+
+def test_predictive_z_of_a_real_gain_and_of_none():
+    """Diebold-Mariano: two forecasts of white noise of the same size give |z| of order 1; a model that
+    removes a systematic error (a step of 1 sigma on a third of the block) gives z >> 3; slow AR(1)
+    errors (rho 0.95) that differ only by chance give a z that the Newey-West variance keeps smaller
+    than the plain t-statistic, which counts every sample as independent (1.2 against 2.7)."""
+    rng = np.random.default_rng(3)
+    noise = rng.normal(size=600)
+    step = np.where(np.arange(600) < 200, 1.0, 0.0)
+    assert abs(selection.predictive_z(noise, rng.normal(size=600))) < 3.0
+    assert selection.predictive_z(noise + step, noise) > 5.0
+    assert selection.predictive_z(noise, noise + step) < -5.0
+    a, b = ar1(0.95, 600, seed=5), ar1(0.95, 600, seed=6)
+    z = selection.predictive_z(a, b)
+    d = a ** 2 - b ** 2
+    plain_t = d.mean() / (d.std() / math.sqrt(d.size))
+    assert abs(z) < abs(plain_t) / 1.5
+    assert math.isnan(selection.predictive_z(noise, noise[:10]))
+
+
+def test_predictive_verdict():
+    assert selection.predictive_verdict(2.5) is None
+    assert selection.predictive_verdict(1.2) == "its held-out gain is not significant either (z = 1.2, needs > 2)"
+    assert selection.predictive_verdict(3.0, 0.8, 0.7) is None
+    assert "does not carry over" in selection.predictive_verdict(3.0, 0.8, 0.9)
+    assert "could not be measured" in selection.predictive_verdict(float("nan"))
