@@ -33,7 +33,8 @@ RHO_CUT = 0.05           # the autocorrelation sum stops at the first lag where 
 HOLDOUT = 0.25           # the held-out share of the estimation record (its end)
 INPUT_THRESHOLDS = {"dead_band"}    # families whose first parameter is a threshold on the input signal
 LEVELS = {"e_max", "e_min", "x_max", "x_min"}   # parameters that are a place on a scale, not a size
-PREDICTIVE_Z = 2.0       # the held-out gain's Diebold-Mariano z that the second route needs (one-sided p 2.3 %)
+PREDICTIVE_Z = 3.0       # the held-out gain's Diebold-Mariano z that the second route needs (one-sided p 0.13 %;
+                         # Newey-West with its short bandwidth underestimates the variance of slow errors)
 
 
 def effective_n(residuals: dict) -> float:

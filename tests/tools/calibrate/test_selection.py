@@ -111,8 +111,8 @@ def test_predictive_z_of_a_real_gain_and_of_none():
 
 
 def test_predictive_verdict():
-    assert selection.predictive_verdict(2.5) is None
-    assert selection.predictive_verdict(1.2) == "its held-out gain is not significant either (z = 1.2, needs > 2)"
-    assert selection.predictive_verdict(3.0, 0.8, 0.7) is None
-    assert "does not carry over" in selection.predictive_verdict(3.0, 0.8, 0.9)
+    assert selection.predictive_verdict(3.5) is None
+    assert selection.predictive_verdict(1.2) == "its held-out gain is not significant either (z = 1.2, needs > 3)"
+    assert selection.predictive_verdict(3.5, 0.8, 0.7) is None
+    assert "does not carry over" in selection.predictive_verdict(3.5, 0.8, 0.9)
     assert "could not be measured" in selection.predictive_verdict(float("nan"))
