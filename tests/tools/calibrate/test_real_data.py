@@ -88,6 +88,19 @@ def test_cascaded_tanks_plain_fit_and_best_grey_box():
 
 
 @pytest.mark.slow
+def test_the_tanks_input_read_as_a_zero_order_hold_fits_better():
+    """The benchmark's pump input is a zero-order hold (Ts = 4 s): read as one (`u:zoh`), the best
+    hand-written variant at its values (fitted with linear interpolation) fits both records better than
+    read linearly, which advances the input by half a sample."""
+    est, test = records("cascaded_tanks")
+    grey = bgc.compile(str(MACHINES / "cascaded_tanks.bg"), model="CascadedTanksGreyBox")
+    held = [rms(simulation_error(grey, d.with_holds({"u": "zoh"}), TANKS_GREY_BOX)) for d in (est, test)]
+    linear = [rms(simulation_error(grey, d, TANKS_GREY_BOX)) for d in (est, test)]
+    assert held == pytest.approx([0.1597, 0.2231], abs=0.001)                      # V
+    assert linear == pytest.approx([0.1662, 0.2274], abs=0.001)
+
+
+@pytest.mark.slow
 def test_silverbox_linear_fit_and_duffing_on_the_arrow():
     est, arrow = records("silverbox")
     linear = bgc.compile(str(MACHINES / "silverbox.bg"), model="SilverboxLinear")
