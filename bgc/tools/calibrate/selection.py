@@ -6,7 +6,9 @@
    strongly correlated samples as independent and accepts effects that fit slow noise.
 2. Plausibility: no fitted parameter of the effect on a bound, no threshold below the input's
    resolution (its smallest nonzero step), no parameter whose standard error exceeds its value (a
-   level, e_max or x_max: its range).  The standard error is the white-noise one, not inflated by
+   level, e_max or x_max: its range; a parameter on its physical limit — a fraction of 1, an
+   overflow's spill rate at "as fast as the record can tell" — is a one-sided result whose standard
+   error from the linearisation means nothing: not judged).  The standard error is the white-noise one, not inflated by
    sqrt(N/N_eff): in the early rounds the residual's colour is mostly the effects still missing, not
    noise, and inflating it rejected the Cascaded Tanks' overflow (its spill coefficient) in round 1.
 3. Prediction: the model with the effect, fitted on the estimation record without its last block
@@ -90,8 +92,8 @@ def implausible(candidate, fit, inputs: dict) -> str | None:
                     f"resolution {res:.3g}")
     inactive = set(getattr(fit, "inactive", ()))    # a limit the signal never reaches: nothing to judge
     for nm, p in zip(names, candidate.params):
-        if nm in inactive:
-            continue
+        if nm in inactive or (p.physical and nm in fit.at_bound):
+            continue   # on a physical limit (all of the spill, a hard overflow) the value is a bound, not an estimate
         se = fit.stderr.get(nm, math.inf)
         if p.name in LEVELS:     # a level's size depends on the scale's zero: compare with its range
             if not se < p.hi - p.lo:
