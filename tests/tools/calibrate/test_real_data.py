@@ -101,6 +101,17 @@ def test_the_tanks_input_read_as_a_zero_order_hold_fits_better():
 
 
 @pytest.mark.slow
+def test_what_the_loop_found_on_the_tanks_gives_the_documented_errors():
+    """CascadedTanksFound is the loop's calibrated model as it wrote it (docs/calibration.md, the
+    documented command: 26 minutes, too long for a test): simulated as written, from the input read as
+    a zero-order hold, it gives the reported errors; the test record was used for nothing else."""
+    est, test = records("cascaded_tanks")
+    found = bgc.compile(str(MACHINES / "cascaded_tanks.bg"), model="CascadedTanksFound")
+    errors = [rms(simulation_error(found, d.with_holds({"u": "zoh"}), {})) for d in (est, test)]
+    assert errors == pytest.approx([0.1477, 0.2136], abs=0.0005)                    # V
+
+
+@pytest.mark.slow
 def test_silverbox_linear_fit_and_duffing_on_the_arrow():
     est, arrow = records("silverbox")
     linear = bgc.compile(str(MACHINES / "silverbox.bg"), model="SilverboxLinear")
