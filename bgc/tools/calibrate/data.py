@@ -26,8 +26,10 @@ class Dataset:
 
     def column(self, name: str) -> np.ndarray:
         if name not in self.columns:
+            holds = (f"; an input column takes a hold as COLUMN:HOLD, HOLD one of {', '.join(HOLDS)}"
+                     if ":" in name else "")
             raise BgcError(f"{self.path}: no column `{name}`", None,
-                           hint="columns: " + ", ".join(["time"] + list(self.columns)))
+                           hint="columns: " + ", ".join(["time"] + list(self.columns)) + holds)
         return self.columns[name]
 
     def input_series(self, name: str) -> tuple[np.ndarray, np.ndarray]:

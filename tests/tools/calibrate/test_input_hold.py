@@ -66,3 +66,6 @@ def test_the_hold_is_parsed_from_the_column_and_checked():
         data.with_holds({"u": "cubic"})
     with pytest.raises(BgcError, match="no column `v`"):
         data.with_holds({"v": "zoh"})
+    with pytest.raises(BgcError) as err:            # `u:cubic` is no hold: read as a column's name
+        data.column(split_holds({"u": "u:cubic"})[0]["u"])
+    assert "COLUMN:HOLD, HOLD one of linear, zoh" in err.value.hint
