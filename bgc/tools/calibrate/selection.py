@@ -6,12 +6,23 @@
    strongly correlated samples as independent and accepts effects that fit slow noise.
 2. Plausibility: no fitted parameter of the effect on a bound, no threshold below the input's
    resolution (its smallest nonzero step), no parameter whose standard error exceeds its value (a
-   level, e_max or x_max: its range).  The standard error is the white-noise one, not inflated by
+   level, e_max or x_max: its range; a parameter on its physical limit — a fraction of 1, an
+   overflow's spill rate at "as fast as the record can tell" — is a one-sided result whose standard
+   error from the linearisation means nothing: not judged).  The standard error is the white-noise one, not inflated by
    sqrt(N/N_eff): in the early rounds the residual's colour is mostly the effects still missing, not
    noise, and inflating it rejected the Cascaded Tanks' overflow (its spill coefficient) in round 1.
 3. Prediction: the model with the effect, fitted on the estimation record without its last block
    (HOLDOUT of it), must predict that block better than the model without it, fitted the same way.
    The validation record (`--validate`) plays no part.
+   A candidate whose ΔBIC is negative but above the threshold (positive, not very strong evidence) has
+   a second route: its held-out gain must be significant by the test of predictive accuracy of
+   Diebold & Mariano (J. Business & Economic Statistics 13(3), 1995): d_t = r0_t² − r1_t², the
+   squared held-out errors of the model without and with the effect, z = mean(d)/sqrt(LRV/N), LRV the
+   Newey-West long-run variance of d (their autocorrelation-robust variance), and z > PREDICTIVE_Z;
+   and the gain must carry over: the held-out RMS error must fall by at least the share by which the
+   estimation RMS error fell (an effect that fits noise gains less out of sample than in it; a real
+   one, an overflow, a sensor's curvature, gains as much).  Slow coloured noise fits the estimation
+   part and predicts nothing.
 Each test gives a reason in words when it fails; the first candidate (by ΔBIC) that passes all is added.
 """
 from __future__ import annotations
@@ -24,6 +35,8 @@ RHO_CUT = 0.05           # the autocorrelation sum stops at the first lag where 
 HOLDOUT = 0.25           # the held-out share of the estimation record (its end)
 INPUT_THRESHOLDS = {"dead_band"}    # families whose first parameter is a threshold on the input signal
 LEVELS = {"e_max", "e_min", "x_max", "x_min"}   # parameters that are a place on a scale, not a size
+PREDICTIVE_Z = 3.0       # the held-out gain's Diebold-Mariano z that the second route needs (one-sided p 0.13 %;
+                         # Newey-West with its short bandwidth underestimates the variance of slow errors)
 
 
 def effective_n(residuals: dict) -> float:
@@ -79,8 +92,8 @@ def implausible(candidate, fit, inputs: dict) -> str | None:
                     f"resolution {res:.3g}")
     inactive = set(getattr(fit, "inactive", ()))    # a limit the signal never reaches: nothing to judge
     for nm, p in zip(names, candidate.params):
-        if nm in inactive:
-            continue
+        if nm in inactive or (p.physical and nm in fit.at_bound):
+            continue   # on a physical limit (all of the spill, a hard overflow) the value is a bound, not an estimate
         se = fit.stderr.get(nm, math.inf)
         if p.name in LEVELS:     # a level's size depends on the scale's zero: compare with its range
             if not se < p.hi - p.lo:
@@ -98,3 +111,46 @@ def holdout_verdict(before: float, after: float) -> str | None:
         return None
     return f"held-out error rose {100.0 * (after / before - 1.0):.0f} %" if after > before else \
         "held-out error did not fall"
+
+
+def predictive_z(before: np.ndarray, after: np.ndarray) -> float:
+    """Diebold-Mariano z of the held-out gain: d = before² − after² (the scaled held-out residuals of
+    the model without and with the effect, sample by sample), z = mean(d) / sqrt(LRV(d) / N) with
+    the Newey-West long-run variance; > 0 when the effect predicts better.  NaN when
+    the two are not comparable (different lengths, fewer than 4 finite samples)."""
+    before, after = np.asarray(before, float), np.asarray(after, float)
+    if before.shape != after.shape:
+        return float("nan")
+    d = before ** 2 - after ** 2
+    d = d[np.isfinite(d)]
+    if d.size < 4:
+        return float("nan")
+    lrv = long_run_variance(d)
+    if lrv <= 0.0:
+        return 0.0 if float(np.mean(d)) == 0.0 else math.copysign(math.inf, float(np.mean(d)))
+    return float(np.mean(d)) / math.sqrt(lrv / d.size)
+
+
+def long_run_variance(d: np.ndarray) -> float:
+    """Newey-West estimate of the long-run variance of d (Bartlett weights 1 - k/(L+1), bandwidth
+    L = floor(4 (N/100)^(2/9)), the usual rule; Newey & West, Econometrica 55(3), 1987): the variance
+    of sqrt(N) mean(d) for an autocorrelated d.  A fixed short bandwidth, not the lags until the
+    autocorrelation dies out: a gain concentrated in one episode makes the demeaned d a step whose
+    autocorrelation is long, and counting it all would call any localised gain one sample."""
+    d = np.asarray(d, float) - float(np.mean(d))
+    n = d.size
+    lags = min(int(4.0 * (n / 100.0) ** (2.0 / 9.0)), n - 1)
+    gamma = [float(np.dot(d[: n - k], d[k:])) / n for k in range(lags + 1)]
+    return max(gamma[0] + 2.0 * sum((1.0 - k / (lags + 1.0)) * gamma[k] for k in range(1, lags + 1)), 0.0)
+
+
+def predictive_verdict(z: float, estimation_ratio: float = 0.0, holdout_ratio: float = 0.0) -> str | None:
+    """None when the held-out gain is significant (z > PREDICTIVE_Z) and carries over (the held-out
+    RMS ratio after/before no higher than the estimation one), else the reason in words."""
+    if not (np.isfinite(z) and z > PREDICTIVE_Z):
+        shown = "could not be measured" if not np.isfinite(z) else f"z = {z:.1f}"
+        return f"its held-out gain is not significant either ({shown}, needs > {PREDICTIVE_Z:g})"
+    if not holdout_ratio <= estimation_ratio:
+        return (f"its held-out error fell {100 * (1 - holdout_ratio):.0f} %, less than the estimation error "
+                f"({100 * (1 - estimation_ratio):.0f} %): the gain does not carry over")
+    return None
