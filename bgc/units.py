@@ -104,7 +104,23 @@ def _display_problem(si: str, display: str) -> tuple[str, str] | None:
     if have != want:
         return (f"the display unit `{display}` ({want}) is not a unit of `{si}` ({have})",
                 f"choose a unit of the same kind as {si}, or drop `display`")
+    have_angle, want_angle = _angle_power(si_unit), _angle_power(shown)
+    if have_angle != want_angle:
+        return (f"the display unit `{display}` ({_angle_words(want_angle)}) is not a unit of `{si}` "
+                f"({_angle_words(have_angle)}): pint counts a radian as 1 and would convert by a factor of 2 pi "
+                f"or 180/pi", f"choose a unit with the same angle as {si} (rad/s: rpm or deg/s; rad: deg; "
+                f"a ratio: %), or drop `display`")
     return None
+
+
+def _angle_power(unit) -> int:
+    """The power of radian in a unit's root units (rad/s: 1, rpm: 1, Hz: 0, N*m/rad: -1).  pint's
+    dimensionality treats a radian as 1, so it alone does not tell an angle from a plain number."""
+    return int(dict(registry().get_root_units(unit)[1]._units).get("radian", 0))
+
+
+def _angle_words(power: int) -> str:
+    return {0: "without radians", 1: "with radians"}.get(power, f"radians to the power {power}")
 
 
 @dataclass(frozen=True)
