@@ -4,6 +4,7 @@ for B, C, D) and, for models small enough, symbolically in the model's parameter
 functions from each input to each output; a Bode plot."""
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -42,19 +43,38 @@ class LinearModel:
 
 
 def operating_point(model, t: float | None, inputs: dict, x: dict | None = None, params: dict | None = None):
-    """The state at time t of a simulation from the start values with constant inputs, or given."""
+    """The state at time t of a simulation from the start values (those `params` give) with constant
+    inputs, or given; a time before the start or a state that is not a finite number is an error."""
     states = list(model.states)
+    if t is not None and not math.isfinite(float(t)):
+        raise BgcError(f"--at t={t}: the time is not a finite number", hint="write --at t=T with T >= 0 in s")
+    if t is not None and float(t) < 0:
+        raise BgcError(f"--at t={t:g}: t = {t:g} is before the start of the run (t = 0)",
+                       hint="linearise at t = 0 (leave --at out) or at a later time")
+    start = start_values(model, params)
     if x is not None:
         unknown = set(x) - set(states)
         if unknown:
             raise BgcError(f"--at: no state `{sorted(unknown)[0]}`", hint="states: " + ", ".join(states))
-        x0 = np.array([float(x.get(s, model.states[s])) for s in states])
+        for name, value in x.items():
+            if not math.isfinite(float(value)):
+                raise BgcError(f"--at state={name}={float(value):g}: `{name}` = {float(value):g} is not a finite "
+                               "number", hint="give each state a finite value")
+        x0 = np.array([float(x[s]) if s in x else start[i] for i, s in enumerate(states)])
         return float(t or 0.0), x0
     t = float(t or 0.0)
-    if t <= 0:
-        return 0.0, np.array([model.states[s] for s in states], float)
+    if t == 0:
+        return 0.0, start
     r = model.simulate(t_end=t, dt=t / 10, inputs=inputs, params=params or {})
     return t, np.array([r[s][-1] for s in states])
+
+
+def start_values(model, params: dict | None = None) -> np.ndarray:
+    """The states' start values with `params` applied (a start value such as `tank.q0`, or a parameter
+    it is computed from, such as `h0` in `q0 = area*h0`), in the order of model.states."""
+    p = model.parameter_values(params or {})
+    index = {name: i for i, name in enumerate(model.parameters)}
+    return np.array([p[index[start]] for start in model._state_starts], float)
 
 
 STEP = 1e-6     # central differences of C, B, D: a step of STEP times the variable's own size

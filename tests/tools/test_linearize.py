@@ -97,3 +97,28 @@ def test_linearize_command(tmp_path):
     assert "G[x <- F](s) = 1/(b*s + k + m*s**2)" in r.stdout and (tmp_path / "b.png").exists()
     bad = run_cli("linearize", EXAMPLES / "mass_spring_damper.bg", "--inputs", "Q", "--outputs", "x")
     assert bad.returncode == 1 and "no input `Q`" in bad.stderr
+
+
+def test_the_operating_point_starts_from_the_start_values_given():
+    """--param h0=0.5 without --at: the point is the start the parameters give (tank.q = area * h0),
+    not the file's default start (it was: the matrices of the tank at h0 = 0.2, with exit code 0)."""
+    model = bgc.compile(EXAMPLES / "orifice_tank.bg")
+    lin = linearize(model, ["Qin"], ["level"], params={"h0": 0.5})
+    assert lin.t0 == 0.0 and lin.x0[0] == pytest.approx(0.05 * 0.5, rel=1e-12)
+    q = 0.6 * 2e-4 * math.sqrt(2 * G * 0.5)              # the orifice flow at h = 0.5 m
+    assert lin.A[0, 0] == pytest.approx(-q / (2 * 0.5 * 0.05), rel=1e-5)
+    lin = linearize(model, ["Qin"], ["level"], params={"tank.q0": 0.01})   # a start value itself
+    assert lin.x0[0] == pytest.approx(0.01, rel=1e-12)
+
+
+@pytest.mark.parametrize("at, message", [
+    ({"t": -1.0}, "t = -1 is before the start"),
+    ({"x": {"tank.q": math.nan}}, "`tank.q` = nan is not a finite number"),
+    ({"x": {"tank.q": math.inf}}, "`tank.q` = inf is not a finite number"),
+])
+def test_an_operating_point_that_is_not_one_is_an_error(at, message):
+    """A negative time was linearised at t = 0, a NaN state gave NaN matrices: both with exit code 0."""
+    model = bgc.compile(EXAMPLES / "orifice_tank.bg")
+    with pytest.raises(bgc.BgcError) as exc:
+        linearize(model, ["Qin"], ["level"], **at)
+    assert message in exc.value.message and exc.value.hint
