@@ -20,6 +20,12 @@ class Dataset:
         if name not in self.columns:
             raise BgcError(f"{self.path}: no column `{name}`", None,
                            hint="columns: " + ", ".join(["time"] + list(self.columns)))
+        bad = np.flatnonzero(~np.isfinite(self.columns[name]))    # a NaN made every residual NaN, exit 0
+        if bad.size:
+            k = int(bad[0])
+            raise BgcError(f"column `{name}` holds {self.columns[name][k]:g} at time {self.time[k]:g} (data row {k + 1})",
+                           Loc(self.path, k + 2, 1) if self.path.endswith(".csv") else Loc(self.path),
+                           hint="fill the gap or cut the record; every row of the columns used must be a number")
         return self.columns[name]
 
 

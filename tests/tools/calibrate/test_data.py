@@ -1,0 +1,22 @@
+"""bgc/tools/calibrate/data.py: measured data (audit, issue 19)."""
+import numpy as np
+import pytest
+
+from bgc.diagnostics import BgcError
+from bgc.tools.calibrate.data import load_data
+
+
+def test_a_non_finite_value_in_a_column_used_is_a_located_error(tmp_path):
+    """A NaN in the measured output made every residual NaN: `calibrate` printed `RMSE nan`, kept the
+    start values as the fit and exited 0.  A column the fit does not use may hold gaps."""
+    path = tmp_path / "data.csv"
+    path.write_text("time,u,y,notes\n0,1,0.5,1\n0.1,1,nan,nan\n0.2,1,0.7,2\n0.3,inf,0.8,3\n")
+    data = load_data(path)
+    with pytest.raises(BgcError) as exc:
+        data.column("y")
+    e = exc.value
+    assert "column `y`" in e.message and "nan" in e.message and e.loc.line == 3 and e.hint
+    with pytest.raises(BgcError) as exc:
+        data.column("u")
+    assert "inf" in exc.value.message and exc.value.loc.line == 5
+    assert np.array_equal(data.time, [0, 0.1, 0.2, 0.3])
