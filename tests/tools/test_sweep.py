@@ -207,3 +207,14 @@ def test_the_cli_refuses_bad_requests_before_compiling(tmp_path, capsys):
     assert not (tmp_path / "s.csv").exists()
     assert main(["sweep", MSD, "--sample", "m=normal:2:0.1", "--out", str(tmp_path / "s.csv")]) == 1
     assert "--sample needs --runs N" in capsys.readouterr().err
+
+
+def test_a_metric_that_is_not_a_finite_number_fails_its_row():
+    """1/k at k = 0 and log(min(x)) with x starting at 0 gave inf and -inf in rows of status `ok`
+    (exit 0): such a row is an error naming the metric; the other rows keep their numbers."""
+    table = sweep(MSD, params={"k": [0.0, 200.0]}, t_end=0.5, dt=0.05, workers=1,
+                  metrics={"compliance": "1 / k", "peak": "max(x)", "log_low": "log(mean(x))"})
+    bad, good = table.rows
+    assert bad["status"] == "error" and "`compliance` is inf" in bad["error"] and math.isnan(bad["compliance"])
+    assert good["status"] == "ok" and good["compliance"] == 1 / 200.0 and np.isfinite(good["log_low"])
+    assert good["peak"] == pytest.approx(max(bgc.compile(MSD).simulate(t_end=0.5, dt=0.05)["x"]), rel=1e-12)

@@ -163,6 +163,10 @@ def run_one(model, s: Settings, run: Run) -> tuple[dict, object]:
         metrics = {m.name: m.evaluate(result.time, result.columns, pvals) for m in s.metrics}
     except Exception as exc:
         return {**row, **nan, "status": ERROR, "error": f"metric: {_message(exc)}"}, None
+    bad = [name for name, value in metrics.items() if not math.isfinite(value)]
+    if bad:                                   # 1/k at k = 0, log(0), a NaN in the result: not a number to report
+        return {**row, **nan, "status": ERROR, "error": f"metric: `{bad[0]}` is {metrics[bad[0]]:g} on this run "
+                                                        "(a division by zero, a log of 0 or less, or a NaN)"}, None
     return {**row, **metrics, "status": OK, "error": ""}, (result if s.keep_trajectories else None)
 
 
