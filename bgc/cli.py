@@ -76,7 +76,7 @@ def _read_input_csv(path: str, name: str):
     """An input series from a CSV file with the header `time,value`: finite numbers, times not
     decreasing; a bad row is an error at its line (FILE:LINE:COL)."""
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:    # (-sig: Excel's byte order mark)
             return _input_samples(path, name, csv.reader(fh))
     except OSError as exc:
         raise BgcError(f"cannot read input file for `{name}`: {exc.strerror}", Loc(path)) from None

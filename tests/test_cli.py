@@ -388,3 +388,23 @@ def test_check_stops_at_the_error_limit(tmp_path):
     assert located[0].startswith(f"{path}:2:15: error: unknown name `u0`")
     assert located[-1].startswith(f"{path}:21:16: error: unknown name `u19`") and len(located) == 20
     assert lines[-2:] == ["bgc: error: too many errors, stopping", "20 errors"]
+
+
+def test_an_input_csv_saved_by_excel_is_read(tmp_path):
+    """Excel's `CSV UTF-8` starts the file with a byte order mark and ends lines with CRLF: the header
+    read as `\\ufefftime` and the run stopped at `must start with the header time,value`."""
+    data = tmp_path / "force.csv"
+    data.write_bytes(b"\xef\xbb\xbftime,value\r\n0,2\r\n100,2\r\n")
+    out = tmp_path / "o.csv"
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--t-end", "60", "--dt", "1", "--input", f"F={data}",
+            "--out", out)
+    assert r.returncode == 0, r.stderr
+    header = out.read_text().splitlines()[0].split(",")
+    x = np.loadtxt(out, delimiter=",", skiprows=1)[:, header.index("x")]
+    assert x[-1] == pytest.approx(2 / 200, rel=1e-6)        # the static deflection F/k of the 2 N step
+
+
+def test_an_input_without_a_value_is_an_error_naming_it():
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--input", "F=")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("bgc: error: --input F= gives no value"), r.stderr

@@ -48,7 +48,7 @@ def load_data(path) -> Dataset:
 def _read_csv(path: str):
     """Header row of names, then rows of numbers; a column with a non-number is kept out (None)."""
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:   # (-sig: a byte order mark)
             rows = [r for r in csv.reader(fh) if r]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise BgcError(f"cannot read data file {path}: {exc}") from None

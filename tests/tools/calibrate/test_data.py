@@ -20,3 +20,12 @@ def test_a_non_finite_value_in_a_column_used_is_a_located_error(tmp_path):
         data.column("u")
     assert "inf" in exc.value.message and exc.value.loc.line == 5
     assert np.array_equal(data.time, [0, 0.1, 0.2, 0.3])
+
+
+def test_a_csv_saved_by_excel_is_read(tmp_path):
+    """Excel's `CSV UTF-8` starts with a byte order mark: the first column was `\\ufefftime` and the data
+    had `no time column`."""
+    path = tmp_path / "data.csv"
+    path.write_bytes(b"\xef\xbb\xbftime,y\r\n0,1.5\r\n1,2.5\r\n2,3.5\r\n")
+    data = load_data(path)
+    assert np.array_equal(data.time, [0, 1, 2]) and np.array_equal(data.column("y"), [1.5, 2.5, 3.5])
