@@ -138,6 +138,8 @@ def _simulate_inputs(items: list[str]) -> tuple[dict, list[str]]:
     inputs, files = {}, []
     for text in items:
         name, value = _parse_assignment(text, "input")
+        if not value:
+            raise BgcError(f"--input {text} gives no value", hint=f"write --input {name}=VALUE or {name}=FILE.csv")
         try:
             inputs[name] = float(value)
         except ValueError:
