@@ -176,12 +176,29 @@ def _check_outputs(args, outputs: dict[str, str | None], inputs=()) -> None:
                 raise BgcError(f"{flag} and {other} name the same file {path}")
 
 
+def _check_image(flag: str, path: str | None) -> None:
+    """A plot file names its format: matplotlib adds `.png` to a name without a suffix (and so wrote
+    `pp.png` over a file the output check never saw) and refuses a suffix it cannot write."""
+    if not path:
+        return
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    suffix = os.path.splitext(path)[1].lower()
+    if not suffix:
+        raise BgcError(f"{flag} {path}: name the image file with its format", hint=f"e.g. {flag} {path}.png")
+    if suffix[1:] not in formats:
+        raise BgcError(f"{flag} {path}: `{suffix}` is not an image format matplotlib writes",
+                       hint="formats: " + ", ".join(sorted(formats)))
+
+
 def cmd_simulate(args) -> int:
     import bgc
 
     params = _numbers(args.param, "param")
     inputs, input_files = _simulate_inputs(args.input)
     _check_outputs(args, {"--out": args.out, "--plot": args.plot}, input_files)
+    _check_image("--plot", args.plot)
     model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver,
                         sensitivities=False)   # a run needs no sensitivity code: about 2/3 of the compile
     _check_names(model, params, inputs)
@@ -315,6 +332,7 @@ def cmd_linearize(args) -> int:
     values = _numbers(args.input, "input")
     params = _numbers(args.param, "param")
     _check_outputs(args, {"--bode": args.bode})
+    _check_image("--bode", args.bode)
     model = bgc.compile(args.file, model=args.model)
     lin = linearize(model, inputs, outputs, t=t, x=x, input_values=values, params=params)
     print(lin.format())

@@ -408,3 +408,18 @@ def test_an_input_without_a_value_is_an_error_naming_it():
     r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--input", "F=")
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert r.stderr.startswith("bgc: error: --input F= gives no value"), r.stderr
+
+
+@pytest.mark.parametrize("command, flag", [("simulate", "--plot"), ("linearize", "--bode")])
+def test_a_plot_path_without_an_image_suffix_is_refused_before_the_run(tmp_path, command, flag):
+    """`--plot pp` wrote pp.png (matplotlib adds the suffix) over an existing pp.png without --force;
+    `--plot p.txt` failed only after the run had written its CSV."""
+    kept = tmp_path / "pp.png"
+    kept.write_text("precious")
+    extra = ["--inputs", "F", "--outputs", "x"] if command == "linearize" else ["--out", tmp_path / "o.csv"]
+    r = bgc(command, EXAMPLES / "mass_spring_damper.bg", *extra, flag, tmp_path / "pp")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: {flag} {tmp_path / 'pp'}: name the image file with its format"), r.stderr
+    assert kept.read_text() == "precious" and not (tmp_path / "o.csv").exists()
+    r = bgc(command, EXAMPLES / "mass_spring_damper.bg", *extra, flag, tmp_path / "p.txt")
+    assert r.returncode == 1 and "`.txt` is not an image format" in r.stderr and not (tmp_path / "o.csv").exists()
