@@ -389,6 +389,8 @@ def cmd_export_fmu(args) -> int:
     import bgc
 
     _check_outputs(args, {"-o": args.output})
+    if os.path.splitext(args.output)[1].lower() != ".fmu":
+        raise BgcError(f"-o {args.output}: an FMU file ends in .fmu", hint="name it e.g. Model.fmu")
     path = bgc.export_fmu(args.file, args.output, model=args.model, force=args.force)
     print(f"wrote {path} (FMI 2.0, Model Exchange and Co-Simulation, linux64)")
     return 0

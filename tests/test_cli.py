@@ -423,3 +423,13 @@ def test_a_plot_path_without_an_image_suffix_is_refused_before_the_run(tmp_path,
     assert kept.read_text() == "precious" and not (tmp_path / "o.csv").exists()
     r = bgc(command, EXAMPLES / "mass_spring_damper.bg", *extra, flag, tmp_path / "p.txt")
     assert r.returncode == 1 and "`.txt` is not an image format" in r.stderr and not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("name", ["Model", "Model.zip"])
+def test_an_fmu_file_is_named_fmu(tmp_path, name):
+    """`export-fmu -o Model` wrote an FMU named `Model` (and `-o Model.zip` one named .zip), which FMI
+    importers do not open: the name must end in .fmu, checked before anything is built."""
+    r = bgc("export-fmu", EXAMPLES / "mass_spring_damper.bg", "-o", tmp_path / name)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: -o {tmp_path / name}: an FMU file ends in .fmu"), r.stderr
+    assert list(tmp_path.iterdir()) == []
