@@ -207,6 +207,7 @@ def cmd_simulate(args) -> int:
                                 rtol=args.rtol, atol=args.atol, progress=_show_progress(args),
                                 events=args.events)
         status = 0
+        _warn_non_finite(result)
     except bgc.SolverError as exc:
         print(f"bgc: error: {exc}", file=sys.stderr)
         result, status = exc.result, 1
@@ -217,6 +218,17 @@ def cmd_simulate(args) -> int:
     if args.plot:
         plot_result(result, args.plot)       # the top model's own outputs, in their display units
     return status
+
+
+def _warn_non_finite(result) -> None:
+    """A warning for each column that is NaN or inf somewhere (an output's law, sqrt of a negative or
+    1/0, while the states stay finite): where it starts and how often.  The CSV keeps the values."""
+    for name in result.names:
+        bad = np.flatnonzero(~np.isfinite(result[name]))
+        if bad.size:
+            k = bad[0]
+            print(f"warning: output `{name}` is {result[name][k]:g} at t = {result.time[k]:g} "
+                  f"({bad.size} of {result.time.size} output times)", file=sys.stderr)
 
 
 def _show_progress(args) -> bool:

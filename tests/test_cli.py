@@ -433,3 +433,19 @@ def test_an_fmu_file_is_named_fmu(tmp_path, name):
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert r.stderr.startswith(f"bgc: error: -o {tmp_path / name}: an FMU file ends in .fmu"), r.stderr
     assert list(tmp_path.iterdir()) == []
+
+
+def test_an_output_that_is_not_a_number_is_a_warning(tmp_path):
+    """An output's law may leave the real numbers (sqrt of a negative, 1/0) while the states stay fine:
+    the CSV held nan and inf with exit code 0 and no word; now a warning names each such output, where it
+    starts and how often (the CSV still holds the values, as computed)."""
+    path = write(tmp_path, "model NanOut\n  Se f(e = 1);\n  C fed(c = 1, q0 = 0);\n  R d(r = 1);\n  1 j;\n"
+                           "  bond f -> j;\n  bond j -> fed;\n  bond j -> d;\n  output inv = 1/fed.q \"1/m\";\n"
+                           "  output root = sqrt(fed.q - 0.5) \"m\";\n  output fine = fed.q \"m\";\nend NanOut;\n")
+    out = tmp_path / "o.csv"
+    r = bgc("simulate", path, "--t-end", "1", "--dt", "0.25", "--out", out)
+    assert r.returncode == 0, r.stderr
+    # fed.q = 1 - exp(-t): sqrt(fed.q - 0.5) is nan until t = ln 2 = 0.69 (3 of the 5 rows), 1/fed.q inf at t = 0
+    assert r.stderr.splitlines() == ["warning: output `inv` is inf at t = 0 (1 of 5 output times)",
+                                     "warning: output `root` is nan at t = 0 (3 of 5 output times)"]
+    assert "nan" in out.read_text()
