@@ -251,6 +251,11 @@ def cmd_calibrate(args) -> int:
 
     if not args.output:
         raise BgcError("calibrate needs at least one --output MODEL_OUTPUT=DATA_COLUMN")
+    if args.max_effects < 1:       # (it ran no diagnosis and said that no candidate explains the rest)
+        raise BgcError(f"--max-effects {args.max_effects}: the diagnosis adds at most N effects, N >= 1",
+                       hint="leave --diagnose out to fit only")
+    if args.multistart < 0:
+        raise BgcError(f"--multistart {args.multistart}: the number of extra starts must be >= 0")
     families = None
     if args.effects:
         families = [f.strip() for f in args.effects.split(",") if f.strip()]

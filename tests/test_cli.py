@@ -449,3 +449,19 @@ def test_an_output_that_is_not_a_number_is_a_warning(tmp_path):
     assert r.stderr.splitlines() == ["warning: output `inv` is inf at t = 0 (1 of 5 output times)",
                                      "warning: output `root` is nan at t = 0 (3 of 5 output times)"]
     assert "nan" in out.read_text()
+
+
+@pytest.mark.parametrize("option, message", [
+    (["--diagnose", "--max-effects", "0"], "--max-effects 0: the diagnosis adds at most N effects, N >= 1"),
+    (["--diagnose", "--max-effects", "-1"], "--max-effects -1: the diagnosis adds at most N effects, N >= 1"),
+    (["--multistart", "-1"], "--multistart -1: the number of extra starts must be >= 0"),
+])
+def test_calibrate_refuses_negative_counts(tmp_path, option, message):
+    """`--diagnose --max-effects -1` ran no diagnosis and said `no candidate in the library explains the
+    rest` with exit 0; `--multistart -1` ran as 0."""
+    data = tmp_path / "d.csv"
+    data.write_text("time,x\n0,0\n1,0.004\n2,0.005\n3,0.005\n")
+    r = bgc("calibrate", EXAMPLES / "mass_spring_damper.bg", "--data", data, "--output", "x=x", "--fit", "k=10:1000",
+            *option)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: {message}"), r.stderr
