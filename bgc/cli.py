@@ -121,11 +121,19 @@ def _csv_number(what: str, column: str, cell: str, loc: Loc) -> float:
     return x
 
 
+def _once(out: dict, name: str, text: str, what: str, given: dict) -> None:
+    """A name set twice on one command line is an error (the last one won without a word)."""
+    if name in out:
+        raise BgcError(f"--{what} {name} is given twice ({given[name]}, then {text})", hint="keep one of them")
+    given[name] = text
+
+
 def _numbers(items: list[str], what: str) -> dict[str, float]:
     """`--param NAME=VALUE` options as numbers."""
-    out = {}
+    out, given = {}, {}
     for text in items:
         name, value = _parse_assignment(text, what)
+        _once(out, name, text, what, given)
         try:
             out[name] = float(value)
         except ValueError:
@@ -135,9 +143,10 @@ def _numbers(items: list[str], what: str) -> dict[str, float]:
 
 def _simulate_inputs(items: list[str]) -> tuple[dict, list[str]]:
     """`--input NAME=VALUE|FILE.csv` options: the inputs, and the files they were read from."""
-    inputs, files = {}, []
+    inputs, files, given = {}, [], {}
     for text in items:
         name, value = _parse_assignment(text, "input")
+        _once(inputs, name, text, "input", given)
         if not value:
             raise BgcError(f"--input {text} gives no value", hint=f"write --input {name}=VALUE or {name}=FILE.csv")
         try:

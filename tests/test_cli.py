@@ -465,3 +465,14 @@ def test_calibrate_refuses_negative_counts(tmp_path, option, message):
             *option)
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert r.stderr.startswith(f"bgc: error: {message}"), r.stderr
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--param", "k=100", "--param", "k=400"], "--param k is given twice (k=100, then k=400)"),
+    (["--input", "F=1", "--input", "F=2"], "--input F is given twice (F=1, then F=2)"),
+])
+def test_an_option_given_twice_for_one_name_is_an_error(options, message):
+    """`--param k=100 --param k=400` simulated k = 400 without a word: one of the two is a mistake."""
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--t-end", "1", *options)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: {message}"), r.stderr
