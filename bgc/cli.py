@@ -246,9 +246,10 @@ def _show_progress(args) -> bool:
 
 
 def _mapping(items: list[str], what: str) -> dict[str, str]:
-    out = {}
+    out, given = {}, {}
     for text in items:
         name, column = _parse_assignment(text, what)
+        _once(out, name, text, what, given)
         out[name] = column
     return out
 

@@ -476,3 +476,11 @@ def test_an_option_given_twice_for_one_name_is_an_error(options, message):
     r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--t-end", "1", *options)
     assert r.returncode == 1 and "Traceback" not in r.stderr
     assert r.stderr.startswith(f"bgc: error: {message}"), r.stderr
+
+
+def test_calibrate_refuses_an_output_mapped_twice(tmp_path):
+    data = tmp_path / "d.csv"
+    data.write_text("time,x,y\n0,0,0\n1,0.004,0\n2,0.005,0\n")
+    r = bgc("calibrate", EXAMPLES / "mass_spring_damper.bg", "--data", data, "--output", "x=x", "--output", "x=y",
+            "--fit", "k=10:1000")
+    assert r.returncode == 1 and r.stderr.startswith("bgc: error: --output x is given twice (x=x, then x=y)")
