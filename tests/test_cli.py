@@ -484,3 +484,12 @@ def test_calibrate_refuses_an_output_mapped_twice(tmp_path):
     r = bgc("calibrate", EXAMPLES / "mass_spring_damper.bg", "--data", data, "--output", "x=x", "--output", "x=y",
             "--fit", "k=10:1000")
     assert r.returncode == 1 and r.stderr.startswith("bgc: error: --output x is given twice (x=x, then x=y)")
+
+
+def test_calibrate_refuses_a_parameter_fitted_twice(tmp_path):
+    """`--fit k=10:1000 --fit k=1:2` fitted k as two unknowns of one least-squares problem, exit 0."""
+    data = tmp_path / "d.csv"
+    data.write_text("time,x\n0,0\n1,0.004\n2,0.005\n")
+    r = bgc("calibrate", EXAMPLES / "mass_spring_damper.bg", "--data", data, "--output", "x=x", "--fit", "k=10:1000",
+            "--fit", "k=1:2")
+    assert r.returncode == 1 and r.stderr.startswith("bgc: error: --fit k is given twice"), r.stderr
