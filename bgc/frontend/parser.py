@@ -70,7 +70,10 @@ def parse_source(text: str, path: str = "<string>") -> ast.SourceFile:
 def _syntax_error(exc: lark.UnexpectedInput, text: str, path: str) -> BgcError:
     """The located BgcError of one lark syntax error."""
     if isinstance(exc, lark.UnexpectedCharacters):
-        return BgcError(f"unexpected character {text[exc.pos_in_stream]!r}", Loc(path, exc.line, exc.column))
+        char = text[exc.pos_in_stream]
+        hint = ("names are ASCII letters, digits and _ (any text may go in doc strings and comments)"
+                if char.isalpha() and not char.isascii() else None)
+        return BgcError(f"unexpected character {char!r}", Loc(path, exc.line, exc.column), hint=hint)
     tok = exc.token
     if tok.type == "$END":
         lines = text.splitlines() or [""]

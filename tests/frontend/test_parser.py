@@ -91,3 +91,12 @@ def test_unexpected_end_of_file():
     with pytest.raises(BgcError) as err:
         parse_source("model A\n  0 a;\n", "x.bg")
     assert "unexpected end of file" in err.value.message and err.value.loc.line == 2
+
+
+def test_a_unicode_name_is_an_error_with_a_hint():
+    """`parameter kä = 2;` stopped at `unexpected character 'ä'` with no word on what names may hold."""
+    with pytest.raises(BgcError) as err:
+        parse_source('model A "Behälter"\n  parameter kä = 2.0 "N/m";\nend A;\n', "x.bg")
+    e = err.value
+    assert e.message == "unexpected character 'ä'" and (e.loc.line, e.loc.col) == (2, 14)
+    assert "ASCII" in e.hint and "doc strings" in e.hint
