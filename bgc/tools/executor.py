@@ -179,6 +179,9 @@ def make_executor(workers: int | None = None, scheduler: str | None = None, kind
     (default: the CPUs); without `kind`, one worker is serial and more a process pool."""
     if kind is not None and kind not in KINDS:
         raise BgcError(f"executor kind must be one of {', '.join(KINDS)}, not `{kind}`")
+    if scheduler and workers is not None:        # (--workers was dropped without a word)
+        raise BgcError(f"--workers {workers} and --scheduler {scheduler} ask for two clusters",
+                       hint="give --workers N for a local cluster or --scheduler ADDRESS for an existing one")
     if scheduler:
         if kind not in (None, "dask"):
             raise BgcError(f"--scheduler runs on Dask; it cannot be combined with a {kind} executor")

@@ -150,3 +150,13 @@ def test_calibrate_on_the_command_line_passes_workers_and_scheduler_to_the_loop(
     assert main(argv + ["--scheduler", "tcp://10.0.0.1:8786"]) == 130
     assert seen["workers"] is None and seen["scheduler"] == "tcp://10.0.0.1:8786"
     assert main(argv) == 130 and seen["workers"] is None and seen["scheduler"] is None   # in series
+
+
+def test_workers_and_a_scheduler_together_are_an_error():
+    """`--workers 2 --scheduler ADDRESS` ran on the scheduler's workers and dropped --workers without a
+    word: the two ask for different clusters (checked before any connection is tried)."""
+    with pytest.raises(BgcError, match="--workers 2 and --scheduler tcp://127.0.0.1:9 ask for two clusters"):
+        make_executor(workers=2, scheduler="tcp://127.0.0.1:9")
+    with pytest.raises(BgcError, match="ask for two clusters"):
+        bgc.sweep(EXAMPLES / "mass_spring_damper.bg", params={"k": [1.0, 2.0]}, workers=2,
+                  scheduler="tcp://127.0.0.1:9")

@@ -340,7 +340,7 @@ def _default_executor(workers, scheduler, n_runs: int) -> Executor:
     """The cluster at `scheduler`, else a Dask LocalCluster of `workers` processes (default: the CPUs);
     serial in this process for one worker or one run."""
     if scheduler:
-        return make_executor(scheduler=scheduler)
+        return make_executor(workers=workers, scheduler=scheduler)
     n = workers if workers is not None else default_workers()
     return make_executor(workers=n, kind="serial" if n == 1 or n_runs <= 1 else "dask")
 
