@@ -452,3 +452,18 @@ def test_top_level_output_named_time_is_refused():
     text = "model A\n  Se s(e = 1);\n  C c(c = 1);\n  bond s -> c;\n  output time = c.q;\nend A;\n"
     e = error_of(text, until="flatten")
     assert "may not be named `time`" in e.message and (e.loc.line, e.loc.col) == (5, 10)
+
+
+@pytest.mark.parametrize("setting, what", [
+    ("t_end = -1", "experiment setting `t_end` = -1 is out of range"),
+    ("dt = 0", "experiment setting `dt` = 0 is out of range"),
+    ("rtol = 2", "experiment setting `rtol` = 2 is out of range"),
+    ("atol = -1e-9", "experiment setting `atol` = -1e-09 is out of range"),
+])
+def test_an_experiment_setting_out_of_range_is_located(setting, what):
+    """`experiment(t_end = -1)` compiled, then every run stopped at `need t_end > t_start and dt > 0`
+    with no word that the file said so, nor where."""
+    text = WRAP.format(f"  experiment({setting});")
+    e = error_of(text)
+    assert e.message.startswith(what) and (e.loc.line, e.loc.col) == (5, col_of(text, setting.split(" = ")[1]))
+    assert "dt > 0" in e.hint
