@@ -1,4 +1,4 @@
-"""bgc/units.py: the check of a display unit against the SI unit of its doc string (audit, issue 19)."""
+"""bgc/units.py: the check of a display unit against the SI unit of its doc string (the audit of session 19)."""
 import math
 
 import pytest

@@ -1,4 +1,4 @@
-"""bgc/tools/calibrate/data.py: measured data (audit, issue 19)."""
+"""bgc/tools/calibrate/data.py: measured data (the audit of session 19)."""
 import numpy as np
 import pytest
 
