@@ -912,8 +912,8 @@ def _setting(f: _Flattener, a: ast.Arg, top: Instance) -> float:
         raise BgcError(f"experiment has no setting `{a.name}`", a.loc,
                        hint="settings: t_start, t_end, dt, rtol, atol")
     value = f.constant(a.expr, top, f"experiment setting `{a.name}`")
-    t_start_given = any(b.name == "t_start" for b in top.model.experiment.args)
-    if not {"dt": value > 0, "rtol": 0 < value < 1, "atol": value >= 0, "t_end": value > 0 or t_start_given}.get(a.name, True):
+    t_start = any(b.name == "t_start" for b in top.model.experiment.args)
+    if not {"dt": value > 0, "rtol": 0 < value < 1, "atol": value >= 0, "t_end": value > 0 or t_start}.get(a.name, True):
         raise BgcError(f"experiment setting `{a.name}` = {value:g} is out of range", a.expr.loc,
                        hint="dt > 0, 0 < rtol < 1, atol >= 0, t_end > t_start (0 unless given)")
     return value

@@ -23,8 +23,9 @@ class Dataset:
         bad = np.flatnonzero(~np.isfinite(self.columns[name]))    # a NaN made every residual NaN, exit 0
         if bad.size:
             k = int(bad[0])
-            raise BgcError(f"column `{name}` holds {self.columns[name][k]:g} at time {self.time[k]:g} (data row {k + 1})",
-                           Loc(self.path, k + 2, 1) if self.path.endswith(".csv") else Loc(self.path),
+            value = self.columns[name][k]
+            raise BgcError(f"column `{name}` holds {value:g} at time {self.time[k]:g} (data row {k + 1})",
+                           Loc(self.path, k + 2, 1) if str(self.path).endswith(".csv") else Loc(str(self.path)),
                            hint="fill the gap or cut the record; every row of the columns used must be a number")
         return self.columns[name]
 

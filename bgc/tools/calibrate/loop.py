@@ -200,7 +200,8 @@ def _calibrate(model_path, data, inputs, outputs, fit, validate, diagnose, repor
     fit_params = [parse_fit(s, base_model) for s in fit]
     names = [p.name for p in fit_params]
     if len(set(names)) < len(names):        # (a fit with k twice ran with exit 0)
-        raise BgcError(f"--fit {next(n for n in names if names.count(n) > 1)} is given twice", hint="keep one of them")
+        twice = next(n for n in names if names.count(n) > 1)
+        raise BgcError(f"--fit {twice} is given twice", hint="keep one of them")
     if report_dir is not None:   # the calibrated model it writes carries every fitted value
         with_values(tree, top, {p.name: p.initial for p in fit_params})
     run = _Run(top, data, inputs, outputs, vdata, watch, _writer(report_dir, top, data, vdata, inputs, outputs),
