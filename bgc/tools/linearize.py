@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 import sympy as sp
 
+from ..backend_c.runtime import SolverError
 from ..diagnostics import BgcError
 
 
@@ -65,7 +66,11 @@ def operating_point(model, t: float | None, inputs: dict, x: dict | None = None,
     t = float(t or 0.0)
     if t == 0:
         return 0.0, start
-    r = model.simulate(t_end=t, dt=t / 10, inputs=inputs, params=params or {})
+    try:
+        r = model.simulate(t_end=t, dt=t / 10, inputs=inputs, params=params or {})
+    except SolverError as exc:          # (it was an internal error, exit 2)
+        raise BgcError(f"--at t={t:g}: the run to the operating point failed: {exc}",
+                       hint="linearise at an earlier time, or give the state: --at state=NAME=VALUE,...") from None
     return t, np.array([r[s][-1] for s in states])
 
 
@@ -127,7 +132,21 @@ def linearize(model, inputs: list[str], outputs: list[str], t: float | None = No
         up, um = dict(u0, **{u: u0[u] + h}), dict(u0, **{u: u0[u] - h})
         B[:, j] = (model.rhs(t0, x0, params, up) - model.rhs(t0, x0, params, um)) / (2 * h)
         D[:, j] = (model.outputs_at(t0, x0, params, up)[yi] - model.outputs_at(t0, x0, params, um)[yi]) / (2 * h)
+    _check_finite(A, B, C, D, list(model.states), list(inputs), list(outputs))
     return LinearModel(A, B, C, D, list(model.states), list(inputs), list(outputs), x0, u0, t0)
+
+
+def _check_finite(A, B, C, D, states, inputs, outputs) -> None:
+    """Matrices with inf or NaN (a law divided by a parameter set to 0) are an error naming the first entry:
+    they were printed with exit code 0."""
+    for name, M, rows, cols in (("A", A, [f"der({s})" for s in states], states), ("B", B, [f"der({s})" for s in states],
+                                inputs), ("C", C, outputs, states), ("D", D, outputs, inputs)):
+        bad = np.argwhere(~np.isfinite(M))
+        if bad.size:
+            i, j = bad[0]
+            raise BgcError(f"the linearisation is not finite: {name}[{i}, {j}] = {M[i, j]:g} "
+                           f"(d {rows[i]}/d {cols[j]})", hint="a law divides by zero or leaves the real numbers "
+                           "at this point: check the parameters and the operating point")
 
 
 def symbolic(path, inputs: list[str], outputs: list[str], model: str | None = None, max_states: int = 8, *,

@@ -122,3 +122,20 @@ def test_an_operating_point_that_is_not_one_is_an_error(at, message):
     with pytest.raises(bgc.BgcError) as exc:
         linearize(model, ["Qin"], ["level"], **at)
     assert message in exc.value.message and exc.value.hint
+
+
+def test_matrices_that_are_not_finite_are_an_error():
+    """m = 0 divides by zero in der(mass.p): A held -inf, printed with exit code 0."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(bgc.BgcError) as exc:
+        linearize(model, ["F"], ["x"], params={"m": 0.0})
+    e = exc.value
+    assert "A[0, 0] = -inf" in e.message and "d der(mass.p)/d mass.p" in e.message and e.hint
+
+
+def test_a_solver_failure_on_the_way_to_the_point_is_a_user_error():
+    """--at t=1 with m = 0: the run to t = 1 fails; it was `bgc: internal error: SolverError`, exit 2."""
+    r = run_cli("linearize", EXAMPLES / "mass_spring_damper.bg", "--inputs", "F", "--outputs", "x", "--param", "m=0",
+                "--at", "t=1")
+    assert r.returncode == 1 and "internal error" not in r.stderr
+    assert r.stderr.startswith("bgc: error: --at t=1: the run to the operating point failed: solver failed"), r.stderr
