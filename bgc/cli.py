@@ -76,7 +76,7 @@ def _read_input_csv(path: str, name: str):
     """An input series from a CSV file with the header `time,value`: finite numbers, times not
     decreasing; a bad row is an error at its line (FILE:LINE:COL)."""
     try:
-        with open(path, newline="") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:    # (-sig: Excel's byte order mark)
             return _input_samples(path, name, csv.reader(fh))
     except OSError as exc:
         raise BgcError(f"cannot read input file for `{name}`: {exc.strerror}", Loc(path)) from None
@@ -121,11 +121,19 @@ def _csv_number(what: str, column: str, cell: str, loc: Loc) -> float:
     return x
 
 
+def _once(out: dict, name: str, text: str, what: str, given: dict) -> None:
+    """A name set twice on one command line is an error (the last one won without a word)."""
+    if name in out:
+        raise BgcError(f"--{what} {name} is given twice ({given[name]}, then {text})", hint="keep one of them")
+    given[name] = text
+
+
 def _numbers(items: list[str], what: str) -> dict[str, float]:
     """`--param NAME=VALUE` options as numbers."""
-    out = {}
+    out, given = {}, {}
     for text in items:
         name, value = _parse_assignment(text, what)
+        _once(out, name, text, what, given)
         try:
             out[name] = float(value)
         except ValueError:
@@ -135,9 +143,12 @@ def _numbers(items: list[str], what: str) -> dict[str, float]:
 
 def _simulate_inputs(items: list[str]) -> tuple[dict, list[str]]:
     """`--input NAME=VALUE|FILE.csv` options: the inputs, and the files they were read from."""
-    inputs, files = {}, []
+    inputs, files, given = {}, [], {}
     for text in items:
         name, value = _parse_assignment(text, "input")
+        _once(inputs, name, text, "input", given)
+        if not value:
+            raise BgcError(f"--input {text} gives no value", hint=f"write --input {name}=VALUE or {name}=FILE.csv")
         try:
             inputs[name] = float(value)
         except ValueError:
@@ -174,12 +185,29 @@ def _check_outputs(args, outputs: dict[str, str | None], inputs=()) -> None:
                 raise BgcError(f"{flag} and {other} name the same file {path}")
 
 
+def _check_image(flag: str, path: str | None) -> None:
+    """A plot file names its format: matplotlib adds `.png` to a name without a suffix (and so wrote
+    `pp.png` over a file the output check never saw) and refuses a suffix it cannot write."""
+    if not path:
+        return
+    from matplotlib.backend_bases import FigureCanvasBase
+
+    formats = FigureCanvasBase.get_supported_filetypes()
+    suffix = os.path.splitext(path)[1].lower()
+    if not suffix:
+        raise BgcError(f"{flag} {path}: name the image file with its format", hint=f"e.g. {flag} {path}.png")
+    if suffix[1:] not in formats:
+        raise BgcError(f"{flag} {path}: `{suffix}` is not an image format matplotlib writes",
+                       hint="formats: " + ", ".join(sorted(formats)))
+
+
 def cmd_simulate(args) -> int:
     import bgc
 
     params = _numbers(args.param, "param")
     inputs, input_files = _simulate_inputs(args.input)
     _check_outputs(args, {"--out": args.out, "--plot": args.plot}, input_files)
+    _check_image("--plot", args.plot)
     model = bgc.compile(args.file, model=args.model, linear_solver=args.linear_solver,
                         sensitivities=False)   # a run needs no sensitivity code: about 2/3 of the compile
     _check_names(model, params, inputs)
@@ -188,6 +216,7 @@ def cmd_simulate(args) -> int:
                                 rtol=args.rtol, atol=args.atol, progress=_show_progress(args),
                                 events=args.events)
         status = 0
+        _warn_non_finite(result)
     except bgc.SolverError as exc:
         print(f"bgc: error: {exc}", file=sys.stderr)
         result, status = exc.result, 1
@@ -200,15 +229,27 @@ def cmd_simulate(args) -> int:
     return status
 
 
+def _warn_non_finite(result) -> None:
+    """A warning for each column that is NaN or inf somewhere (an output's law, sqrt of a negative or
+    1/0, while the states stay finite): where it starts and how often.  The CSV keeps the values."""
+    for name in result.names:
+        bad = np.flatnonzero(~np.isfinite(result[name]))
+        if bad.size:
+            k = bad[0]
+            print(f"warning: output `{name}` is {result[name][k]:g} at t = {result.time[k]:g} "
+                  f"({bad.size} of {result.time.size} output times)", file=sys.stderr)
+
+
 def _show_progress(args) -> bool:
     """Whether to draw a progress bar: on a terminal (stderr) unless --quiet, and with --progress always."""
     return not args.quiet and (args.progress or sys.stderr.isatty())
 
 
 def _mapping(items: list[str], what: str) -> dict[str, str]:
-    out = {}
+    out, given = {}, {}
     for text in items:
         name, column = _parse_assignment(text, what)
+        _once(out, name, text, what, given)
         out[name] = column
     return out
 
@@ -220,6 +261,11 @@ def cmd_calibrate(args) -> int:
 
     if not args.output:
         raise BgcError("calibrate needs at least one --output MODEL_OUTPUT=DATA_COLUMN")
+    if args.max_effects < 1:       # (it ran no diagnosis and said that no candidate explains the rest)
+        raise BgcError(f"--max-effects {args.max_effects}: the diagnosis adds at most N effects, N >= 1",
+                       hint="leave --diagnose out to fit only")
+    if args.multistart < 0:
+        raise BgcError(f"--multistart {args.multistart}: the number of extra starts must be >= 0")
     families = None
     if args.effects:
         families = [f.strip() for f in args.effects.split(",") if f.strip()]
@@ -313,6 +359,7 @@ def cmd_linearize(args) -> int:
     values = _numbers(args.input, "input")
     params = _numbers(args.param, "param")
     _check_outputs(args, {"--bode": args.bode})
+    _check_image("--bode", args.bode)
     model = bgc.compile(args.file, model=args.model)
     lin = linearize(model, inputs, outputs, t=t, x=x, input_values=values, params=params)
     print(lin.format())
@@ -369,6 +416,8 @@ def cmd_export_fmu(args) -> int:
     import bgc
 
     _check_outputs(args, {"-o": args.output})
+    if os.path.splitext(args.output)[1].lower() != ".fmu":
+        raise BgcError(f"-o {args.output}: an FMU file ends in .fmu", hint="name it e.g. Model.fmu")
     path = bgc.export_fmu(args.file, args.output, model=args.model, force=args.force)
     print(f"wrote {path} (FMI 2.0, Model Exchange and Co-Simulation, linux64)")
     return 0

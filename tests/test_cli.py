@@ -388,3 +388,108 @@ def test_check_stops_at_the_error_limit(tmp_path):
     assert located[0].startswith(f"{path}:2:15: error: unknown name `u0`")
     assert located[-1].startswith(f"{path}:21:16: error: unknown name `u19`") and len(located) == 20
     assert lines[-2:] == ["bgc: error: too many errors, stopping", "20 errors"]
+
+
+def test_an_input_csv_saved_by_excel_is_read(tmp_path):
+    """Excel's `CSV UTF-8` starts the file with a byte order mark and ends lines with CRLF: the header
+    read as `\\ufefftime` and the run stopped at `must start with the header time,value`."""
+    data = tmp_path / "force.csv"
+    data.write_bytes(b"\xef\xbb\xbftime,value\r\n0,2\r\n100,2\r\n")
+    out = tmp_path / "o.csv"
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--t-end", "60", "--dt", "1", "--input", f"F={data}",
+            "--out", out)
+    assert r.returncode == 0, r.stderr
+    header = out.read_text().splitlines()[0].split(",")
+    x = np.loadtxt(out, delimiter=",", skiprows=1)[:, header.index("x")]
+    assert x[-1] == pytest.approx(2 / 200, rel=1e-6)        # the static deflection F/k of the 2 N step
+
+
+def test_an_input_without_a_value_is_an_error_naming_it():
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--input", "F=")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith("bgc: error: --input F= gives no value"), r.stderr
+
+
+@pytest.mark.parametrize("command, flag", [("simulate", "--plot"), ("linearize", "--bode")])
+def test_a_plot_path_without_an_image_suffix_is_refused_before_the_run(tmp_path, command, flag):
+    """`--plot pp` wrote pp.png (matplotlib adds the suffix) over an existing pp.png without --force;
+    `--plot p.txt` failed only after the run had written its CSV."""
+    kept = tmp_path / "pp.png"
+    kept.write_text("precious")
+    extra = ["--inputs", "F", "--outputs", "x"] if command == "linearize" else ["--out", tmp_path / "o.csv"]
+    r = bgc(command, EXAMPLES / "mass_spring_damper.bg", *extra, flag, tmp_path / "pp")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: {flag} {tmp_path / 'pp'}: name the image file with its format"), r.stderr
+    assert kept.read_text() == "precious" and not (tmp_path / "o.csv").exists()
+    r = bgc(command, EXAMPLES / "mass_spring_damper.bg", *extra, flag, tmp_path / "p.txt")
+    assert r.returncode == 1 and "`.txt` is not an image format" in r.stderr and not (tmp_path / "o.csv").exists()
+
+
+@pytest.mark.parametrize("name", ["Model", "Model.zip"])
+def test_an_fmu_file_is_named_fmu(tmp_path, name):
+    """`export-fmu -o Model` wrote an FMU named `Model` (and `-o Model.zip` one named .zip), which FMI
+    importers do not open: the name must end in .fmu, checked before anything is built."""
+    r = bgc("export-fmu", EXAMPLES / "mass_spring_damper.bg", "-o", tmp_path / name)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: -o {tmp_path / name}: an FMU file ends in .fmu"), r.stderr
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_output_that_is_not_a_number_is_a_warning(tmp_path):
+    """An output's law may leave the real numbers (sqrt of a negative, 1/0) while the states stay fine:
+    the CSV held nan and inf with exit code 0 and no word; now a warning names each such output, where it
+    starts and how often (the CSV still holds the values, as computed)."""
+    path = write(tmp_path, "model NanOut\n  Se f(e = 1);\n  C fed(c = 1, q0 = 0);\n  R d(r = 1);\n  1 j;\n"
+                           "  bond f -> j;\n  bond j -> fed;\n  bond j -> d;\n  output inv = 1/fed.q \"1/m\";\n"
+                           "  output root = sqrt(fed.q - 0.5) \"m\";\n  output fine = fed.q \"m\";\nend NanOut;\n")
+    out = tmp_path / "o.csv"
+    r = bgc("simulate", path, "--t-end", "1", "--dt", "0.25", "--out", out)
+    assert r.returncode == 0, r.stderr
+    # fed.q = 1 - exp(-t): sqrt(fed.q - 0.5) is nan until t = ln 2 = 0.69 (3 of the 5 rows), 1/fed.q inf at t = 0
+    assert r.stderr.splitlines() == ["warning: output `inv` is inf at t = 0 (1 of 5 output times)",
+                                     "warning: output `root` is nan at t = 0 (3 of 5 output times)"]
+    assert "nan" in out.read_text()
+
+
+@pytest.mark.parametrize("option, message", [
+    (["--diagnose", "--max-effects", "0"], "--max-effects 0: the diagnosis adds at most N effects, N >= 1"),
+    (["--diagnose", "--max-effects", "-1"], "--max-effects -1: the diagnosis adds at most N effects, N >= 1"),
+    (["--multistart", "-1"], "--multistart -1: the number of extra starts must be >= 0"),
+])
+def test_calibrate_refuses_negative_counts(tmp_path, option, message):
+    """`--diagnose --max-effects -1` ran no diagnosis and said `no candidate in the library explains the
+    rest` with exit 0; `--multistart -1` ran as 0."""
+    data = tmp_path / "d.csv"
+    data.write_text("time,x\n0,0\n1,0.004\n2,0.005\n3,0.005\n")
+    r = bgc("calibrate", EXAMPLES / "mass_spring_damper.bg", "--data", data, "--output", "x=x", "--fit", "k=10:1000",
+            *option)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: {message}"), r.stderr
+
+
+@pytest.mark.parametrize("options, message", [
+    (["--param", "k=100", "--param", "k=400"], "--param k is given twice (k=100, then k=400)"),
+    (["--input", "F=1", "--input", "F=2"], "--input F is given twice (F=1, then F=2)"),
+])
+def test_an_option_given_twice_for_one_name_is_an_error(options, message):
+    """`--param k=100 --param k=400` simulated k = 400 without a word: one of the two is a mistake."""
+    r = bgc("simulate", EXAMPLES / "mass_spring_damper.bg", "--t-end", "1", *options)
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert r.stderr.startswith(f"bgc: error: {message}"), r.stderr
+
+
+def test_calibrate_refuses_an_output_mapped_twice(tmp_path):
+    data = tmp_path / "d.csv"
+    data.write_text("time,x,y\n0,0,0\n1,0.004,0\n2,0.005,0\n")
+    r = bgc("calibrate", EXAMPLES / "mass_spring_damper.bg", "--data", data, "--output", "x=x", "--output", "x=y",
+            "--fit", "k=10:1000")
+    assert r.returncode == 1 and r.stderr.startswith("bgc: error: --output x is given twice (x=x, then x=y)")
+
+
+def test_calibrate_refuses_a_parameter_fitted_twice(tmp_path):
+    """`--fit k=10:1000 --fit k=1:2` fitted k as two unknowns of one least-squares problem, exit 0."""
+    data = tmp_path / "d.csv"
+    data.write_text("time,x\n0,0\n1,0.004\n2,0.005\n")
+    r = bgc("calibrate", EXAMPLES / "mass_spring_damper.bg", "--data", data, "--output", "x=x", "--fit", "k=10:1000",
+            "--fit", "k=1:2")
+    assert r.returncode == 1 and r.stderr.startswith("bgc: error: --fit k is given twice"), r.stderr

@@ -97,3 +97,45 @@ def test_linearize_command(tmp_path):
     assert "G[x <- F](s) = 1/(b*s + k + m*s**2)" in r.stdout and (tmp_path / "b.png").exists()
     bad = run_cli("linearize", EXAMPLES / "mass_spring_damper.bg", "--inputs", "Q", "--outputs", "x")
     assert bad.returncode == 1 and "no input `Q`" in bad.stderr
+
+
+def test_the_operating_point_starts_from_the_start_values_given():
+    """--param h0=0.5 without --at: the point is the start the parameters give (tank.q = area * h0),
+    not the file's default start (it was: the matrices of the tank at h0 = 0.2, with exit code 0)."""
+    model = bgc.compile(EXAMPLES / "orifice_tank.bg")
+    lin = linearize(model, ["Qin"], ["level"], params={"h0": 0.5})
+    assert lin.t0 == 0.0 and lin.x0[0] == pytest.approx(0.05 * 0.5, rel=1e-12)
+    q = 0.6 * 2e-4 * math.sqrt(2 * G * 0.5)              # the orifice flow at h = 0.5 m
+    assert lin.A[0, 0] == pytest.approx(-q / (2 * 0.5 * 0.05), rel=1e-5)
+    lin = linearize(model, ["Qin"], ["level"], params={"tank.q0": 0.01})   # a start value itself
+    assert lin.x0[0] == pytest.approx(0.01, rel=1e-12)
+
+
+@pytest.mark.parametrize("at, message", [
+    ({"t": -1.0}, "t = -1 is before the start"),
+    ({"x": {"tank.q": math.nan}}, "`tank.q` = nan is not a finite number"),
+    ({"x": {"tank.q": math.inf}}, "`tank.q` = inf is not a finite number"),
+])
+def test_an_operating_point_that_is_not_one_is_an_error(at, message):
+    """A negative time was linearised at t = 0, a NaN state gave NaN matrices: both with exit code 0."""
+    model = bgc.compile(EXAMPLES / "orifice_tank.bg")
+    with pytest.raises(bgc.BgcError) as exc:
+        linearize(model, ["Qin"], ["level"], **at)
+    assert message in exc.value.message and exc.value.hint
+
+
+def test_matrices_that_are_not_finite_are_an_error():
+    """m = 0 divides by zero in der(mass.p): A held -inf, printed with exit code 0."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(bgc.BgcError) as exc:
+        linearize(model, ["F"], ["x"], params={"m": 0.0})
+    e = exc.value
+    assert "A[0, 0] = -inf" in e.message and "d der(mass.p)/d mass.p" in e.message and e.hint
+
+
+def test_a_solver_failure_on_the_way_to_the_point_is_a_user_error():
+    """--at t=1 with m = 0: the run to t = 1 fails; it was `bgc: internal error: SolverError`, exit 2."""
+    r = run_cli("linearize", EXAMPLES / "mass_spring_damper.bg", "--inputs", "F", "--outputs", "x", "--param", "m=0",
+                "--at", "t=1")
+    assert r.returncode == 1 and "internal error" not in r.stderr
+    assert r.stderr.startswith("bgc: error: --at t=1: the run to the operating point failed: solver failed"), r.stderr

@@ -30,6 +30,13 @@ class Dataset:
                      if ":" in name else "")
             raise BgcError(f"{self.path}: no column `{name}`", None,
                            hint="columns: " + ", ".join(["time"] + list(self.columns)) + holds)
+        bad = np.flatnonzero(~np.isfinite(self.columns[name]))    # a NaN made every residual NaN, exit 0
+        if bad.size:
+            k = int(bad[0])
+            value = self.columns[name][k]
+            raise BgcError(f"column `{name}` holds {value:g} at time {self.time[k]:g} (data row {k + 1})",
+                           Loc(self.path, k + 2, 1) if str(self.path).endswith(".csv") else Loc(str(self.path)),
+                           hint="fill the gap or cut the record; every row of the columns used must be a number")
         return self.columns[name]
 
     def input_series(self, name: str) -> tuple[np.ndarray, np.ndarray]:
@@ -80,7 +87,7 @@ def load_data(path) -> Dataset:
 def _read_csv(path: str):
     """Header row of names, then rows of numbers; a column with a non-number is kept out (None)."""
     try:
-        with open(path, newline="", encoding="utf-8") as fh:
+        with open(path, newline="", encoding="utf-8-sig") as fh:   # (-sig: a byte order mark)
             rows = [r for r in csv.reader(fh) if r]
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
         raise BgcError(f"cannot read data file {path}: {exc}") from None
