@@ -539,7 +539,7 @@ class Model:
             t1 = _finite("t_end", self.experiment.get("t_end", 1.0) if t_end is None else t_end)
             h = _finite("dt", self.experiment.get("dt", (t1 - t0) / 500) if dt is None else dt)
             if not (h > 0 and t1 > t0):
-                raise ValueError("need t_end > t_start and dt > 0")
+                raise ValueError(f"need t_end > t_start and dt > 0, got t_start = {t0:g}, t_end = {t1:g}, dt = {h:g}")
             n = math.floor((t1 - t0) / h + 1e-9) + 1
             _check_result_size(n, columns, max_bytes, f"t_start = {t0:g} to t_end = {t1:g} every dt = {h:g}")
             times = t0 + h * np.arange(n)

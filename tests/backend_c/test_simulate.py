@@ -547,6 +547,13 @@ end Top;
     assert list(r["s.c.q"]) == pytest.approx([0.0, 6.0], rel=1e-9)
     assert model.simulate(t_end=1, dt=1, params={"b": 5.0})["y"][-1] == 10.0
 
+def test_an_empty_output_grid_names_the_values_given():
+    """The refusal of t_end <= t_start or dt <= 0 said only the rule; it names the values now."""
+    model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")
+    with pytest.raises(ValueError, match=r"^need t_end > t_start and dt > 0, got t_start = 0, t_end = -1, dt = 0.1$"):
+        model.simulate(t_end=-1, dt=0.1)
+
+
 def test_non_finite_input_samples_are_refused():
     """Issue 8.6: a NaN or inf sample time or value ran with a garbage input; name the input and the sample."""
     model = bgc.compile(EXAMPLES / "mass_spring_damper.bg")

@@ -196,6 +196,9 @@ def test_the_cli_refuses_bad_requests_before_compiling(tmp_path, capsys):
     assert "need a .parquet table" in capsys.readouterr().err
     assert main(base + ["--out", str(tmp_path / "s.txt")]) == 1
     assert "write a .parquet or a .csv file" in capsys.readouterr().err
+    assert main(base + ["--out", str(tmp_path / "UP.CSV")]) == 0     # a suffix in capitals is the same format
+    capsys.readouterr()
+    assert (tmp_path / "UP.CSV").read_text().splitlines()[0].startswith("run,k,")
     force = tmp_path / "F.csv"
     force.write_text("time,value\n0,1\n1,2\n")
     assert main(base + ["--input", f"F={force}", "--out", str(force), "--force"]) == 1

@@ -122,6 +122,8 @@ def parse_fit(spec: str, model) -> FitParam:
             lo, hi = float(lo_s) if lo_s else -math.inf, float(hi_s) if hi_s else math.inf
         except ValueError:
             raise BgcError(f"--fit {spec}: bounds must read LO:HI") from None
+        if math.isnan(lo) or math.isnan(hi):
+            raise BgcError(f"--fit {spec}: a bound is nan", hint="give numbers, or leave a side empty for no bound")
         if not lo < hi:
             raise BgcError(f"--fit {spec}: the lower bound must be below the upper")
     initial = float(model.parameters[name])

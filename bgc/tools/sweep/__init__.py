@@ -67,7 +67,7 @@ class SweepResult:
 
     def write(self, path) -> None:
         """A .parquet (pyarrow; trajectories as list columns) or .csv file of the table."""
-        if str(path).endswith(".parquet"):
+        if str(path).lower().endswith(".parquet"):
             self.to_parquet(path)
         else:
             self.to_csv(path)
@@ -273,9 +273,9 @@ def sweep(model_path=None, *, source: str | None = None, model: str | None = Non
     from ...output_paths import check_output_file
 
     if out is not None:
-        if not str(out).endswith((".parquet", ".csv")):
+        if not str(out).lower().endswith((".parquet", ".csv")):
             raise BgcError(f"--out {out}: write a .parquet or a .csv file")
-        if keep_trajectories and not str(out).endswith(".parquet"):
+        if keep_trajectories and not str(out).lower().endswith(".parquet"):
             raise BgcError(f"--out {out}: trajectories need a .parquet table (a CSV cell holds one number)")
         check_output_file("--out", out, force, [(model_path, "the model source"), *protected])
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:

@@ -29,3 +29,19 @@ def test_a_csv_saved_by_excel_is_read(tmp_path):
     path.write_bytes(b"\xef\xbb\xbftime,y\r\n0,1.5\r\n1,2.5\r\n2,3.5\r\n")
     data = load_data(path)
     assert np.array_equal(data.time, [0, 1, 2]) and np.array_equal(data.column("y"), [1.5, 2.5, 3.5])
+
+
+@pytest.mark.parametrize("spec, message", [
+    ("m=nan:10", "a bound is nan"),
+    ("m=5:1", "the lower bound must be below the upper"),
+    ("m=1-2", "bounds must read LO:HI"),
+])
+def test_a_bad_fit_bound_says_what_is_wrong(spec, message):
+    """`--fit k=nan:10` said "the lower bound must be below the upper": it names the nan now."""
+    import bgc
+    from bgc.tools.calibrate.loop import parse_fit
+
+    model = bgc.compile(source="model M\n  parameter m = 2;\n  Se s(e = 1);\n  I mass(m = m);\n  1 j;\n"
+                               "  bond s -> j;\n  bond j -> mass;\n  output v = mass.f;\nend M;\n")
+    with pytest.raises(BgcError, match=message):
+        parse_fit(spec, model)
