@@ -221,3 +221,13 @@ def test_a_metric_that_is_not_a_finite_number_fails_its_row():
     assert bad["status"] == "error" and "`compliance` is inf" in bad["error"] and math.isnan(bad["compliance"])
     assert good["status"] == "ok" and good["compliance"] == 1 / 200.0 and np.isfinite(good["log_low"])
     assert good["peak"] == pytest.approx(max(bgc.compile(MSD).simulate(t_end=0.5, dt=0.05)["x"]), rel=1e-12)
+
+
+def test_a_model_with_only_start_values_names_them_in_the_hint(tmp_path):
+    """The hint read `parameters: ; inputs: none` for a model whose only parameters are start values."""
+    path = tmp_path / "t.bg"
+    path.write_text("model T\n  C c(c = 1);\n  R r(r = 1);\n  0 j;\n  bond j -> c;\n  bond j -> r;\n"
+                    "  output q = c.q;\nend T;\n")
+    with pytest.raises(BgcError) as err:
+        sweep(str(path), params={"zzz": [1.0]}, t_end=0.1, workers=1)
+    assert "parameters: none but start values (c.q0); inputs: none" in err.value.hint

@@ -226,7 +226,8 @@ def _check_names(model, axes, dists, inputs: dict) -> None:
         close = difflib.get_close_matches(name, list(model.parameters) + list(model.inputs), n=3, cutoff=0.6)
         raise BgcError(f"the model has no parameter or input `{name}`",
                        hint=f"did you mean {', '.join(close)}?" if close else
-                       "parameters: " + ", ".join(p for p in model.parameters if "." not in p)
+                       "parameters: " + (", ".join(p for p in model.parameters if "." not in p)
+                                         or "none but start values (" + ", ".join(list(model.parameters)[:4]) + ")")
                        + "; inputs: " + (", ".join(model.inputs) or "none") + " (bgc check MODEL shows the model)")
     for name in inputs:
         if name not in model.inputs:
