@@ -8,7 +8,7 @@ import lark
 from lark import Token, Transformer_NonRecursive, v_args
 
 from ..resources import grammar_path
-from . import ast
+from . import ast, fastparse
 from ..diagnostics import BgcError, ErrorCollector, Loc, register_source
 
 
@@ -54,6 +54,17 @@ def parse_source(text: str, path: str = "<string>") -> ast.SourceFile:
     up to the error limit, as one `BgcErrors` when there are several)."""
     register_source(path, text)
     try:
+        sf = fastparse.parse(text, path)
+    except (fastparse.Unsupported, RecursionError):
+        sf = parse_with_lark(text, path)
+    ast.check_nesting(sf)
+    return sf
+
+
+def parse_with_lark(text: str, path: str = "<string>") -> ast.SourceFile:
+    """Source text -> SourceFile by lark's LALR parser and `_ToAst`: the reference parser, which
+    `parse_source` uses for what the fast parser leaves to it (every text with a syntax error)."""
+    try:
         tree = _parser().parse(text)
     except lark.UnexpectedInput:
         _raise_syntax_errors(text, path)
@@ -63,7 +74,6 @@ def parse_source(text: str, path: str = "<string>") -> ast.SourceFile:
         if isinstance(exc.orig_exc, BgcError):
             raise exc.orig_exc from None
         raise
-    ast.check_nesting(sf)
     return sf
 
 
