@@ -7,7 +7,12 @@ Both use this version's codegen (a value computed once, tables for the parameter
 printer's own _print): the ratios are those of the build alone; docs/compiler.md gives the whole
 compile against the bgc before (measured with that version's checkout).
 
-    python bench/bench_compile.py [--sizes 100,1000,10000] [--machines] [--old-above 3000]
+    python bench/bench_compile.py [--sizes 100,1000,10000] [--machines] [--old-above 3000] [--repeat 3]
+                                  [--cold-runtime]
+
+bgc's runtime objects (driver.c and bgc_support.c at -O3, about 0.7 s of gcc) are compiled once per bgc
+version into the cache and linked into every model: the run builds them once first (and says how long
+that took), so that each case measures a model's compile; `--cold-runtime` counts them in every case.
 
 Targets of issue 13: 100 stages <= 0.5 s, 1 000 <= 3 s, 10 000 <= 30 s (whole compile).
 """
@@ -33,9 +38,23 @@ from bench_chain import chain_source  # noqa: E402
 TARGETS = {100: 0.5, 1000: 3.0, 10000: 30.0}
 
 
-def compile_once(label: str, source: str | None, path: str | None, old: bool) -> dict:
-    """One cold compile (a fresh cache) with the new or the old build; pass times and the model."""
+def build_runtime() -> tuple[Path, float]:
+    """bgc's runtime objects (driver.o, bgc_support.o: compiled once per bgc version into the cache)
+    in a cache folder of their own; the folder and the seconds it took (the compile of a 1-stage chain,
+    which is mostly the runtime's)."""
+    cache = Path(tempfile.mkdtemp(prefix="bgc-bench-runtime-"))
+    os.environ["BGC_CACHE_DIR"] = str(cache)
+    t0 = time.perf_counter()
+    run(source=chain_source(1))
+    return cache / f".runtime-{build.compiler_fingerprint()}", time.perf_counter() - t0
+
+
+def compile_once(label: str, source: str | None, path: str | None, old: bool, runtime: Path | None) -> dict:
+    """One cold compile (a fresh cache, holding only bgc's runtime objects when `runtime` is given)
+    with the new or the old build; pass times and the model."""
     cache = tempfile.mkdtemp(prefix="bgc-bench-compile-")
+    if runtime is not None:
+        shutil.copytree(runtime, Path(cache) / runtime.name)
     os.environ["BGC_CACHE_DIR"] = cache
     saved = build.PARALLEL_BUILD, emit.MAX_UNITS, build.unit_opt
     build.PARALLEL_BUILD, emit.MAX_UNITS = (False, 1) if old else (True, saved[1])
@@ -74,7 +93,16 @@ def main(argv=None):
     ap.add_argument("--machines", action="store_true", help="also the excavator and the LUDV boom")
     ap.add_argument("--old-above", type=int, default=3000, help="skip the old build above this many stages")
     ap.add_argument("--t-end", type=float, default=2.0)
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="compile each case this many times and keep the fastest (a shared machine's load "
+                         "only ever adds time)")
+    ap.add_argument("--cold-runtime", action="store_true",
+                    help="also compile bgc's runtime objects in every compile (a first compile after "
+                         "installing bgc), instead of once per run")
     args = ap.parse_args(argv)
+    runtime, runtime_s = (None, None) if args.cold_runtime else build_runtime()
+    if runtime_s is not None:
+        print(f"  runtime objects (driver.c, bgc_support.c; once per bgc version): {runtime_s:.2f} s", file=sys.stderr)
     cases = [(f"chain N={n}", chain_source(int(n)), None, int(n)) for n in args.sizes.split(",")]
     if args.machines:
         cases += [(name, None, str(ROOT / "machines" / f"{name}.bg"), None)
@@ -84,7 +112,11 @@ def main(argv=None):
         for old in (True, False):
             if old and n is not None and n > args.old_above:
                 continue
-            r = compile_once(label, source, path, old)
+            tries = [compile_once(label, source, path, old, runtime) for _ in range(args.repeat)]
+            r = min(tries, key=lambda t: t["total"])
+            for t in tries:
+                if t is not r:
+                    shutil.rmtree(t["cache"], ignore_errors=True)
             t_end = args.t_end if n else float(r["model"].experiment.get("t_end", 1.0))
             r["sim"] = sim_time(r["model"], t_end, repeat=3 if (n or 0) <= 1000 else 1)
             r["target"] = TARGETS.get(n)
@@ -111,7 +143,14 @@ def main(argv=None):
                   f"build pass (gcc, link) "
                   f"{o['timings']['build'] / n['timings']['build']:5.2f}x, simulation {o['sim'] / n['sim']:5.2f}x")
     print(f"({build._jobs()} cores for gcc; the old build compiles one source after the other; wall-clock "
-          "times on a shared machine vary with its load: cpu s is the process's and gcc's CPU time)")
+          "times on a shared machine vary with its load: cpu s is the process's and gcc's CPU time; "
+          f"the fastest of {args.repeat} compile(s) of each case; "
+          + ("every compile builds bgc's runtime objects)" if runtime is None else
+             f"bgc's runtime objects were compiled once, in {runtime_s:.2f} s, before the cases; the old "
+             "build recompiles them in each compile)"))
+    print("targets of issue 13: " + ", ".join(f"{n} stages <= {t:g} s" for n, t in TARGETS.items()))
+    if runtime is not None:
+        shutil.rmtree(runtime.parent, ignore_errors=True)
 
 
 if __name__ == "__main__":

@@ -18,11 +18,11 @@ from sympy.printing.codeprinter import PrintMethodNotImplementedError
 
 from ..middle.equations import Assign, Equations, NewtonBlock
 from ..diagnostics import BgcError
-from ..middle.jacobian import Jacobian, Tangent, tangent_symbol
+from ..middle.jacobian import BIG_MODEL, Jacobian, Tangent, tangent_symbol
 from ..middle.symbols import Interp, T, sym
 
 _CSE_LIMIT = 4000  # expressions; above this, skip the global cse (its cost grows fast)
-_BIG_MODEL = 1500  # blocks; above this, temporaries go to an array and functions are split
+_BIG_MODEL = BIG_MODEL  # blocks; above this, temporaries go to an array and functions are split (no tangent)
 
 
 @dataclass

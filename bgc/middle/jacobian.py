@@ -58,6 +58,9 @@ def _product(a: sp.Expr, b: sp.Expr) -> sp.Expr:
     return a * b
 
 
+#: blocks (the model's and its Jacobian's); above this, codegen keeps temporaries in an array and splits
+#: functions into chunks (backend_c/emit.py), and no sensitivity code is generated (nor derived here)
+BIG_MODEL = 1500
 _MAX_SYMBOLIC_SIZE = 2   # unknowns; larger blocks get their Jacobian columns by a solve in C
 _TERMWISE_MIN = 16       # terms; a longer sum is differentiated term by term (smaller ones stay factored)
 
@@ -128,12 +131,18 @@ def jacobian(eq: Equations, sensitivities: bool = True) -> Jacobian:
         for j, e in chain(d).items():
             if e != 0:
                 entries[(i, j)] = e
-    return Jacobian(out, entries, tangent=tangent(eq) if sensitivities else None)
+    if not sensitivities:
+        return Jacobian(out, entries)
+    if len(eq.blocks) + len(out) > BIG_MODEL:    # codegen could not use it: do not derive it
+        return Jacobian(out, entries, tangent=Tangent(
+            available=False, reason=f"the model has {len(eq.blocks) + len(out)} blocks with its Jacobian; "
+                                    f"sensitivity code is generated for up to {BIG_MODEL}"))
+    return Jacobian(out, entries, tangent=tangent(eq))
 
 
 # --- parameter sensitivities: the tangent of the whole system ---------------------------------------
 
-_TANGENT_MAX_BLOCKS = 1500   # above this, no sensitivity code (it would double a huge model's build)
+_TANGENT_MAX_BLOCKS = BIG_MODEL   # the model's blocks; above this, no sensitivity code
 
 
 def tangent_symbol(s: sp.Symbol) -> sp.Symbol:
