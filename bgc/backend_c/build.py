@@ -417,11 +417,21 @@ class CSources:
     opt: dict = dataclasses.field(default_factory=dict)
 
 
-def unit_opt(large: bool) -> str:
+#: bytes of generated C above which a large model's units are compiled without optimisation
+HUGE_C_BYTES = 1_000_000
+
+
+def unit_opt(large: bool, huge: bool = False) -> str:
     """The optimisation flags of the generated units (one string, split at spaces): -O2, but -O1 for a
     large model (its code is split into chunk functions over the `work` array: gcc -O2 takes twice as
     long on that long straight-line code, for little speed), without the redundancy elimination and
-    dominator passes whose alias walks over `work` are most of -O1's time there (-35%)."""
+    dominator passes whose alias walks over `work` are most of -O1's time there (-35%); -O0 for a huge
+    one (more than HUGE_C_BYTES of C: the 10 000-stage chain's 6 MB), where -O1 takes 1.7x as long.
+    Every temporary of a large model is a `work[...]` element that gcc must store and reload anyway
+    (`work` may alias the other arrays), and its run time is the linear solver's: the 1 000-stage
+    chain simulated in 0.016 s with -O0 and with -O1 units, a 30 x 30 grid of tanks in 0.23 s with both."""
+    if huge:
+        return "-O0"
     return "-O1 -fno-tree-fre -fno-tree-dominator-opts" if large else "-O2"
 
 
@@ -430,7 +440,8 @@ def generated_sources(cmodel) -> CSources:
     units = cmodel.unit_files()
     files = dict(units)
     files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
-    level = unit_opt(bool(cmodel.info.get("large")))
+    large = bool(cmodel.info.get("large"))
+    level = unit_opt(large, large and sum(map(len, units.values())) > HUGE_C_BYTES)
     opt = {name: level for name in units}
     opt.update({name: RUNTIME_OPT for name in RUNTIME_SOURCES})
     return CSources(files, list(units) + list(RUNTIME_SOURCES), [level, "-g0", "-w"], list(LIBRARIES), opt)

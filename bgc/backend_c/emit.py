@@ -149,11 +149,96 @@ class _Printer(C99CodePrinter):
 
     _print_Float = _double
 
+    # ---- fast paths: sums and products of symbols and numbers (most of a large model), printed as
+    # sympy's printer prints them (the same order of terms and factors, so the same C arithmetic)
+    # without its general term ordering (as_ordered_terms: monomials, complex coefficients), which
+    # was half of codegen; anything else goes to sympy (tests/backend_c/test_emit_printer.py)
+
+    def _print_Add(self, expr, order=None):
+        terms = _simple_sum_terms(expr)
+        if terms is None:
+            return super()._print_Add(expr, order)
+        out = []
+        for term in terms:
+            text = self._print(term)
+            if text.startswith("-"):
+                out += ["-", text[1:]]
+            else:
+                out += ["+", text]
+        return ("" if out[0] == "+" else "-") + " ".join(out[1:])
+
+    def _print_Mul(self, expr, **kwargs):
+        factors = _simple_product_factors(expr)
+        if factors is None:
+            return super()._print_Mul(expr, **kwargs)
+        sign, numerator, denominator = factors
+        text = "*".join(self._print(f) for f in numerator) if numerator else self._print(sp.S.One)
+        if len(denominator) == 1:
+            text += "/" + self._print(denominator[0])
+        elif denominator:
+            text += "/(" + "*".join(self._print(f) for f in denominator) + ")"
+        return sign + text
+
     def _print_BooleanTrue(self, e):
         return "1"
 
     def _print_BooleanFalse(self, e):
         return "0"
+
+
+def _symbol_key(s: sp.Symbol):
+    """Where sympy's printer puts a symbol among the terms of a sum or the factors of a product:
+    the first part of its sort_key (class, name)."""
+    return s.class_key(), s.name
+
+
+def _simple_sum_terms(expr: sp.Add) -> list | None:
+    """The terms of a sum of symbols, number * symbol and at most one number, in the order sympy's
+    printer writes them (Expr.as_ordered_terms: by symbol, the number last, except that `a - c*x`
+    with numbers a > 0 > c keeps a first); None for any other sum."""
+    number, terms = None, []
+    for term in expr.args:
+        if term.is_Number:
+            number = term
+        elif term.is_Symbol:
+            terms.append((_symbol_key(term), term))
+        elif (term.is_Mul and len(term.args) == 2 and term.args[0].is_Number and term.args[1].is_Symbol
+              and (term.args[0].is_Integer or term.args[0].is_Float)):
+            terms.append((_symbol_key(term.args[1]), term))
+        else:
+            return None
+    if number is not None and len(terms) == 1 and terms[0][1].is_Mul and number.is_positive \
+            and terms[0][1].args[0].is_negative:
+        return [number, terms[0][1]]
+    ordered = [t for _, t in sorted(terms, key=lambda kt: kt[0])]
+    return ordered + [number] if number is not None else ordered
+
+
+def _simple_product_factors(expr: sp.Mul) -> tuple | None:
+    """For a product of an integer or float coefficient, symbols and reciprocals of symbols: the sign
+    sympy's printer writes, the factors above the fraction bar (the coefficient first, unless it is
+    +-1 as an integer) and those below, each in sympy's order (by symbol); None for any other product."""
+    args = expr.args
+    coeff = args[0] if args[0].is_Number else None
+    if coeff is not None and not (coeff.is_Integer or coeff.is_Float):
+        return None
+    keyed = []
+    for f in args[1:] if coeff is not None else args:
+        if f.is_Symbol:
+            keyed.append((_symbol_key(f), f, False))
+        elif f.is_Pow and f.base.is_Symbol and f.exp is sp.S.NegativeOne:
+            keyed.append((_symbol_key(f.base), f.base, True))
+        else:
+            return None
+    keyed.sort(key=lambda k: k[0])
+    sign = ""
+    numerator = [f for _, f, below in keyed if not below]
+    if coeff is not None:
+        if coeff.is_negative:
+            sign, coeff = "-", -coeff
+        if coeff is not sp.S.One:
+            numerator.insert(0, coeff)
+    return sign, numerator, [f for _, f, below in keyed if below]
 
 
 class _Body:

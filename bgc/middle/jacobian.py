@@ -46,6 +46,12 @@ class Jacobian:
         return "\n".join(out)
 
 
+def _is_zero(e: sp.Expr) -> bool:
+    """`e == 0`, without sympy's sympify(0) for every expression that is not a number (only a
+    number can equal 0)."""
+    return e.is_Number and e == 0
+
+
 def _product(a: sp.Expr, b: sp.Expr) -> sp.Expr:
     """a * b, without sympy's general multiplication for the common cases of the chain rule: a factor 1,
     and a number times a symbol (built as the Mul sympy would build, numbers first)."""
@@ -98,7 +104,7 @@ def jacobian(eq: Equations, sensitivities: bool = True) -> Jacobian:
                 if not parts:
                     continue
                 ds = derivative(term, s)
-                if ds == 0:
+                if _is_zero(ds):
                     continue
                 for j, g in parts.items():
                     contributions.setdefault(j, []).append(_product(ds, g))
@@ -106,7 +112,7 @@ def jacobian(eq: Equations, sensitivities: bool = True) -> Jacobian:
 
     for b in eq.blocks:
         if isinstance(b, Assign):
-            grad[b.var] = {j: name_entry(b.var, j, e) for j, e in chain(b.expr).items() if e != 0}
+            grad[b.var] = {j: name_entry(b.var, j, e) for j, e in chain(b.expr).items() if not _is_zero(e)}
             continue
         # R(T, z) = 0  =>  dT/dx = -(dR/dT)^-1 dR/dx
         dR = [chain(r, skip=set(b.unknowns)) for r in b.residuals]
@@ -129,7 +135,7 @@ def jacobian(eq: Equations, sensitivities: bool = True) -> Jacobian:
     entries: dict[tuple[int, int], sp.Expr] = {}
     for i, d in enumerate(eq.derivatives):
         for j, e in chain(d).items():
-            if e != 0:
+            if not _is_zero(e):
                 entries[(i, j)] = e
     if not sensitivities:
         return Jacobian(out, entries)
@@ -186,7 +192,7 @@ def _directional(expr: sp.Expr, known: dict, coefficients: list | None = None) -
     for term in terms:
         for s in sorted(term.free_symbols & known.keys(), key=lambda s: s.name):
             ds = derivative(term, s)
-            if ds == 0:
+            if _is_zero(ds):
                 continue
             if coefficients is not None and not (ds.is_Symbol or ds.is_Number):
                 c = sp.Symbol(f"d#{len(coefficients)}/d({s.name})", real=True)
@@ -212,14 +218,14 @@ def tangent(eq: Equations) -> Tangent:
         for b in eq.blocks:
             if isinstance(b, Assign):
                 d = _directional(b.expr, known, coefficients)
-                if d != 0:
+                if not _is_zero(d):
                     out.blocks.append(Assign(tangent_symbol(b.var), d))
                     known[b.var] = tangent_symbol(b.var)
                 continue
             # R(T, z) = 0  =>  dR/dT . sens(T) = -dR/dz . sens(z)
             outside = {s: v for s, v in known.items() if s not in set(b.unknowns)}
             rhs = [-_directional(r, outside, coefficients) for r in b.residuals]
-            if all(r == 0 for r in rhs):
+            if all(_is_zero(r) for r in rhs):
                 continue
             targets = [tangent_symbol(u) for u in b.unknowns]
             out.blocks.append(JacSolve(b.jacobian, {0: rhs}, {0: targets}))
