@@ -179,6 +179,11 @@ class _Printer(C99CodePrinter):
             text += "/(" + "*".join(self._print(f) for f in denominator) + ")"
         return sign + text
 
+    def _print_Pow(self, expr):
+        if expr.exp is sp.S.NegativeOne and expr.base.is_Symbol:   # as sympy's C printer writes 1/x
+            return "1.0/" + self._print(expr.base)
+        return super()._print_Pow(expr)
+
     def _print_BooleanTrue(self, e):
         return "1"
 

@@ -1,7 +1,8 @@
-"""The C printer's fast paths for sums and products (emit._Printer._print_Add, _print_Mul) write the
-same text as sympy's C99 printer -- the same order of terms and factors, hence the same arithmetic in
-the generated C and the same numbers -- on every expression of the examples, of a chain and a grid of
-tanks, and on seeded random sums and products of symbols, numbers and reciprocals."""
+"""The C printer's fast paths for sums, products and reciprocals (emit._Printer._print_Add, _print_Mul,
+_print_Pow) write the same text as sympy's C99 printer -- the same order of terms and factors, hence
+the same arithmetic in the generated C and the same numbers -- on every expression of the examples,
+of a chain and a grid of tanks, and on seeded random sums and products of symbols, numbers and
+reciprocals."""
 import random
 import sys
 from pathlib import Path
@@ -35,6 +36,9 @@ class _SympyPrinter(emit._Printer):
 
     def _print_Mul(self, expr, **kwargs):
         return C99CodePrinter._print_Mul(self, expr, **kwargs)
+
+    def _print_Pow(self, expr):
+        return C99CodePrinter._print_Pow(self, expr)
 
 
 def _assert_same(exprs) -> int:
