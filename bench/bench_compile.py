@@ -1,7 +1,7 @@
 """Benchmark: the whole compile (every pass, gcc included) of the chain of N I-C-R stages and of the
 machines, with bgc's build and with the old one (one translation unit at -O2 through cffi and
 setuptools, the runtime recompiled each time: `build.PARALLEL_BUILD = False`, `emit.MAX_UNITS = 1`),
-in the same run, each from a cold cache; then the simulation time of each library (the -O1 units of
+in the same run, each from a cold cache; then the simulation time of each library (the -O0 units of
 a large model against the old -O2 one).  Prints seconds per pass and the ratios; no thresholds.
 Both use this version's codegen (a value computed once, tables for the parameter defaults, the
 printer's own _print): the ratios are those of the build alone; docs/compiler.md gives the whole
@@ -59,7 +59,7 @@ def compile_once(label: str, source: str | None, path: str | None, old: bool, ru
     saved = build.PARALLEL_BUILD, emit.MAX_UNITS, build.unit_opt
     build.PARALLEL_BUILD, emit.MAX_UNITS = (False, 1) if old else (True, saved[1])
     if old:   # the old level: -O2 (-O1 only above 2 MB of C, more than the old build is run on here)
-        build.unit_opt = lambda large, huge=False: "-O2"
+        build.unit_opt = lambda large: "-O2"
     try:
         t0, c0 = time.perf_counter(), cpu_seconds()
         comp = run(path, source=source) if path else run(source=source)

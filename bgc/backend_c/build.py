@@ -417,22 +417,17 @@ class CSources:
     opt: dict = dataclasses.field(default_factory=dict)
 
 
-#: bytes of generated C above which a large model's units are compiled without optimisation
-HUGE_C_BYTES = 1_000_000
-
-
-def unit_opt(large: bool, huge: bool = False) -> str:
-    """The optimisation flags of the generated units (one string, split at spaces): -O2, but -O1 for a
-    large model (its code is split into chunk functions over the `work` array: gcc -O2 takes twice as
-    long on that long straight-line code, for little speed), without the redundancy elimination and
-    dominator passes whose alias walks over `work` are most of -O1's time there (-35%); -O0 for a huge
-    one (more than HUGE_C_BYTES of C: the 10 000-stage chain's 6 MB), where -O1 takes 1.7x as long.
-    Every temporary of a large model is a `work[...]` element that gcc must store and reload anyway
-    (`work` may alias the other arrays), and its run time is the linear solver's: the 1 000-stage
-    chain simulated in 0.016 s with -O0 and with -O1 units, a 30 x 30 grid of tanks in 0.23 s with both."""
-    if huge:
-        return "-O0"
-    return "-O1 -fno-tree-fre -fno-tree-dominator-opts" if large else "-O2"
+def unit_opt(large: bool) -> str:
+    """The optimisation flag of the generated units: -O2, but -O0 for a large model (more than
+    jacobian.BIG_MODEL blocks: its code is split into chunk functions over the `work` array), whose
+    long straight-line code gcc -O1 compiles 1.7x slower than -O0 (a 370 kB unit: 0.85 s against
+    0.49 s) for no measurable speed: every temporary is a `work[...]` element that gcc must store and
+    reload anyway (`work` may alias the other arrays), and the run time is the linear solver's and
+    libm's.  Measured in one run each, CPU seconds of the simulation, -O0 against -O1 (and -O2): the
+    1 000-stage chain over 10 s 0.060 against 0.058-0.065 (0.059-0.060), a 30 x 30 grid of tanks
+    0.23-0.25 with both, the excavator over 3 s 0.078 against 0.076-0.097, the telehandler over 2 s
+    0.41 against 0.45."""
+    return "-O0" if large else "-O2"
 
 
 def generated_sources(cmodel) -> CSources:
@@ -440,8 +435,7 @@ def generated_sources(cmodel) -> CSources:
     units = cmodel.unit_files()
     files = dict(units)
     files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
-    large = bool(cmodel.info.get("large"))
-    level = unit_opt(large, large and sum(map(len, units.values())) > HUGE_C_BYTES)
+    level = unit_opt(bool(cmodel.info.get("large")))
     opt = {name: level for name in units}
     opt.update({name: RUNTIME_OPT for name in RUNTIME_SOURCES})
     return CSources(files, list(units) + list(RUNTIME_SOURCES), [level, "-g0", "-w"], list(LIBRARIES), opt)

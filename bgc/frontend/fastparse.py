@@ -17,6 +17,7 @@ included).
 """
 from __future__ import annotations
 
+import bisect
 import re
 
 from . import ast
@@ -27,15 +28,18 @@ class Unsupported(Exception):
     """The text is not one this parser reads: parse it with lark (which reports its errors)."""
 
 
-#: lark's terminals (grammar/bgc.lark), in the order lark tries them: comments before `/`, `->`
-#: before `-`, two-character comparisons before one-character ones
-_TOKEN = re.compile("|".join([
-    r"(?P<ws>[ \t\r\n\f]+|//[^\n]*|/\*(?:.|\n)*?\*/)",
+#: one token after the white space before it, or a comment (kind `skip`): lark's terminals
+#: (grammar/bgc.lark) in the order lark tries them (comments before `/`, `->` before `-`, two-character
+#: comparisons before one-character ones).  Matched at one offset after the other (never searched
+#: for), so that a character that starts no token stops the scan at once.
+_TOKEN = re.compile(r"[ \t\r\n\f]*(?:" + "|".join([
+    r"(?P<skip>//[^\n]*|/\*(?:.|\n)*?\*/)",
     r'(?P<str>"[^"\n]*")',
     r"(?P<num>(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?)",
     r"(?P<name>[A-Za-z_][A-Za-z0-9_]*)",
     r"(?P<op>->|<=|>=|==|<>|!=|[-+*/^()\[\],;.=<>])",
-]))
+]) + ")")
+_TRAILING = re.compile(r"[ \t\r\n\f]*\Z")
 
 KEYWORDS = frozenset("model end import parameter input table port output display bond experiment "
                      "if then else or and not".split())
@@ -44,30 +48,27 @@ _NOT_AFTER_JUNCTION = frozenset("0123456789.eE")   # lark's JUNCTION: /[01](?![0
 
 
 def tokenize(text: str) -> list[tuple]:
-    """The tokens of `text` as (kind, text, line, column, offset); kind is `name`, `num`, `str`, the
-    keyword or the operator itself, and `$end` for the last one.  Unsupported at a character that
-    starts no token."""
+    """The tokens of `text` as (kind, text, offset); kind is `name`, `num`, `str`, the keyword or the
+    operator itself, and `$end` for the last one.  Unsupported at a character that starts no token."""
     out = []
     append = out.append
-    line, line_start, pos = 1, 0, 0
-    for m in _TOKEN.finditer(text):
-        start = m.start()
-        if start != pos:
-            raise Unsupported(f"unexpected character at offset {pos}")
-        kind, value = m.lastgroup, m.group()
-        pos = m.end()
-        if kind == "ws":
-            newlines = value.count("\n")
-            if newlines:
-                line += newlines
-                line_start = start + value.rindex("\n") + 1
+    match = _TOKEN.match
+    pos = 0
+    while True:
+        m = match(text, pos)
+        if m is None:
+            break
+        kind = m.lastgroup
+        start, pos = m.start(kind), m.end()
+        if kind == "skip":
             continue
+        value = text[start:pos]
         if kind == "op" or (kind == "name" and value in KEYWORDS):
             kind = value
-        append((kind, value, line, start - line_start + 1, start))
-    if pos != len(text):
+        append((kind, value, start))
+    if not _TRAILING.match(text, pos):
         raise Unsupported(f"unexpected character at offset {pos}")
-    append(("$end", "", line, pos - line_start + 1, pos))
+    append(("$end", "", len(text)))
     return out
 
 
@@ -87,6 +88,7 @@ class _Parser:
         self.text, self.path = text, path
         self.toks = tokenize(text)
         self.i = 0
+        self.line_starts = [0] + [m.end() for m in re.finditer("\n", text)]
 
     # ---- tokens
     def peek(self) -> str:
@@ -100,7 +102,7 @@ class _Parser:
     def expect(self, kind: str) -> tuple:
         tok = self.toks[self.i]
         if tok[0] != kind:
-            raise Unsupported(f"expected {kind} at {tok[2]}:{tok[3]}")
+            raise Unsupported(f"expected {kind} at offset {tok[2]}")
         self.i += 1
         return tok
 
@@ -112,7 +114,9 @@ class _Parser:
         return tok
 
     def loc(self, tok: tuple) -> Loc:
-        return Loc(self.path, tok[2], tok[3])
+        """The token's line and column (1-based; a tab is one column), as lark counts them."""
+        line = bisect.bisect_right(self.line_starts, tok[2])
+        return Loc(self.path, line, tok[2] - self.line_starts[line - 1] + 1)
 
     def doc(self) -> str:
         tok = self.accept("str")
@@ -271,7 +275,7 @@ class _Parser:
     def element_decl(self) -> ast.Element:
         first = self.take()
         if first[0] == "num" and first[1] in ("0", "1") \
-                and self.text[first[4] + 1:first[4] + 2] not in _NOT_AFTER_JUNCTION:
+                and self.text[first[2] + 1:first[2] + 2] not in _NOT_AFTER_JUNCTION:
             type_name = first[1]
         elif first[0] == "name":
             names = [first[1]]
@@ -385,7 +389,7 @@ class _Parser:
             self.expect("]")
             node = ast.Matrix(rows, self.loc(tok))
         else:
-            raise Unsupported(f"unexpected {tok[1]!r} at {tok[2]}:{tok[3]}")
+            raise Unsupported(f"unexpected {tok[1]!r} at offset {tok[2]}")
         while self.accept("["):
             index = self.expr()
             self.expect("]")

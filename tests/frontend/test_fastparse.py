@@ -80,6 +80,7 @@ def test_every_construct_parses_the_same():
     "model A experiment(); experiment(); end A;",                     # two experiments
     "model A\n  output y = 1 ? 2;\nend A;\n",                         # a character of no token
     "model A\n  0ex;\nend A;\n",                                      # lark's JUNCTION cannot start `0e`
+    "model A" + " " * 60 + "?",                                       # (the scan stops at once, no backtracking)
 ])
 def test_errors_are_left_to_lark(text):
     with pytest.raises(fastparse.Unsupported):
