@@ -496,18 +496,25 @@ def _jobs() -> int:
 def _compile_parallel(src: CSources, folder: Path, library: str) -> str:
     """gcc directly: the model's units at once (as many as there are cores), bgc's runtime objects
     from a cache of their own (compiled once per bgc version), then one link into a plain shared
-    library (loaded with cffi's dlopen: no Python extension module to compile)."""
+    library (loaded with cffi's dlopen: no Python extension module to compile).  A model of one unit
+    is compiled and linked by one gcc: a small model's build is mostly the compiler's start-up."""
+    units = [n for n in src.sources if n not in RUNTIME_SOURCES]
+    runtime = [str(o) for o in _runtime_objects(src)]
+    link = ["gcc", "-shared", "-Wl,-Bsymbolic", "-o", library]
+    libs = [f"-l{lib}" for lib in src.libraries + KLU_LIBRARIES]
+
+    def flags(n):
+        return ["-fPIC", *src.opt[n].split(), *src.cflags[1:], "-I.", n]
+
+    if len(units) == 1:
+        _run_gcc(folder, [[*link, *flags(units[0]), *runtime, *libs]])
+        return library
     objects = folder / ".objects"
     objects.mkdir()
-    units = [n for n in src.sources if n not in RUNTIME_SOURCES]
-    runtime = _runtime_objects(src)
     try:
-        _run_gcc(folder, [["gcc", "-c", "-fPIC", *src.opt[n].split(), *src.cflags[1:], "-I.", n,
-                           "-o", str(objects / (n[:-2] + ".o"))]
+        _run_gcc(folder, [["gcc", "-c", *flags(n), "-o", str(objects / (n[:-2] + ".o"))]
                           for n in sorted(units, key=lambda n: -len(src.files[n]))])
-        objs = [str(objects / (n[:-2] + ".o")) for n in units] + [str(o) for o in runtime]
-        _run_gcc(folder, [["gcc", "-shared", "-Wl,-Bsymbolic", "-o", library, *objs,
-                           *[f"-l{lib}" for lib in src.libraries + KLU_LIBRARIES]]])
+        _run_gcc(folder, [[*link, *[str(objects / (n[:-2] + ".o")) for n in units], *runtime, *libs]])
     finally:
         shutil.rmtree(objects, ignore_errors=True)
     return library
