@@ -79,11 +79,13 @@ def cpu_seconds() -> float:
 
 
 def sim_time(model, t_end: float, repeat: int = 3) -> float:
+    """The fastest of `repeat` simulations, in CPU seconds (the simulation runs in this process: its
+    CPU time is what a shared machine's load disturbs least)."""
     best = float("inf")
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         model.simulate(t_end=t_end, dt=t_end / 100, rtol=1e-6, atol=1e-9)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
@@ -125,13 +127,13 @@ def main(argv=None):
             print(f"  {label} {'old' if old else 'new'}: {r['total']:.2f} s", file=sys.stderr)
     passes = [p for p in NAMES]
     print(f"{'model':<22}{'build':>6}{'units':>6}" + "".join(f"{p[:9]:>10}" for p in passes)
-          + f"{'total s':>9}{'cpu s':>8}{'target':>8}{'sim s':>9}")
+          + f"{'total s':>9}{'cpu s':>8}{'target':>8}{'sim cpu s':>10}")
     for r in rows:
         t = r["timings"]
         print(f"{r['label']:<22}{'old' if r['old'] else 'new':>6}{r['units']:>6}"
               + "".join(f"{t.get(p, 0.0):>10.2f}" for p in passes)
               + f"{r['total']:>9.2f}{r['cpu']:>8.2f}" + (f"{r['target']:>8.1f}" if r["target"] else f"{'-':>8}")
-              + f"{r['sim']:>9.4f}")
+              + f"{r['sim']:>10.4f}")
     print("\nratios in this run (old / new):")
     by = {}
     for r in rows:

@@ -426,7 +426,7 @@ def unit_opt(large: bool) -> str:
     libm's.  Measured in one run each, CPU seconds of the simulation, -O0 against -O1 (and -O2): the
     1 000-stage chain over 10 s 0.060 against 0.058-0.065 (0.059-0.060), a 30 x 30 grid of tanks
     0.23-0.25 with both, the excavator over 3 s 0.078 against 0.076-0.097, the telehandler over 2 s
-    0.41 against 0.45."""
+    0.41 against 0.45, the 10 000-stage chain over 2 s 0.18 against 0.20."""
     return "-O0" if large else "-O2"
 
 
