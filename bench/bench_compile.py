@@ -59,7 +59,7 @@ def compile_once(label: str, source: str | None, path: str | None, old: bool, ru
     saved = build.PARALLEL_BUILD, emit.MAX_UNITS, build.unit_opt
     build.PARALLEL_BUILD, emit.MAX_UNITS = (False, 1) if old else (True, saved[1])
     if old:   # the old level: -O2 (-O1 only above 2 MB of C, more than the old build is run on here)
-        build.unit_opt = lambda large: "-O2"
+        build.unit_opt = lambda large, plain=False: "-O2"
     try:
         t0, c0 = time.perf_counter(), cpu_seconds()
         comp = run(path, source=source) if path else run(source=source)

@@ -417,17 +417,27 @@ class CSources:
     opt: dict = dataclasses.field(default_factory=dict)
 
 
-def unit_opt(large: bool) -> str:
-    """The optimisation flag of the generated units: -O2, but -O0 for a large model (more than
-    jacobian.BIG_MODEL blocks: its code is split into chunk functions over the `work` array), whose
-    long straight-line code gcc -O1 compiles 1.7x slower than -O0 (a 370 kB unit: 0.85 s against
-    0.49 s) for no measurable speed: every temporary is a `work[...]` element that gcc must store and
-    reload anyway (`work` may alias the other arrays), and the run time is the linear solver's and
-    libm's.  Measured in one run each, CPU seconds of the simulation, -O0 against -O1 (and -O2): the
+#: the C functions whose calls gcc -O1 rewrites (pow(x, 2.0) into x*x, sin and cos of one argument into
+#: sincos): results that differ from -O0's in the last bit, and then in CVODE's steps
+_REWRITTEN_AT_O1 = re.compile(r"\b(?:pow|sin|cos)\(")
+
+
+def unit_opt(large: bool, plain: bool = False) -> str:
+    """The optimisation flags of the generated units (one string, split at spaces): -O2, but for a
+    large model (more than jacobian.BIG_MODEL blocks: its code is split into chunk functions over the
+    `work` array) -O1 without the redundancy elimination and dominator passes whose alias walks over
+    `work` are most of -O1's time there (gcc -O2 takes twice as long for little speed), and -O0 when
+    its C is `plain`: it calls none of the functions -O1 rewrites (`_REWRITTEN_AT_O1`), so that -O0
+    computes the same numbers, bit for bit (the chains and grids of tanks of the benchmarks; the
+    excavator's and the telehandler's trajectories changed at -O0, by their pow and sin/cos).
+    On that straight-line code over `work`, which gcc must store and reload anyway (`work` may alias
+    the other arrays), -O1 compiles 1.7x slower than -O0 (a 370 kB unit: 0.85 s against 0.49 s) for
+    no measurable speed; CPU seconds of the simulation, -O0 against -O1 (and -O2), one run each: the
     1 000-stage chain over 10 s 0.060 against 0.058-0.065 (0.059-0.060), a 30 x 30 grid of tanks
-    0.23-0.25 with both, the excavator over 3 s 0.078 against 0.076-0.097, the telehandler over 2 s
-    0.41 against 0.45, the 10 000-stage chain over 2 s 0.18 against 0.20."""
-    return "-O0" if large else "-O2"
+    0.23-0.25 with both, the 10 000-stage chain over 2 s 0.18 against 0.20."""
+    if large and plain:
+        return "-O0"
+    return "-O1 -fno-tree-fre -fno-tree-dominator-opts" if large else "-O2"
 
 
 def generated_sources(cmodel) -> CSources:
@@ -435,7 +445,8 @@ def generated_sources(cmodel) -> CSources:
     units = cmodel.unit_files()
     files = dict(units)
     files.update({name: (HERE / name).read_text() for name in RUNTIME_FILES})
-    level = unit_opt(bool(cmodel.info.get("large")))
+    large = bool(cmodel.info.get("large"))
+    level = unit_opt(large, large and not any(_REWRITTEN_AT_O1.search(text) for text in units.values()))
     opt = {name: level for name in units}
     opt.update({name: RUNTIME_OPT for name in RUNTIME_SOURCES})
     return CSources(files, list(units) + list(RUNTIME_SOURCES), [level, "-g0", "-w"], list(LIBRARIES), opt)

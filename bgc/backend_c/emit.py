@@ -386,14 +386,18 @@ class _Body:
         return inputs
 
     def jac_solve(self, js) -> None:
-        """Jacobian columns of a large Newton/linear block: one linear solve per state column."""
+        """Jacobian columns of a large Newton/linear block: one linear solve per state column.  The
+        block's matrix is computed once (`_M`) and copied for each solve, which factors it in place
+        (written out per column, the excavator's largest block was most of its C)."""
         pr, n = self.pr, len(js.matrix)
         pr.subject = None   # located by the symbols of what cannot be printed
         tag = f"js{self.count}"
-        out = ["    {", f"        double {tag}_A[{n * n}], {tag}_b[{n}];"]
+        out = ["    {", f"        double {tag}_M[{n * n}], {tag}_A[{n * n}], {tag}_b[{n}];"]
+        if js.rhs:
+            out += [f"        {tag}_M[{c * n + r}] = {pr.doprint(js.matrix[r][c])};" for r in range(n) for c in range(n)]
         names = {}
         for j, rhs in js.rhs.items():
-            out += [f"        {tag}_A[{c * n + r}] = {pr.doprint(js.matrix[r][c])};" for r in range(n) for c in range(n)]
+            out.append(f"        memcpy({tag}_A, {tag}_M, sizeof {tag}_A);")
             out += [f"        {tag}_b[{r}] = {pr.doprint(e)};" for r, e in enumerate(rhs)]
             out.append(f"        if (bgc_dense_solve({n}, {tag}_A, {tag}_b) != 0) return 1;")
             for r, target in enumerate(js.targets[j]):
