@@ -30,20 +30,11 @@ from bgc.frontend.parser import parse_file  # noqa: E402
 from bgc.frontend.printer import format_source  # noqa: E402
 
 LIBRARY = ROOT / "libraries" / "mechanics3d"
-FREE_BODY = """model FreeBody
-  import mechanics3d.*;
-  RigidBody b(m = 2.0, Jx = 1.0, Jy = 2.0, Jz = 3.0, wx0 = 0.01, wy0 = 3.0, wz0 = 0.01, z0 = 10);
-  Se f[3](e = [0, 0, 2.0*g]);
-  Se tau[3](e = 0);
-  bond f -> b.v;
-  bond tau -> b.w;
-end FreeBody;
-"""
 #: name -> (model file, model name or None, simulated seconds)
 MODELS = {
     "telehandler": (ROOT / "machines" / "telehandler_t164.bg", "TelehandlerT164", 2.0),
     "four_bar": (ROOT / "tests" / "libraries" / "mechanics3d_fixtures" / "four_bar.bg", None, 2.0),
-    "free_body": (None, None, 20.0),
+    "free_body": (ROOT / "tests" / "libraries" / "mechanics3d_fixtures" / "free_body.bg", None, 20.0),
 }
 
 
@@ -105,15 +96,11 @@ def main(argv=None) -> int:
     ap.add_argument("--only", default=",".join(MODELS), help="comma-separated: " + ", ".join(MODELS))
     args = ap.parse_args(argv)
     work = Path(tempfile.mkdtemp(prefix="bgc-bench-m3d-lib-"))
-    apart = Path(tempfile.mkdtemp(prefix="bgc-bench-m3d-free-"))   # away from the variant library
     try:
         print(f"signals removed from the library copy: {plain_library(work)}")
         print(f"{'model':<12} {'variant':<9} {'model.c kB':>10} {'compile s':>10} {'sim CPU s':>10} {'steps':>7}")
         for name in args.only.split(","):
             path, model, t_end = MODELS[name]
-            if path is None:
-                path = apart / "free_body.bg"
-                path.write_text(FREE_BODY)
             original = path
             # a copy beside the variant library: an import looks in the importing file's folder first
             copy = work / f"{name}_plain.bg"
@@ -128,7 +115,6 @@ def main(argv=None) -> int:
                   f"{b['sim_s'] / max(a['sim_s'], 1e-9):>10.2f}")
     finally:
         shutil.rmtree(work, ignore_errors=True)
-        shutil.rmtree(apart, ignore_errors=True)
     return 0
 
 

@@ -52,22 +52,12 @@ def euler_rhs(J):
 
 # --- 1. torque-free asymmetric body ------------------------------------------------------------
 
-FREE_BODY = """model FreeBody
-  import mechanics3d.*;
-  RigidBody b(m = 2.0, Jx = 1.0, Jy = 2.0, Jz = 3.0, wx0 = 0.01, wy0 = 3.0, wz0 = 0.01, z0 = 10);
-  Se f[3](e = [0, 0, 2.0*g]);
-  Se tau[3](e = 0);
-  bond f -> b.v;
-  bond tau -> b.w;
-  experiment(t_end = 20, dt = 0.01);
-end FreeBody;
-"""
 
 
 def test_torque_free_asymmetric_body_conserves_energy_momentum_and_flips():
     """Spin about the intermediate axis (Jy) with a tiny perturbation: the body flips over (the
     tennis-racket effect) while the energy and the world angular momentum stay constant."""
-    r = bgc.compile(source=FREE_BODY).simulate(rtol=1e-10, atol=1e-12)
+    r = bgc.compile(FIX / "free_body.bg").simulate(rtol=1e-10, atol=1e-12)
     J = np.diag([1.0, 2.0, 3.0])
     w0 = np.array([0.01, 3.0, 0.01])
     ke0, h0 = 0.5 * w0 @ J @ w0, J @ w0
