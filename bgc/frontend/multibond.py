@@ -179,24 +179,21 @@ def _two_port(full: str, kind: str, r, size: int | None, loc: Loc) -> Expansion:
     out.elements = [(name[ij], kind, {"r": matrix[ij]}) for ij in nonzero]
     out_junction = "0" if elements.kind(kind).causality.sets == elements.EFFORT else "1"
     for j in range(cols):
-        column = [ij for ij in nonzero if ij[1] == j]
-        if len(column) == 1:
-            out.ins.append(name[column[0]])
-            continue
-        junction = f"{full}.in[{j}]"
-        out.elements.append((junction, "1", {}))
-        out.bonds += [(junction, name[ij]) for ij in column]
-        out.ins.append(junction)
+        out.ins.append(_side(out, [name[ij] for ij in nonzero if ij[1] == j], f"{full}.in[{j}]", "1", True))
     for i in range(rows):
-        row = [ij for ij in nonzero if ij[0] == i]
-        if len(row) == 1:
-            out.outs.append(name[row[0]])
-            continue
-        junction = f"{full}.out[{i}]"
-        out.elements.append((junction, out_junction, {}))
-        out.bonds += [(name[ij], junction) for ij in row]
-        out.outs.append(junction)
+        out.outs.append(_side(out, [name[ij] for ij in nonzero if ij[0] == i], f"{full}.out[{i}]", out_junction,
+                              False))
     return out
+
+
+def _side(out: Expansion, entries: list[str], junction: str, kind: str, inward: bool) -> str:
+    """The element a component of one side of the expansion bonds to: its one entry, or a junction of
+    `kind` shared by the entries of that row or column (bonded towards them on the input side)."""
+    if len(entries) == 1:
+        return entries[0]
+    out.elements.append((junction, kind, {}))
+    out.bonds += [(junction, e) if inward else (e, junction) for e in entries]
+    return junction
 
 
 def junctions_of(kind: str, plan: Expansion) -> list[str]:
